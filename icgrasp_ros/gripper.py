@@ -1,0 +1,118 @@
+"""The parallel-jaw gripper (Franka-hand-like), DESIGN §1: the one place its numbers live.
+
+Gripper frame: origin at the gripper base, +z is the approach direction, the fingers close
+along ±x, the fingertip centre (TCP) lies at z = TCP_Z. Width is the finger opening.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TCP_Z = 0.1034          # fingertip centre along the approach axis (m)
+MAX_WIDTH = 0.08        # maximum finger opening (m)
+# Palm: a box spanning the base up to where the fingers start.
+PALM_HALF = np.array([0.1025, 0.0300, 0.0292])
+PALM_CENTER = np.array([0.0, 0.0, 0.0292])
+FINGER_BASE_Z = 0.0584  # fingers start at the palm's face
+FINGER_TIP_Z = 0.1122   # and end just past the TCP
+FINGER_THICK = 0.010    # along x (closing direction)
+FINGER_DEPTH = 0.020    # along y
+FINGER_HALF = np.array([FINGER_THICK / 2, FINGER_DEPTH / 2, (FINGER_TIP_Z - FINGER_BASE_Z) / 2])
+FINGER_CENTER_Z = (FINGER_BASE_Z + FINGER_TIP_Z) / 2
+# Gripper joints modelled by the policy (DESIGN §1): left and right pad, so D_g = 2.
+NUM_JOINTS = 2
+NUM_QUERIES = NUM_JOINTS + 2
+
+
+@dataclass(frozen=True)
+class Box:
+    """An oriented box in the gripper frame (axis-aligned there)."""
+
+    name: str
+    center: np.ndarray
+    half: np.ndarray
+
+
+def pad_positions(width: np.ndarray | float) -> np.ndarray:
+    """Centres of the left (+x) and right (-x) finger pads in the gripper frame, (..., 2, 3).
+
+    These are the joint-query positions of the policy (paper §II)."""
+    half = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)
+    out = np.zeros(half.shape + (2, 3))
+    out[..., 0, 0] = half
+    out[..., 1, 0] = -half
+    out[..., :, 2] = TCP_Z
+    return out
+
+
+def query_positions(width: np.ndarray | float) -> np.ndarray:
+    """All joint-query positions (..., 4, 3): two pads, then the two origin-anchored queries."""
+    pads = pad_positions(width)
+    origin = np.zeros(pads.shape[:-2] + (2, 3))
+    return np.concatenate([pads, origin], axis=-2)
+
+
+def collision_boxes(width: float) -> list[Box]:
+    """Palm and both fingers, opened to ``width``, as boxes in the gripper frame."""
+    half_w = 0.5 * float(np.clip(width, 0.0, MAX_WIDTH))
+    x_finger = half_w + FINGER_THICK / 2
+    return [
+        Box("palm", PALM_CENTER, PALM_HALF),
+        Box("finger_left", np.array([x_finger, 0.0, FINGER_CENTER_Z]), FINGER_HALF),
+        Box("finger_right", np.array([-x_finger, 0.0, FINGER_CENTER_Z]), FINGER_HALF),
+    ]
+
+
+def points_in_gripper(points_gripper: np.ndarray, width: float, margin: float = 0.0) -> np.ndarray:
+    """Boolean mask of points (N, 3, gripper frame) inside any collision box grown by ``margin``."""
+    hit = np.zeros(len(points_gripper), dtype=bool)
+    for box in collision_boxes(width):
+        hit |= np.all(np.abs(points_gripper - box.center) <= box.half + margin, axis=-1)
+    return hit
+
+
+def points_between_fingers(points_gripper: np.ndarray, width: float) -> np.ndarray:
+    """Boolean mask of points (N, 3, gripper frame) in the closing volume between the pads.
+
+    This is the volume swept by the finger pads as they close: |x| < width/2, |y| within the
+    pad depth, z along the finger length. The hit definition (DESIGN §1) builds on it."""
+    half_w = 0.5 * float(np.clip(width, 0.0, MAX_WIDTH))
+    p = points_gripper
+    return (
+        (np.abs(p[:, 0]) < half_w)
+        & (np.abs(p[:, 1]) < FINGER_HALF[1])
+        & (p[:, 2] > FINGER_BASE_Z)
+        & (p[:, 2] < FINGER_TIP_Z)
+    )
+
+
+def gripper_mjcf(name: str = "gripper") -> str:
+    """MJCF for the hand: a gravity-compensated body on three world slide joints (lift/shake) and two
+    finger slide joints closing along ±x. Its pose is set per grasp through ``body_pos`` and
+    ``body_quat`` of the ``{name}_hand`` body, its opening through the finger joints."""
+    ph, fh = PALM_HALF, FINGER_HALF
+    fz = FINGER_CENTER_Z
+    ft = FINGER_THICK / 2
+    return f"""
+    <body name="{name}_base" gravcomp="1">
+      <joint name="{name}_x" type="slide" axis="1 0 0" damping="50"/>
+      <joint name="{name}_y" type="slide" axis="0 1 0" damping="50"/>
+      <joint name="{name}_z" type="slide" axis="0 0 1" damping="50"/>
+      <inertial pos="0 0 0" mass="1.0" diaginertia="0.01 0.01 0.01"/>
+      <body name="{name}_hand" gravcomp="1">
+        <geom name="{name}_palm" type="box" pos="{PALM_CENTER[0]} {PALM_CENTER[1]} {PALM_CENTER[2]}"
+              size="{ph[0]} {ph[1]} {ph[2]}" class="gripper"/>
+        <body name="{name}_finger_left" gravcomp="1">
+          <joint name="{name}_left" type="slide" axis="1 0 0" range="0 {MAX_WIDTH / 2}" damping="60" armature="0.01"/>
+          <geom name="{name}_finger_left" type="box" pos="{ft} 0 {fz}" size="{fh[0]} {fh[1]} {fh[2]}"
+                class="finger"/>
+        </body>
+        <body name="{name}_finger_right" gravcomp="1">
+          <joint name="{name}_right" type="slide" axis="-1 0 0" range="0 {MAX_WIDTH / 2}" damping="60" armature="0.01"/>
+          <geom name="{name}_finger_right" type="box" pos="{-ft} 0 {fz}" size="{fh[0]} {fh[1]} {fh[2]}"
+                class="finger"/>
+        </body>
+      </body>
+    </body>"""

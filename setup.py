@@ -1,0 +1,47 @@
+"""ament_python package icgrasp_ros; also a plain pip package (ROS 2 Jazzy from PyPI wheels)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "icgrasp_ros"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+    ],
+    package_data={PACKAGE: ["data/*.npz", "data/**/*.npz", "checkpoints/*.pt"]},
+    python_requires=">=3.10",
+    install_requires=[
+        "ros-jazzy-rclpy",
+        "ros-jazzy-common-interfaces",
+        "ros-jazzy-rmw-fastrtps-cpp",
+        "torch>=2.2,<3",
+        "mujoco>=3.1",
+        "numpy>=1.24",
+        "scipy>=1.10",
+        "trimesh>=4.0",
+        "tqdm>=4.60",
+        "matplotlib>=3.7",
+        "e3nn>=0.5",
+    ],
+    extras_require={
+        "test": ["pytest>=7"],
+        "data": ["pybullet>=3.2"],
+    },
+    zip_safe=True,
+    maintainer="icgrasp_ros developers",
+    maintainer_email="dev@icgrasp.invalid",
+    description="SE(3)-equivariant flow-matching grasp planner with in-context adaptation, and its MuJoCo twin.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "icgrasp = icgrasp_ros.cli:main",
+        ],
+    },
+)
