@@ -1,0 +1,92 @@
+"""Evaluation of planned grasps in the executor: success, coverage, and the antipodal baseline.
+
+A scene is an object from the catalogue in a random pose (floating, the dataset's setting),
+seen as a full-surface cloud or a single-view partial cloud from the simulated camera. The
+policy plans on the cloud; the executor runs every planned grasp. The antipodal baseline
+draws the same number of candidates from the mesh (after its geometric pre-filter) on the
+same scene.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from icgrasp_ros.antipodal import sample_antipodal
+from icgrasp_ros.camera import DepthCamera, capture_cloud
+from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene
+from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.objects import BrokenMeshError, GraspObject, load_object
+from icgrasp_ros import gripper
+
+COVERAGE_RADIUS = 0.02   # m between fingertip centres for a reference grasp to count as covered
+CLOUD_KINDS = ("full", "partial")
+
+
+@dataclass
+class EvalScene:
+    obj: GraspObject
+    pose: np.ndarray         # 4x4 object-to-world
+    seed: int
+
+    def executor(self) -> GraspExecutor:
+        return GraspExecutor(Scene(self.obj, self.pose, table=False))
+
+    def cloud(self, kind: str, executor: GraspExecutor, num_points: int = 2048) -> np.ndarray:
+        """World-frame cloud: ``full`` surface samples or a ``partial`` single camera view."""
+        rng = np.random.default_rng(self.seed + 1)
+        if kind == "full":
+            pts, _ = self.obj.sample_surface(num_points, rng)
+            return pts @ self.pose[:3, :3].T + self.pose[:3, 3]
+        if kind == "partial":
+            return capture_cloud(executor, 1, rng, DepthCamera(noise_std=0.001))
+        raise ValueError(f"cloud kind must be one of {CLOUD_KINDS}, got {kind!r}")
+
+
+def make_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]:
+    """``num_scenes`` scenes cycling over the loadable objects, each in a seeded random pose."""
+    objs = []
+    for name in names:
+        try:
+            objs.append(load_object(name))
+        except BrokenMeshError:
+            continue
+    if not objs:
+        raise ValueError("no loadable objects in the selection")
+    scenes = []
+    for k in range(num_scenes):
+        s = zlib.crc32(f"{seed}:{k}".encode())
+        rng = np.random.default_rng(s)
+        R = random_rotations(1, rng)[0]
+        scenes.append(EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s))
+    return scenes
+
+
+def tcp_positions(poses: np.ndarray) -> np.ndarray:
+    """Fingertip-centre positions (N, 3) of gripper-base poses."""
+    return poses[:, :3, 3] + gripper.TCP_Z * poses[:, :3, 2]
+
+
+def coverage(planned_tcp: np.ndarray, reference_tcp: np.ndarray, radius: float = COVERAGE_RADIUS) -> float:
+    """Fraction of reference grasps (the object's verified dataset grasps, same frame) with a
+    planned grasp whose fingertip centre lies within ``radius``: low values show mode collapse."""
+    if not len(reference_tcp):
+        return float("nan")
+    if not len(planned_tcp):
+        return 0.0
+    d = np.linalg.norm(reference_tcp[:, None] - planned_tcp[None], axis=-1)
+    return float((d.min(1) < radius).mean())
+
+
+def antipodal_baseline(scene: EvalScene, num_grasps: int) -> tuple[np.ndarray, np.ndarray]:
+    """``num_grasps`` antipodal candidates (mesh-based, pre-filtered), world frame."""
+    rng = np.random.default_rng(scene.seed + 2)
+    cand = sample_antipodal(scene.obj, max(num_grasps, 64), rng)
+    idx = rng.permutation(len(cand))[:num_grasps]
+    return scene.pose @ cand.poses[idx], cand.widths[idx]
+
+
+def success_rate(results: list[GraspResult]) -> float:
+    return float(np.mean([r.success for r in results])) if results else 0.0

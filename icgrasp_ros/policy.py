@@ -1,0 +1,164 @@
+"""The grasp policy: scene encoder + gripper-scene encoder ϕ + flow head, sampled by Euler steps.
+
+``GraspPolicy.plan(points, num_grasps, seed)`` turns one cloud (metres, any frame) into
+gripper-base poses (DESIGN §1) in that frame and widths. Checkpoints hold the config, the
+weights and a format version, and load with ``weights_only=True``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from icgrasp_ros.flow_head import FlowHead
+from icgrasp_ros.flow_matching import FlowState, euler_step, sample_prior
+from icgrasp_ros.geometry import make_pose
+from icgrasp_ros.gripper_encoder import GripperSceneEncoder, JointQueries
+from icgrasp_ros.point_cloud import validate_cloud
+from icgrasp_ros.scene_encoder import EncodedScene, SceneEncoder, SceneGraph, build_scene_graph
+
+FORMAT_VERSION = 1
+CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Model sizes; the defaults were chosen by measuring speed and accuracy on 2 CPU cores."""
+
+    l_max: int = 2
+    channels: int = 16
+    num_points: int = 512           # points fed to the encoder (a seeded random subset)
+    level_sizes: tuple[int, int] = (128, 32)
+    k_points: int = 16              # points gathered per level-1 node
+    k_nodes: int = 8                # neighbours within a level and from the level below
+    k_query: int = 16               # level-1 nodes gathered per joint query
+    k_query_coarse: int = 8         # level-2 nodes gathered per joint query
+    query_layers: int = 2
+    heads: int = 4
+    pos_scale: float = 0.1          # metres per network unit
+    noise_std: float = 1.0          # prior position std, network units
+    flow_steps: int = 20
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PolicyConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ValueError(f"unknown policy config keys: {sorted(unknown)}")
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**d)
+
+
+@dataclass
+class PreparedScene:
+    """A cloud ready for the network: its graph and the frame shift back to the input frame."""
+
+    graph: SceneGraph
+    centroid: np.ndarray    # (3,) metres, input frame
+
+
+class GraspPolicy(nn.Module):
+    def __init__(self, config: PolicyConfig | None = None):
+        super().__init__()
+        self.config = cfg = config or PolicyConfig()
+        self.scene_encoder = SceneEncoder(cfg.channels, cfg.l_max, cfg.k_points, cfg.k_nodes)
+        self.gripper_encoder = GripperSceneEncoder(cfg.channels, cfg.l_max, cfg.query_layers, cfg.heads,
+                                                   cfg.k_query, cfg.k_query_coarse, cfg.pos_scale)
+        self.flow_head = FlowHead(cfg.channels, cfg.l_max)
+
+    # -- scenes -----------------------------------------------------------------------
+    def prepare(self, points: np.ndarray, rng: np.random.Generator) -> PreparedScene:
+        """Validate, subsample (seeded, order-based, so rigid motions commute with it), centre
+        on the centroid and scale to network units. ValueError on unusable clouds."""
+        pts = validate_cloud(points)
+        if len(pts) > self.config.num_points:
+            pts = pts[np.sort(rng.choice(len(pts), self.config.num_points, replace=False))]
+        centroid = pts.mean(0)
+        graph = build_scene_graph([(pts - centroid) / self.config.pos_scale], self.config.num_points,
+                                  self.config.level_sizes)
+        return PreparedScene(graph, centroid)
+
+    def encode_scene(self, graph: SceneGraph) -> EncodedScene:
+        return self.scene_encoder(graph)
+
+    # -- one flow step ----------------------------------------------------------------
+    def joint_queries(self, scene: EncodedScene, x: FlowState, t: torch.Tensor) -> JointQueries:
+        return self.gripper_encoder(scene, x.R, x.p, x.w, t)
+
+    def displacement(self, scene: EncodedScene, x: FlowState, t: torch.Tensor) -> tuple:
+        """Predicted remaining displacement to the grasp (ω, v, δw) at flow time t."""
+        return self.flow_head(self.joint_queries(scene, x, t))
+
+    # -- sampling ---------------------------------------------------------------------
+    @torch.no_grad()
+    def sample(self, scene: EncodedScene, x0: FlowState, steps: int) -> FlowState:
+        """Euler integration from x0 (grasps grouped by scene) to t = 1."""
+        x, dt = x0, 1.0 / steps
+        for k in range(steps):
+            t = k * dt
+            x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t)), t, dt)
+        return x
+
+    @torch.no_grad()
+    def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
+             noise: FlowState | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
+        frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
+        (network units about the centroid), which the equivariance tests use."""
+        if num_grasps < 1:
+            raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
+        rng = np.random.default_rng(seed)
+        prepared = self.prepare(points, rng)
+        x0 = noise or sample_prior(num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std)
+        x1 = self.sample(self.encode_scene(prepared.graph), x0, steps or self.config.flow_steps)
+        return self.to_poses(x1, prepared.centroid)
+
+    def to_poses(self, x: FlowState, centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        R = x.R.double().numpy()
+        p = x.p.double().numpy() * self.config.pos_scale + centroid
+        return make_pose(R, p), x.w.double().numpy()
+
+    # -- checkpoints ------------------------------------------------------------------
+    def save(self, path: str | Path, meta: dict | None = None) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        blob = {"format": FORMAT_VERSION, "kind": "icgrasp_policy", "config": dataclasses.asdict(self.config),
+                "state_dict": self.state_dict(), "meta": meta or {}}
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        torch.save(blob, tmp)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "GraspPolicy":
+        """Load a checkpoint by path or shipped name (``base``); ValueError if it is not one."""
+        path = resolve_checkpoint(path)
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as err:  # torch raises many types for truncated or foreign files
+            raise ValueError(f"{path}: not a readable checkpoint ({err.__class__.__name__}: {err})") from err
+        if not isinstance(blob, dict) or blob.get("kind") != "icgrasp_policy":
+            raise ValueError(f"{path}: not an icgrasp policy checkpoint")
+        if blob.get("format") != FORMAT_VERSION:
+            raise ValueError(f"{path}: checkpoint format {blob.get('format')}, this version reads {FORMAT_VERSION}")
+        policy = cls(PolicyConfig.from_dict(blob["config"]))
+        try:
+            policy.load_state_dict(blob["state_dict"])
+        except RuntimeError as err:
+            raise ValueError(f"{path}: weights do not match the config ({err})") from err
+        policy.meta = blob.get("meta", {})
+        return policy.eval()
+
+
+def resolve_checkpoint(name: str | Path) -> Path:
+    """A shipped checkpoint name (``base``) or a path."""
+    p = Path(name)
+    if p.suffix == "" and (CHECKPOINT_DIR / f"{name}.pt").exists():
+        return CHECKPOINT_DIR / f"{name}.pt"
+    if not p.exists():
+        raise ValueError(f"checkpoint {name}: no such file or shipped checkpoint")
+    return p
