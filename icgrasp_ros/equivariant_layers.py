@@ -131,7 +131,7 @@ def edge_geometry(pos: torch.Tensor, edge_index: torch.Tensor, l_max: int = 2,
     """
     pos_dst = pos if pos_dst is None else pos_dst
     src, dst = edge_index
-    vec = pos[src] - pos_dst[dst]
+    vec = pos.index_select(0, src) - pos_dst.index_select(0, dst)  # aten::index is far slower on CPU
     directed = ((vec * vec).sum(-1) >= EDGE_EPS * EDGE_EPS).to(vec.dtype)[:, None, None]
     # D is a polynomial in R with constant part diag(1, 0, ..): R = 0 keeps only l = 0
     rot = edge_alignment_rotation(vec) * directed

@@ -15,9 +15,11 @@ import torch
 from torch import nn
 
 from icgrasp_ros import gripper
-from icgrasp_ros.equivariant_layers import EquivariantLinear, EquivariantRMSNorm, Gate, sinusoidal_encoding
+from icgrasp_ros.equivariant_layers import (EdgeGeometry, EquivariantLinear, EquivariantRMSNorm, Gate, edge_geometry,
+                                            sinusoidal_encoding)
 from icgrasp_ros.irreps import degree_slice, num_components
-from icgrasp_ros.scene_encoder import ConvBlock, EncodedScene, knn_edges
+from icgrasp_ros.point_cloud import knn
+from icgrasp_ros.scene_encoder import ConvBlock, EncodedScene, edges_from_index
 from icgrasp_ros.wigner import wigner_D
 
 NUM_QUERIES = gripper.NUM_QUERIES
@@ -72,25 +74,29 @@ class QueryLayer(nn.Module):
     def __init__(self, channels: int, l_max: int, heads: int):
         super().__init__()
         self.l_max = l_max
-        self.gather1 = ConvBlock(channels, l_max, use_dst=True, max_dist=4.0)
-        self.gather2 = ConvBlock(channels, l_max, use_dst=True, max_dist=6.0)
+        self.gather = ConvBlock(channels, l_max, use_dst=True, max_dist=6.0)
         self.q2q = ConvBlock(channels, l_max, use_dst=True, max_dist=2.0)
         self.attention = QueryAttention(channels, l_max, heads)
         self.ffn = nn.Sequential(EquivariantRMSNorm(channels, l_max), EquivariantLinear(channels, channels, l_max),
                                  Gate(channels, l_max), EquivariantLinear(channels, channels, l_max))
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, scene: EncodedScene, k1: int, k2: int) -> torch.Tensor:
-        """x (G, 4, n, C), pos (G, 4, 3); grasps grouped by scene, G = S * grasps per scene."""
-        g, s = x.shape[0], scene.graph.num_scenes
-        flat_x, flat_pos = x.reshape(g * NUM_QUERIES, *x.shape[2:]), pos.reshape(-1, 3)
-        by_scene = pos.reshape(s, -1, 3)
-        for block, nodes, feats, k in ((self.gather1, scene.graph.level1, scene.level1, k1),
-                                       (self.gather2, scene.graph.level2, scene.level2, k2)):
-            edges = knn_edges(by_scene, nodes, k)
-            flat_x = block(feats.reshape(-1, *feats.shape[2:]), nodes.reshape(-1, 3), flat_pos, edges, x_dst=flat_x)
-        flat_x = self.q2q(flat_x, flat_pos, flat_pos, _query_edges(g, x.device), x_dst=flat_x)
+    def forward(self, x: torch.Tensor, scene: EncodedScene, to_queries: EdgeGeometry,
+                among_queries: EdgeGeometry) -> torch.Tensor:
+        """x (G, 4, n, C); edge geometries from scene nodes to queries and among queries."""
+        flat_x = x.reshape(-1, *x.shape[2:])
+        flat_x = self.gather(scene.feat.reshape(-1, *scene.feat.shape[2:]), to_queries, x_dst=flat_x)
+        flat_x = self.q2q(flat_x, among_queries, x_dst=flat_x)
         x = self.attention(flat_x.view_as(x))
         return x + self.ffn(x)
+
+
+def scene_edges(scene: EncodedScene, pos: torch.Tensor, k1: int, k2: int) -> torch.Tensor:
+    """Edges from the k1 nearest level-1 and k2 nearest level-2 nodes to each query; grasps
+    grouped by scene (G = S * grasps per scene, scene-major)."""
+    s, n1 = scene.graph.num_scenes, scene.graph.level1.shape[1]
+    by_scene = pos.reshape(s, -1, 3)
+    idx = torch.cat([knn(by_scene, scene.graph.level1, k1), knn(by_scene, scene.graph.level2, k2) + n1], dim=-1)
+    return edges_from_index(idx, scene.pos.shape[1])
 
 
 def _query_edges(num_grasps: int, device: torch.device) -> torch.Tensor:
@@ -122,6 +128,11 @@ class GripperSceneEncoder(nn.Module):
         state = torch.cat([sinusoidal_encoding(t, TIME_FEATURES, 1.0),
                            sinusoidal_encoding(width / gripper.MAX_WIDTH, TIME_FEATURES, 1.0)], dim=-1)
         x = torch.cat([x[..., :1, :] + self.state(state)[:, None, None, :], x[..., 1:, :]], dim=-2)
+        flat_pos = pos.reshape(-1, 3)
+        # one edge geometry per step, shared by every query layer
+        to_queries = edge_geometry(scene.pos.reshape(-1, 3), scene_edges(scene, pos, self.k1, self.k2), self.l_max,
+                                   pos_dst=flat_pos)
+        among = edge_geometry(flat_pos, _query_edges(len(pos), pos.device), self.l_max)
         for layer in self.layers:
-            x = layer(x, pos, scene, self.k1, self.k2)
+            x = layer(x, scene, to_queries, among)
         return JointQueries(pos, x)

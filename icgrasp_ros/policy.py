@@ -36,9 +36,9 @@ class PolicyConfig:
     level_sizes: tuple[int, int] = (128, 32)
     k_points: int = 16              # points gathered per level-1 node
     k_nodes: int = 8                # neighbours within a level and from the level below
-    k_query: int = 16               # level-1 nodes gathered per joint query
-    k_query_coarse: int = 8         # level-2 nodes gathered per joint query
-    query_layers: int = 2
+    k_query: int = 12               # level-1 nodes gathered per joint query
+    k_query_coarse: int = 4         # level-2 nodes gathered per joint query
+    query_layers: int = 1
     heads: int = 4
     pos_scale: float = 0.1          # metres per network unit
     noise_std: float = 1.0          # prior position std, network units

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from icgrasp_ros.equivariant_layers import EquivariantRMSNorm, Gate, SO2Convolution, edge_geometry
+from icgrasp_ros.equivariant_layers import EdgeGeometry, EquivariantRMSNorm, Gate, SO2Convolution, edge_geometry
 from icgrasp_ros.irreps import num_components
 from icgrasp_ros.point_cloud import farthest_point_sampling, knn
 
@@ -36,9 +36,11 @@ class SceneGraph:
 
 @dataclass
 class EncodedScene:
+    """Both pyramid levels, concatenated per scene (level 1 first), as the queries see them."""
+
     graph: SceneGraph
-    level1: torch.Tensor   # (S, N1, n, C) features of level-1 nodes
-    level2: torch.Tensor   # (S, N2, n, C)
+    pos: torch.Tensor      # (S, N1 + N2, 3)
+    feat: torch.Tensor     # (S, N1 + N2, n, C)
 
 
 def _cyclic(idx: np.ndarray, size: int) -> np.ndarray:
@@ -67,10 +69,15 @@ def build_scene_graph(clouds: list[np.ndarray], num_points: int, level_sizes: tu
 def knn_edges(query: torch.Tensor, ref: torch.Tensor, k: int, skip_self: bool = False) -> torch.Tensor:
     """Edges (2, S*Q*k) from the k nearest ``ref`` nodes (S, R, 3) to each ``query`` (S, Q, 3),
     as (src, dst) indices into the flattened (S*R) and (S*Q) node sets."""
-    s, q = query.shape[:2]
-    r = ref.shape[1]
-    idx = knn(query, ref, k + int(skip_self))[..., int(skip_self):]        # (S, Q, k)
-    src = idx + (torch.arange(s, device=idx.device) * r)[:, None, None]
+    idx = knn(query, ref, k + int(skip_self))[..., int(skip_self):]
+    return edges_from_index(idx, ref.shape[1])
+
+
+def edges_from_index(idx: torch.Tensor, num_ref: int) -> torch.Tensor:
+    """Edges (2, S*Q*k) from per-scene neighbour indices ``idx`` (S, Q, k) into ``num_ref``
+    nodes per scene, flattened over scenes."""
+    s, q = idx.shape[:2]
+    src = idx + (torch.arange(s, device=idx.device) * num_ref)[:, None, None]
     dst = torch.arange(s * q, device=idx.device).view(s, q, 1).expand_as(idx)
     return torch.stack([src.reshape(-1), dst.reshape(-1)])
 
@@ -84,8 +91,7 @@ class ConvBlock(nn.Module):
         self.norm = EquivariantRMSNorm(channels, l_max)
         self.gate = Gate(channels, l_max)
 
-    def forward(self, x_src, pos_src, pos_dst, edges, x_dst=None):
-        geo = edge_geometry(pos_src, edges, self.conv.l_max, pos_dst=pos_dst)
+    def forward(self, x_src: torch.Tensor, geo: EdgeGeometry, x_dst: torch.Tensor | None = None) -> torch.Tensor:
         msg = self.conv(x_src, geo, x_dst)
         out = msg if x_dst is None else x_dst + msg
         return self.gate(self.norm(out))
@@ -110,12 +116,12 @@ class SceneEncoder(nn.Module):
         flat = lambda x: x.reshape(-1, 3)
         x0 = graph.points.new_zeros(s * p, num_components(self.l_max), self.channels)
         x0[:, 0] = self.point_embedding
-        e01 = knn_edges(graph.level1, graph.points, self.k_points)
-        h1 = self.gather1(x0, flat(graph.points), flat(graph.level1), e01)
+        geo = lambda src, dst, edges: edge_geometry(flat(src), edges, self.l_max, pos_dst=flat(dst))
+        h1 = self.gather1(x0, geo(graph.points, graph.level1, knn_edges(graph.level1, graph.points, self.k_points)))
         e11 = knn_edges(graph.level1, graph.level1, self.k_nodes, skip_self=True)
-        h1 = self.mix1(h1, flat(graph.level1), flat(graph.level1), e11, x_dst=h1)
-        e12 = knn_edges(graph.level2, graph.level1, self.k_nodes)
-        h2 = self.gather2(h1, flat(graph.level1), flat(graph.level2), e12)
+        h1 = self.mix1(h1, geo(graph.level1, graph.level1, e11), x_dst=h1)
+        h2 = self.gather2(h1, geo(graph.level1, graph.level2, knn_edges(graph.level2, graph.level1, self.k_nodes)))
         e22 = knn_edges(graph.level2, graph.level2, min(self.k_nodes, n2 - 1), skip_self=True)
-        h2 = self.mix2(h2, flat(graph.level2), flat(graph.level2), e22, x_dst=h2)
-        return EncodedScene(graph, h1.view(s, n1, *h1.shape[1:]), h2.view(s, n2, *h2.shape[1:]))
+        h2 = self.mix2(h2, geo(graph.level2, graph.level2, e22), x_dst=h2)
+        feat = torch.cat([h1.view(s, n1, *h1.shape[1:]), h2.view(s, n2, *h2.shape[1:])], dim=1)
+        return EncodedScene(graph, torch.cat([graph.level1, graph.level2], dim=1), feat)

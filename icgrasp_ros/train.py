@@ -131,8 +131,10 @@ def plot_losses(log_path: Path, out_png: Path) -> None:
     plt.close(fig)
 
 
-def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool = True) -> Path:
-    """Train and return the path of the final checkpoint (``out_dir/last.pt``)."""
+def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool = True,
+          stop_after: int | None = None) -> Path:
+    """Train and return the path of the checkpoint (``out_dir/last.pt``). ``stop_after`` ends
+    the run early at that step (checkpointed), e.g. to fit a time slot; resume continues it."""
     rank, world = _dist_info()
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
@@ -160,7 +162,8 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     pc = policy.config
     bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or rank)
     start = time.time()
-    while step < cfg.steps:
+    end = min(cfg.steps, stop_after or cfg.steps)
+    while step < end:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, cfg)
         clouds, x1 = draw_batch(samples, cfg.scenes_per_batch, cfg.grasps_per_scene, pc.num_points, pc.pos_scale,
@@ -181,7 +184,7 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
             tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
         with log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
-        if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+        if step % cfg.checkpoint_every == 0 or step == end:
             _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path)
             plot_losses(log_path, out_dir / "loss.png")
     bar.close()
@@ -210,6 +213,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder: last.pt, train_state.pt, log.jsonl, loss.png")
     parser.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
     parser.add_argument("--steps", type=int, default=None, help="override the config's number of steps")
+    parser.add_argument("--stop-after", type=int, default=None,
+                        help="stop (with a checkpoint) at this step; --resume continues the same schedule")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -217,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig.from_file(args.config)
     if args.steps is not None:
         cfg.steps = args.steps
-    path = train(cfg, Path(args.out), resume=args.resume, progress=not args.no_progress)
+    path = train(cfg, Path(args.out), resume=args.resume, progress=not args.no_progress, stop_after=args.stop_after)
     if _dist_info()[0] == 0:
         print(f"checkpoint: {path}")
     return 0
