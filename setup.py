@@ -29,6 +29,7 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "e3nn>=0.5",
+        "pyyaml>=5",
     ],
     extras_require={
         "test": ["pytest>=7"],
@@ -42,6 +43,8 @@ setup(
     entry_points={
         "console_scripts": [
             "icgrasp = icgrasp_ros.cli:main",
+            "planner = icgrasp_ros.ros.planner_node:main",
+            "sim = icgrasp_ros.ros.sim_node:main",
         ],
     },
 )

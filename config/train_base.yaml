@@ -11,7 +11,7 @@ policy:
   k_query: 12
   k_query_coarse: 4
   query_layers: 1
-steps: 12000
+steps: 10000
 scenes_per_batch: 8
 grasps_per_scene: 16
 lr: 0.002

@@ -1,4 +1,4 @@
-"""The ``icgrasp`` command line: datasets, benchmarks (later: training, evaluation, demo)."""
+"""The ``icgrasp`` command line: datasets, training, evaluation, benchmarks."""
 
 from __future__ import annotations
 
@@ -8,12 +8,14 @@ import sys
 from pathlib import Path
 
 DEFAULT_DATASET = "data/grasps"
+JSON_HELP = "print the result as one JSON line last (and write it to the file if one is given)"
 
 
 def _emit_json(result: dict, path: str | None) -> None:
-    """DESIGN §6: one JSON object as the last line on stdout, and in the file when given."""
+    """DESIGN §6: one JSON object as the last line on stdout, and in the file when given
+    (``-`` means stdout only)."""
     line = json.dumps(result)
-    if path:
+    if path and path != "-":
         Path(path).write_text(line + "\n")
     print(line)
 
@@ -52,7 +54,68 @@ def _cmd_bench_sim(args: argparse.Namespace) -> int:
     if not args.json:
         print(f"{result['grasps_per_s']:.1f} grasps/s on one core over {result['grasps']} grasps, "
               f"{result['objects']} objects (success rate {result['success_rate']:.3f})")
-    _emit_json(result, args.json if isinstance(args.json, str) else None) if args.json else None
+    if args.json:
+        _emit_json(result, args.json)
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from icgrasp_ros import train
+
+    return train.run(args)
+
+
+def _load_policy(name: str, threads: int):
+    import torch
+
+    from icgrasp_ros.policy import GraspPolicy
+
+    torch.set_num_threads(threads)
+    return GraspPolicy.load(name)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from icgrasp_ros.evaluation import evaluate_base
+    from icgrasp_ros.objects import resolve_objects
+
+    policy = _load_policy(args.checkpoint, args.threads)
+    kinds = tuple(args.clouds.split(","))
+    result = {"checkpoint": args.checkpoint, "seed": args.seed, "sets": {}}
+    for spec in args.objects.split(";"):
+        result["sets"][spec] = evaluate_base(policy, resolve_objects(spec), args.scenes, args.grasps, args.seed, kinds,
+                                             args.dataset, progress=not args.no_progress)
+        for kind, r in result["sets"][spec]["clouds"].items():
+            print(f"{spec:>8s} {kind:>7s}: success {r['success']:.3f} (antipodal {r['antipodal_success']:.3f}), "
+                  f"coverage {r['coverage']} (antipodal {r['antipodal_coverage']})", file=sys.stderr)
+    _emit_json(result, args.json)
+    return 0
+
+
+def _cmd_bench_layers(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench_layers import bench_layers
+
+    result = bench_layers(edges=args.edges, channels=args.channels, repeats=args.repeats, threads=args.threads)
+    if not args.json:
+        print(f"{result['edges']} edges, {result['irreps']}: forward {result['ours_fwd_ms']:.1f} ms vs e3nn "
+              f"{result['e3nn_fwd_ms']:.1f} ms ({result['fwd_ratio']:.1f}x); forward+backward "
+              f"{result['ours_fwdbwd_ms']:.1f} vs {result['e3nn_fwdbwd_ms']:.1f} ms ({result['fwdbwd_ratio']:.1f}x)")
+    if args.json:
+        _emit_json(result, args.json)
+    return 0
+
+
+def _cmd_bench_plan(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench_plan import bench_plan
+
+    policy = _load_policy(args.checkpoint, args.threads)
+    ints = lambda s: tuple(int(x) for x in s.split(","))
+    result = bench_plan(policy, ints(args.grasps), ints(args.points), args.steps, args.repeats)
+    if not args.json:
+        for c in result["configs"]:
+            print(f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, {c['steps']} steps: "
+                  f"p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms")
+    if args.json:
+        _emit_json(result, args.json)
     return 0
 
 
@@ -77,14 +140,48 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="also print the stats as one JSON line")
     s.set_defaults(func=_cmd_dataset_stats)
 
+    tr = sub.add_parser("train", help="train a policy (resumable, logged, plotted; torchrun for several processes)")
+    from icgrasp_ros.train import add_arguments
+    add_arguments(tr)
+    tr.set_defaults(func=_cmd_train)
+
+    ev = sub.add_parser("eval", help="success/coverage of a checkpoint in the executor, beside the antipodal baseline")
+    ev.add_argument("--checkpoint", default="base", help="shipped name or path")
+    ev.add_argument("--objects", default="id;ood", help="object sets separated by ';' (each a selection as in dataset build)")
+    ev.add_argument("--scenes", type=int, default=100, help="scenes per set (objects cycle, each scene a new random pose)")
+    ev.add_argument("--grasps", type=int, default=32, help="grasps planned and executed per scene")
+    ev.add_argument("--clouds", default="full,partial", help="cloud kinds: full (surface samples), partial (one camera view)")
+    ev.add_argument("--dataset", default=DEFAULT_DATASET, help="dataset folder for the coverage reference")
+    ev.add_argument("--threads", type=int, default=2, help="torch threads")
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--json", default=None, help="write the JSON result to this file too")
+    ev.add_argument("--no-progress", action="store_true")
+    ev.set_defaults(func=_cmd_eval)
+
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
     bs = bench_sub.add_parser("sim", help="executor throughput in grasps per second on one core")
     bs.add_argument("--objects", default="rand/0000-0019", help="object selection (see dataset build)")
     bs.add_argument("--grasps", type=int, default=100, help="grasps executed per object")
     bs.add_argument("--seed", type=int, default=0)
-    bs.add_argument("--json", nargs="?", const=True, default=False, help="print one JSON line (and write it to the file if given)")
+    bs.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bs.set_defaults(func=_cmd_bench_sim)
+    bl = bench_sub.add_parser("layers", help="one SO(2) message-passing layer against e3nn's tensor-product convolution")
+    bl.add_argument("--edges", type=int, default=8192)
+    bl.add_argument("--channels", type=int, default=32, help="channels per l (both sides: Cx0e+Cx1o+Cx2e)")
+    bl.add_argument("--repeats", type=int, default=5)
+    bl.add_argument("--threads", type=int, default=1)
+    bl.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+    bl.set_defaults(func=_cmd_bench_layers)
+    bp = bench_sub.add_parser("plan", help="planning latency p50/p95, cloud in to grasps out")
+    bp.add_argument("--checkpoint", default="base", help="shipped name or path")
+    bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
+    bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
+    bp.add_argument("--steps", type=int, default=20, help="flow steps")
+    bp.add_argument("--repeats", type=int, default=10)
+    bp.add_argument("--threads", type=int, default=2, help="torch threads")
+    bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+    bp.set_defaults(func=_cmd_bench_plan)
     return parser
 
 

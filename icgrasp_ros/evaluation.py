@@ -90,3 +90,53 @@ def antipodal_baseline(scene: EvalScene, num_grasps: int) -> tuple[np.ndarray, n
 
 def success_rate(results: list[GraspResult]) -> float:
     return float(np.mean([r.success for r in results])) if results else 0.0
+
+
+def reference_tcp(dataset_dir: str | None, scene: EvalScene) -> np.ndarray:
+    """Fingertip centres of the object's verified dataset grasps in the scene's world frame
+    (empty if the object has no dataset file)."""
+    from pathlib import Path
+
+    from icgrasp_ros.dataset import file_for, load_object_grasps
+
+    path = file_for(Path(dataset_dir), scene.obj.name) if dataset_dir else None
+    if path is None or not path.exists():
+        return np.zeros((0, 3))
+    return tcp_positions(scene.pose @ load_object_grasps(path).grasps.poses)
+
+
+def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, seed: int,
+                  cloud_kinds: tuple[str, ...] = CLOUD_KINDS, dataset_dir: str | None = "data/grasps",
+                  progress: bool = True) -> dict:
+    """Success and coverage of the policy and of the antipodal baseline on the same scenes and
+    grasp counts, per cloud kind (issue 3's protocol)."""
+    from tqdm import tqdm
+
+    scenes = make_scenes(names, num_scenes, seed)
+    acc = {k: {"ours": [], "antipodal": [], "cov": [], "cov_antipodal": []} for k in cloud_kinds}
+    for scene in tqdm(scenes, desc="eval", unit="scene", disable=not progress):
+        ex = scene.executor()
+        ref = reference_tcp(dataset_dir, scene)
+        base_poses, base_widths = antipodal_baseline(scene, num_grasps)
+        base_results = ex.execute_many(base_poses, base_widths)
+        for kind in cloud_kinds:
+            poses, widths = policy.plan(scene.cloud(kind, ex), num_grasps, seed=scene.seed)
+            results = ex.execute_many(poses, widths)
+            a = acc[kind]
+            a["ours"] += [r.success for r in results]
+            a["antipodal"] += [r.success for r in base_results]
+            ok = np.array([r.success for r in results], bool)
+            ok_b = np.array([r.success for r in base_results], bool)
+            a["cov"].append(coverage(tcp_positions(poses[ok]), ref))
+            a["cov_antipodal"].append(coverage(tcp_positions(base_poses[ok_b]), ref))
+    out = {}
+    for kind, a in acc.items():
+        out[kind] = {"success": float(np.mean(a["ours"])), "antipodal_success": float(np.mean(a["antipodal"])),
+                     "coverage": _nanmean(a["cov"]), "antipodal_coverage": _nanmean(a["cov_antipodal"])}
+    return {"scenes": len(scenes), "grasps_per_scene": num_grasps, "clouds": out,
+            "context_sizes": {"0": {"success": out[cloud_kinds[0]]["success"]}}}
+
+
+def _nanmean(x: list[float]) -> float | None:
+    x = [v for v in x if not np.isnan(v)]
+    return float(np.mean(x)) if x else None

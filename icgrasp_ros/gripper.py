@@ -116,3 +116,9 @@ def gripper_mjcf(name: str = "gripper") -> str:
         </body>
       </body>
     </body>"""
+
+
+def box_corners(width: float) -> np.ndarray:
+    """Corners (24, 3) of the palm and both fingers opened to ``width``, gripper frame."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    return np.vstack([b.center + signs * b.half for b in collision_boxes(width)])

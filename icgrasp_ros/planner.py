@@ -1,0 +1,117 @@
+"""The planning service behind the ROS planner node (no ROS here): clouds in, ranked grasps out,
+outcomes in as context.
+
+It keeps a bounded history of recent clouds so an outcome can name the cloud its grasp was
+planned on, validates outcomes before they reach the persistent context store, and ranks
+grasps by consensus: the share of the other planned grasps that agree with it (same
+fingertip centre within 2 cm and the same jaw axis within 20°, fingers swapped or not).
+A flow that lands many samples on one grasp marks a well-supported mode.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from icgrasp_ros import gripper
+from icgrasp_ros.context_store import ContextEntry, ContextStore
+from icgrasp_ros.point_cloud import downsample, validate_cloud
+
+CONSENSUS_RADIUS = 0.02             # m between fingertip centres
+CONSENSUS_ANGLE = np.radians(20.0)  # between approach axes and between jaw axes
+MAX_CONTEXT_DISTANCE = 0.10         # m from the fingertip centre to the nearest cloud point
+CONTEXT_CLOUD_POINTS = 2048         # points of a cloud stored with a context entry
+
+
+@dataclass
+class PlanResult:
+    poses: np.ndarray      # (N, 4, 4) best first, the cloud's frame
+    widths: np.ndarray     # (N,)
+    scores: np.ndarray     # (N,) consensus in [0, 1], descending
+    latency_ms: float
+    context_size: int
+    dropped_by_plane: int = 0
+
+
+def tcp(poses: np.ndarray) -> np.ndarray:
+    return poses[..., :3, 3] + gripper.TCP_Z * poses[..., :3, 2]
+
+
+def consensus_scores(poses: np.ndarray) -> np.ndarray:
+    """Fraction of the other grasps agreeing with each grasp (see module docstring)."""
+    n = len(poses)
+    if n < 2:
+        return np.ones(n)
+    close = np.linalg.norm(tcp(poses)[:, None] - tcp(poses)[None], axis=-1) < CONSENSUS_RADIUS
+    cos = np.cos(CONSENSUS_ANGLE)
+    approach = poses[:, :3, 2] @ poses[:, :3, 2].T > cos
+    jaw = np.abs(poses[:, :3, 0] @ poses[:, :3, 0].T) > cos   # ±x: the jaw is symmetric
+    agree = close & approach & jaw
+    return (agree.sum(1) - 1) / (n - 1)
+
+
+def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Mask of grasps whose palm and fingers stay on the positive side of ``plane``
+    (a, b, c, d with a·x + b·y + c·z + d ≥ 0), e.g. a table under the object."""
+    n, d = np.asarray(plane[:3], float), float(plane[3])
+    n_norm = np.linalg.norm(n)
+    keep = np.ones(len(poses), dtype=bool)
+    for i, (T, w) in enumerate(zip(poses, widths)):
+        corners = gripper.box_corners(float(w)) @ T[:3, :3].T + T[:3, 3]
+        keep[i] = np.all(corners @ n + d >= 0.0) if n_norm > 0 else True
+    return keep
+
+
+class GraspPlanner:
+    """Policy + cloud history + context store."""
+
+    def __init__(self, policy, store: ContextStore, history: int = 16):
+        self.policy = policy
+        self.store = store
+        self.history = history
+        self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        self.latest: int | None = None
+
+    def remember(self, key: int, frame_id: str, points: np.ndarray) -> None:
+        """Keep a (downsampled) copy of a cloud under ``key`` (its stamp in nanoseconds)."""
+        rng = np.random.default_rng(key & 0xFFFFFFFF)
+        self.clouds[key] = (frame_id, downsample(points, CONTEXT_CLOUD_POINTS, rng).astype(np.float32))
+        self.clouds.move_to_end(key)
+        self.latest = key
+        while len(self.clouds) > self.history:
+            self.clouds.popitem(last=False)
+
+    def plan(self, points: np.ndarray, num_grasps: int, steps: int, seed: int,
+             support_plane: np.ndarray | None = None) -> PlanResult:
+        """Plan, drop grasps through the support plane (if given), rank by consensus."""
+        start = time.perf_counter()
+        pts = validate_cloud(points)
+        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps)
+        dropped = 0
+        if support_plane is not None:
+            keep = above_plane(poses, widths, support_plane)
+            dropped = int((~keep).sum())
+            poses, widths = poses[keep], widths[keep]
+        scores = consensus_scores(poses)
+        order = np.argsort(-scores, kind="stable")
+        return PlanResult(poses[order], widths[order], scores[order], 1000 * (time.perf_counter() - start),
+                          self.store.count(), dropped)
+
+    def outcome(self, key: int, frame_id: str, pose: np.ndarray, width: float, success: bool) -> ContextEntry:
+        """Validate and store an executed grasp. ``key`` 0 means the latest cloud. ValueError
+        with the reason if the cloud is unknown, the frame differs or the pose is far off."""
+        key = self.latest if key == 0 else key
+        if key is None or key not in self.clouds:
+            raise ValueError(f"no cloud with stamp {key} in the last {self.history} clouds")
+        cloud_frame, cloud = self.clouds[key]
+        if frame_id and frame_id != cloud_frame:
+            raise ValueError(f"frame '{frame_id}' does not match the cloud's frame '{cloud_frame}'")
+        gap = float(np.linalg.norm(cloud - tcp(pose), axis=1).min())
+        if gap > MAX_CONTEXT_DISTANCE:
+            raise ValueError(f"grasp centre is {gap:.2f} m from the cloud (more than {MAX_CONTEXT_DISTANCE} m)")
+        entry = ContextEntry(cloud, pose, float(np.clip(width, 0.0, gripper.MAX_WIDTH)), cloud_frame, success)
+        entry.id = self.store.add(entry)
+        return entry

@@ -1,0 +1,112 @@
+"""Message <-> numpy conversions at the ROS boundary (quaternions become (x, y, z, w) here only)."""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import Point, Pose, PoseArray
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import ColorRGBA, Float32MultiArray, Header
+from visualization_msgs.msg import Marker, MarkerArray
+
+from icgrasp_ros import gripper
+from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
+
+_NUMPY_TYPES = {PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2", PointField.UINT16: "u2",
+                PointField.INT32: "i4", PointField.UINT32: "u4", PointField.FLOAT32: "f4", PointField.FLOAT64: "f8"}
+
+
+def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
+    """(N, 3) float64 points of a PointCloud2: a structured dtype from the fields' offsets and
+    ``point_step``, honouring ``row_step`` padding and endianness. NaN points are kept (the
+    policy drops them). ValueError for clouds it cannot read, saying why."""
+    fields = {f.name: f for f in msg.fields}
+    missing = [n for n in "xyz" if n not in fields]
+    if missing:
+        raise ValueError(f"cloud has no {','.join(missing)} field(s) (fields: {sorted(fields)})")
+    bad = [n for n in "xyz" if fields[n].datatype not in (PointField.FLOAT32, PointField.FLOAT64)]
+    if bad:
+        raise ValueError(f"cloud fields {','.join(bad)} are not float32/float64")
+    order = ">" if msg.is_bigendian else "<"
+    formats = [order + _NUMPY_TYPES[fields[n].datatype] for n in "xyz"]
+    offsets = [fields[n].offset for n in "xyz"]
+    step = msg.point_step
+    if any(o + np.dtype(f).itemsize > step for o, f in zip(offsets, formats)):
+        raise ValueError(f"point_step {step} is smaller than the x/y/z fields need")
+    height, width = msg.height, msg.width
+    if height * width == 0:
+        return np.zeros((0, 3))
+    if msg.row_step < width * step:
+        raise ValueError(f"row_step {msg.row_step} < width {width} x point_step {step}")
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    need = (height - 1) * msg.row_step + width * step
+    if len(data) < need:
+        raise ValueError(f"cloud data has {len(data)} bytes, its header says {need}")
+    if len(data) < height * msg.row_step:  # last row may lack its padding
+        data = np.concatenate([data, np.zeros(height * msg.row_step - len(data), np.uint8)])
+    rows = data[: height * msg.row_step].reshape(height, msg.row_step)[:, : width * step]
+    dtype = np.dtype({"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": step})
+    pts = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+    return np.stack([pts[n].astype(np.float64) for n in "xyz"], axis=1)
+
+
+def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
+    """An unorganised float32 x/y/z PointCloud2."""
+    pts = np.ascontiguousarray(points, dtype="<f4")
+    msg = PointCloud2(header=header, height=1, width=len(pts), is_bigendian=False, point_step=12,
+                      row_step=12 * len(pts), is_dense=bool(np.all(np.isfinite(pts))))
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate("xyz")]
+    msg.data = pts.tobytes()
+    return msg
+
+
+def pose_to_matrix(pose: Pose) -> np.ndarray:
+    """4x4 from a Pose. ValueError for non-finite values or a zero quaternion; a non-unit
+    quaternion is normalised (the caller may warn: see ``quaternion_norm``)."""
+    p = np.array([pose.position.x, pose.position.y, pose.position.z])
+    q = np.array([pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w])
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        raise ValueError("pose has non-finite values")
+    if np.linalg.norm(q) < 1e-6:
+        raise ValueError("pose has a zero quaternion")
+    return make_pose(quat_xyzw_to_matrix(q), p)
+
+
+def quaternion_norm(pose: Pose) -> float:
+    o = pose.orientation
+    return float(np.sqrt(o.x**2 + o.y**2 + o.z**2 + o.w**2))
+
+
+def matrix_to_pose(T: np.ndarray) -> Pose:
+    q = matrix_to_quat_xyzw(T[:3, :3])
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in T[:3, 3])
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(v) for v in q)
+    return pose
+
+
+def poses_to_array(poses: np.ndarray, header: Header) -> PoseArray:
+    return PoseArray(header=header, poses=[matrix_to_pose(T) for T in poses])
+
+
+def floats(values: np.ndarray) -> Float32MultiArray:
+    return Float32MultiArray(data=[float(v) for v in values])
+
+
+def gripper_markers(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, header: Header,
+                    ns: str = "grasps") -> MarkerArray:
+    """One LINE_LIST per grasp drawing palm, fingers and approach stem; best green, worst red.
+    A DELETEALL first clears the previous plan's markers."""
+    out = MarkerArray(markers=[Marker(header=header, ns=ns, action=Marker.DELETEALL)])
+    span = (scores.max() - scores.min()) if len(scores) else 0.0
+    for i, (T, w, s) in enumerate(zip(poses, widths, scores)):
+        m = Marker(header=header, ns=ns, id=i, type=Marker.LINE_LIST, action=Marker.ADD)
+        m.pose = matrix_to_pose(T)
+        m.scale.x = 0.002
+        good = float((s - scores.min()) / span) if span > 0 else 1.0
+        m.color = ColorRGBA(r=1.0 - good, g=good, b=0.1, a=0.9)
+        h, zb, zt = 0.5 * float(w), gripper.FINGER_BASE_Z, gripper.FINGER_TIP_Z
+        segments = [((0, 0, 0), (0, 0, zb)), ((-h, 0, zb), (h, 0, zb)), ((h, 0, zb), (h, 0, zt)),
+                    ((-h, 0, zb), (-h, 0, zt))]
+        m.points = [Point(x=float(a), y=float(b), z=float(c)) for seg in segments for (a, b, c) in seg]
+        out.markers.append(m)
+    return out
