@@ -32,7 +32,7 @@ setup(
         "pyyaml>=5",
     ],
     extras_require={
-        "test": ["pytest>=7"],
+        "test": ["pytest>=7", "colcon-common-extensions", "ros-jazzy-ament-package"],
         "data": ["pybullet>=3.2"],
     },
     zip_safe=True,

@@ -119,6 +119,19 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from icgrasp_ros.ros.demo import run_demo
+
+    rows = run_demo(args)
+    executed = sum(r["executed"] for r in rows)
+    rate = sum(r["success"] * r["executed"] for r in rows) / max(executed, 1)
+    print(f"{len(rows)} episodes, {executed} grasps executed, success rate {rate:.2f}, "
+          f"median latency {np.median([r['latency_ms'] for r in rows]):.0f} ms")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icgrasp", description="icgrasp_ros: equivariant in-context grasp planning.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -157,6 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", default=None, help="write the JSON result to this file too")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(func=_cmd_eval)
+
+    de = sub.add_parser("demo", help="closed loop: planner + MuJoCo sim nodes in one process, a table per episode")
+    from icgrasp_ros.ros.demo import add_arguments as demo_arguments
+    demo_arguments(de)
+    de.set_defaults(func=_cmd_demo)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")

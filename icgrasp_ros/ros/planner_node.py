@@ -64,6 +64,7 @@ class PlannerNode(Node):
             self.declare_parameter(name, default, desc)
         self.rejected = 0
         self.plans = 0
+        self.last_latency_ms = float("nan")
         self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store())
         self.add_on_set_parameters_callback(self._on_set)
         qos = qos_profile_sensor_data if self._p("reliability") == "best_effort" else QoSProfile(
@@ -142,6 +143,7 @@ class PlannerNode(Node):
             self._reject("cloud", str(err))
             return f"rejected: {err}"
         self.plans += 1
+        self.last_latency_ms = result.latency_ms
         self.pub_widths.publish(floats(result.widths))
         self.pub_scores.publish(floats(result.scores))
         self.pub_grasps.publish(poses_to_array(result.poses, header))

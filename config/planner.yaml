@@ -1,0 +1,14 @@
+# Parameters of the planner node (ros2 run icgrasp_ros planner --ros-args --params-file config/planner.yaml)
+icgrasp_planner:
+  ros__parameters:
+    num_grasps: 32          # grasps planned per cloud (1..512)
+    flow_steps: 20          # Euler steps of the flow (1..200); more is slower and finer
+    context_size: 16        # successful grasps kept as context, rolling, oldest out (0..64)
+    context_db: ""          # SQLite file of the context buffer; "" keeps it in memory (default: ~/.local/state/icgrasp_ros/context.sqlite)
+    checkpoint: ""          # policy checkpoint path or shipped name; "" = the shipped default
+    device: auto            # auto, cpu or cuda (read-only)
+    max_points: 200000      # larger clouds are randomly downsampled (with a warning)
+    seed: 0                 # seed of the flow's initial noise (each plan adds the plan count)
+    plan_on_cloud: true     # plan on every cloud; false: only on the ~/plan service
+    reliability: best_effort  # points subscription QoS: best_effort (sensor data) or reliable (read-only)
+    support_plane: [0.0, 0.0, 0.0, 0.0]  # a,b,c,d: gripper stays where a*x+b*y+c*z+d >= 0 (all zero: off)

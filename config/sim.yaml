@@ -1,0 +1,9 @@
+# Parameters of the sim node (ros2 run icgrasp_ros sim --ros-args --params-file config/sim.yaml)
+icgrasp_sim:
+  ros__parameters:
+    object: proc/mug_000    # catalogue name (proc/<family>_<i>, rand/<i>) or a mesh path
+    objects: [""]           # objects ~/next_object cycles through (empty: just `object`)
+    seed: 0                 # seed of the resting poses and the camera
+    execute_top_k: 4        # grasps executed per received PoseArray, best first
+    camera_views: 1         # camera viewpoints merged into the cloud (1 = one depth camera)
+    noise_std: 0.001        # depth noise of the camera (m)
