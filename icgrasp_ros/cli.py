@@ -132,6 +132,20 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench_ros(args: argparse.Namespace) -> int:
+    from icgrasp_ros.ros.bench_ros import bench_ros
+
+    result = bench_ros(args.checkpoint, args.grasps, args.points, args.repeats, args.rate, args.duration)
+    if not args.json:
+        print(f"end to end p50 {result['e2e_p50_ms']:.0f} ms / p95 {result['e2e_p95_ms']:.0f} ms; in-process plan "
+              f"p50 {result['plan_p50_ms']:.0f} / p95 {result['plan_p95_ms']:.0f} ms; load {result['load_rate_hz']:.0f} Hz "
+              f"for {result['load_duration_s']:.0f} s: {result['plans_completed']} plans, {result['clouds_dropped']} "
+              f"clouds dropped, RSS {result['rss_start_mb']:.0f} -> {result['rss_end_mb']:.0f} MB")
+    if args.json:
+        _emit_json(result, args.json)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icgrasp", description="icgrasp_ros: equivariant in-context grasp planning.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -200,6 +214,15 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--threads", type=int, default=2, help="torch threads")
     bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bp.set_defaults(func=_cmd_bench_plan)
+    br = bench_sub.add_parser("ros", help="cloud-to-PoseArray latency through DDS and a sustained 30 Hz load run")
+    br.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
+    br.add_argument("--grasps", type=int, default=32)
+    br.add_argument("--points", type=int, default=1024)
+    br.add_argument("--repeats", type=int, default=20, help="latency samples")
+    br.add_argument("--rate", type=float, default=30.0, help="cloud rate of the load run (Hz)")
+    br.add_argument("--duration", type=float, default=60.0, help="length of the load run (s)")
+    br.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+    br.set_defaults(func=_cmd_bench_ros)
     return parser
 
 

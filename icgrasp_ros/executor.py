@@ -14,7 +14,7 @@ Every grasp starts from ``mj_resetData``, so the same input gives the same outpu
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np

@@ -3,7 +3,6 @@
 import multiprocessing as mp
 import os
 import signal
-import sqlite3
 import time
 
 import numpy as np

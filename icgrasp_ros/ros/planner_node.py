@@ -6,14 +6,12 @@ validates parameters, and logs why it rejects an input. No input can stop it.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
@@ -25,6 +23,7 @@ from icgrasp_ros import gripper
 from icgrasp_ros.context_store import ContextStore, default_db_path
 from icgrasp_ros.planner import GraspPlanner
 from icgrasp_ros.policy import GraspPolicy
+from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import (cloud_to_xyz, floats, gripper_markers, pose_to_matrix, poses_to_array,
                                          quaternion_norm)
 
@@ -209,16 +208,4 @@ def _width_from_cloud(planner: GraspPlanner, key: int, pose: np.ndarray) -> floa
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = PlannerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return spin_node(PlannerNode, args)

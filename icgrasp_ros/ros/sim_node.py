@@ -9,11 +9,9 @@ planner's context fills by itself. ``~/reset`` starts a new episode (a new resti
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.node import Node
@@ -25,6 +23,7 @@ from icgrasp_ros.camera import DepthCamera, capture_cloud
 from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene, settle_on_table
 from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.objects import BrokenMeshError, load_object
+from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import matrix_to_pose, pose_to_matrix, xyz_to_cloud
 
 FRAME = "world"
@@ -144,16 +143,4 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return spin_node(SimNode, args)
