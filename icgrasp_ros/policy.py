@@ -15,10 +15,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from icgrasp_ros.context_encoder import ContextEncoder, ContextQueries, to_gripper_frame
 from icgrasp_ros.flow_head import FlowHead
 from icgrasp_ros.flow_matching import FlowState, euler_step, sample_prior
 from icgrasp_ros.geometry import make_pose
 from icgrasp_ros.gripper_encoder import GripperSceneEncoder, JointQueries
+from icgrasp_ros.irreps import num_components
 from icgrasp_ros.point_cloud import validate_cloud
 from icgrasp_ros.scene_encoder import EncodedScene, SceneEncoder, SceneGraph, build_scene_graph
 
@@ -43,6 +45,7 @@ class PolicyConfig:
     pos_scale: float = 0.1          # metres per network unit
     noise_std: float = 1.0          # prior position std, network units
     flow_steps: int = 20
+    context: bool = False           # with the context encoder (paper §III-A)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
@@ -70,52 +73,85 @@ class GraspPolicy(nn.Module):
         self.gripper_encoder = GripperSceneEncoder(cfg.channels, cfg.l_max, cfg.query_layers, cfg.heads,
                                                    cfg.k_query, cfg.k_query_coarse, cfg.pos_scale)
         self.flow_head = FlowHead(cfg.channels, cfg.l_max)
+        self.context_encoder = ContextEncoder(cfg.channels, cfg.l_max, cfg.heads) if cfg.context else None
 
     # -- scenes -----------------------------------------------------------------------
     def prepare(self, points: np.ndarray, rng: np.random.Generator) -> PreparedScene:
-        """Validate, subsample (seeded, order-based, so rigid motions commute with it), centre
-        on the centroid and scale to network units. ValueError on unusable clouds."""
+        """Validate, subsample, centre and scale one cloud, and build its graph."""
+        centred, centroid = self._normalise(points, rng)
+        return PreparedScene(build_scene_graph([centred], self.config.num_points, self.config.level_sizes), centroid)
+
+    def _normalise(self, points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Seeded random subset (order-based, so rigid motions commute with it), centred on its
+        centroid and scaled to network units. ValueError on unusable clouds."""
         pts = validate_cloud(points)
         if len(pts) > self.config.num_points:
             pts = pts[np.sort(rng.choice(len(pts), self.config.num_points, replace=False))]
         centroid = pts.mean(0)
-        graph = build_scene_graph([(pts - centroid) / self.config.pos_scale], self.config.num_points,
-                                  self.config.level_sizes)
-        return PreparedScene(graph, centroid)
+        return (pts - centroid) / self.config.pos_scale, centroid
 
     def encode_scene(self, graph: SceneGraph) -> EncodedScene:
         return self.scene_encoder(graph)
+
+    def encode_context(self, clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
+        """Context joint queries of successful grasps (pose 4x4 and width in the frame of its
+        cloud), each in its own grasp frame: computed once per entry, then cached by callers."""
+        cfg = self.config
+        centred, R, p = [], [], []
+        for cloud, T in zip(clouds, poses):
+            pts, c = self._normalise(cloud, np.random.default_rng(0))  # per entry, not per position in the list
+            centred.append(pts)
+            R.append(T[:3, :3])
+            p.append((T[:3, 3] - c) / cfg.pos_scale)
+        as_t = lambda xs: torch.as_tensor(np.stack(xs), dtype=torch.float32)
+        scene = self.encode_scene(build_scene_graph(centred, cfg.num_points, cfg.level_sizes))
+        x = FlowState(as_t(R), as_t(p), torch.as_tensor(np.asarray(widths), dtype=torch.float32))
+        q = to_gripper_frame(self.joint_queries(scene, x, torch.ones(len(x.w))), x.R, x.p, cfg.l_max)
+        return ContextQueries(q.pos, q.feat)
 
     # -- one flow step ----------------------------------------------------------------
     def joint_queries(self, scene: EncodedScene, x: FlowState, t: torch.Tensor) -> JointQueries:
         return self.gripper_encoder(scene, x.R, x.p, x.w, t)
 
-    def displacement(self, scene: EncodedScene, x: FlowState, t: torch.Tensor) -> tuple:
-        """Predicted remaining displacement to the grasp (ω, v, δw) at flow time t."""
-        return self.flow_head(self.joint_queries(scene, x, t))
+    def displacement(self, scene: EncodedScene, x: FlowState, t: torch.Tensor,
+                     context: ContextQueries | None = None, context_of: torch.Tensor | None = None) -> tuple:
+        """Predicted remaining displacement to the grasp (ω, v, δw) at flow time t; with a
+        context encoder the joint queries are modulated by ``context`` first (eq. 5)."""
+        q = self.joint_queries(scene, x, t)
+        if self.context_encoder is not None:
+            ctx = context if context is not None else self.empty_context()
+            local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
+            w = self.context_encoder.weights(local, ctx, t, context_of)
+            q = JointQueries(q.pos, ContextEncoder.modulate(q.feat, w, self.config.l_max))
+        return self.flow_head(q)
+
+    def empty_context(self) -> ContextQueries:
+        n, c = num_components(self.config.l_max), self.config.channels
+        return ContextQueries(torch.zeros(0, 4, 3), torch.zeros(0, 4, n, c))
 
     # -- sampling ---------------------------------------------------------------------
     @torch.no_grad()
-    def sample(self, scene: EncodedScene, x0: FlowState, steps: int) -> FlowState:
+    def sample(self, scene: EncodedScene, x0: FlowState, steps: int, context: ContextQueries | None = None) -> FlowState:
         """Euler integration from x0 (grasps grouped by scene) to t = 1."""
         x, dt = x0, 1.0 / steps
         for k in range(steps):
             t = k * dt
-            x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t)), t, dt)
+            x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt)
         return x
 
     @torch.no_grad()
     def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
-             noise: FlowState | None = None) -> tuple[np.ndarray, np.ndarray]:
+             noise: FlowState | None = None, context: ContextQueries | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
         frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
-        (network units about the centroid), which the equivariance tests use."""
+        (network units about the centroid), which the equivariance tests use; ``context``
+        (from ``encode_context``) steers the grasps if the policy has a context encoder."""
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
         rng = np.random.default_rng(seed)
         prepared = self.prepare(points, rng)
         x0 = noise or sample_prior(num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std)
-        x1 = self.sample(self.encode_scene(prepared.graph), x0, steps or self.config.flow_steps)
+        x1 = self.sample(self.encode_scene(prepared.graph), x0, steps or self.config.flow_steps, context)
         return self.to_poses(x1, prepared.centroid)
 
     def to_poses(self, x: FlowState, centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
