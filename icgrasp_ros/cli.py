@@ -85,8 +85,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         result["sets"][spec] = evaluate_base(policy, resolve_objects(spec), args.scenes, args.grasps, args.seed, kinds,
                                              args.dataset, progress=not args.no_progress)
         for kind, r in result["sets"][spec]["clouds"].items():
-            print(f"{spec:>8s} {kind:>7s}: success {r['success']:.3f} (antipodal {r['antipodal_success']:.3f}), "
-                  f"coverage {r['coverage']} (antipodal {r['antipodal_coverage']})", file=sys.stderr)
+            print(f"{spec:>8s} {kind:>7s}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
+                  file=sys.stderr)
     _emit_json(result, args.json)
     return 0
 

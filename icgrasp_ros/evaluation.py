@@ -107,32 +107,48 @@ def reference_tcp(dataset_dir: str | None, scene: EvalScene) -> np.ndarray:
 
 def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, seed: int,
                   cloud_kinds: tuple[str, ...] = CLOUD_KINDS, dataset_dir: str | None = "data/grasps",
-                  progress: bool = True) -> dict:
-    """Success and coverage of the policy and of the antipodal baseline on the same scenes and
-    grasp counts, per cloud kind (issue 3's protocol)."""
+                  progress: bool = True, top_k: int = 4) -> dict:
+    """Issue 3's protocol on the same scenes and grasp counts, per cloud kind: the policy's raw
+    grasps; the same after clearance against the cloud (``grasp_refinement``, what the planner
+    node publishes) with the share found clear and the success among the top ``top_k`` by the
+    planner's score; coverage of the refined successes; the antipodal baseline beside them."""
     from tqdm import tqdm
 
+    from icgrasp_ros.grasp_refinement import refine_against_cloud
+    from icgrasp_ros.planner import consensus_scores
+    from icgrasp_ros.point_cloud import downsample
+
     scenes = make_scenes(names, num_scenes, seed)
-    acc = {k: {"ours": [], "antipodal": [], "cov": [], "cov_antipodal": []} for k in cloud_kinds}
+    keys = ("raw", "refined", "clear", "clear_success", "top_k", "antipodal", "cov", "cov_antipodal")
+    acc = {k: {key: [] for key in keys} for k in cloud_kinds}
     for scene in tqdm(scenes, desc="eval", unit="scene", disable=not progress):
         ex = scene.executor()
-        ref = reference_tcp(dataset_dir, scene)
+        ref_tcp = reference_tcp(dataset_dir, scene)
         base_poses, base_widths = antipodal_baseline(scene, num_grasps)
-        base_results = ex.execute_many(base_poses, base_widths)
+        base_ok = np.array([r.success for r in ex.execute_many(base_poses, base_widths)], bool)
         for kind in cloud_kinds:
-            poses, widths = policy.plan(scene.cloud(kind, ex), num_grasps, seed=scene.seed)
-            results = ex.execute_many(poses, widths)
+            cloud = scene.cloud(kind, ex)
+            poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed)
+            raw_ok = np.array([r.success for r in ex.execute_many(poses, widths)], bool)
+            fixed = refine_against_cloud(downsample(cloud, 1024, np.random.default_rng(scene.seed)), poses, widths)
+            ok = np.array([r.success for r in ex.execute_many(fixed.poses, fixed.widths)], bool)
+            order = np.argsort(-(consensus_scores(fixed.poses) - ~fixed.clear), kind="stable")
             a = acc[kind]
-            a["ours"] += [r.success for r in results]
-            a["antipodal"] += [r.success for r in base_results]
-            ok = np.array([r.success for r in results], bool)
-            ok_b = np.array([r.success for r in base_results], bool)
-            a["cov"].append(coverage(tcp_positions(poses[ok]), ref))
-            a["cov_antipodal"].append(coverage(tcp_positions(base_poses[ok_b]), ref))
+            a["raw"] += list(raw_ok)
+            a["refined"] += list(ok)
+            a["clear"] += list(fixed.clear)
+            a["clear_success"] += list(ok[fixed.clear])
+            a["top_k"] += list(ok[order[:top_k]])
+            a["antipodal"] += list(base_ok)
+            a["cov"].append(coverage(tcp_positions(fixed.poses[ok]), ref_tcp))
+            a["cov_antipodal"].append(coverage(tcp_positions(base_poses[base_ok]), ref_tcp))
     out = {}
     for kind, a in acc.items():
-        out[kind] = {"success": float(np.mean(a["ours"])), "antipodal_success": float(np.mean(a["antipodal"])),
-                     "coverage": _nanmean(a["cov"]), "antipodal_coverage": _nanmean(a["cov_antipodal"])}
+        mean = lambda xs: float(np.mean(xs)) if len(xs) else None
+        out[kind] = {"success": mean(a["refined"]), "raw_success": mean(a["raw"]), "clear_fraction": mean(a["clear"]),
+                     "clear_success": mean(a["clear_success"]), f"top{top_k}_success": mean(a["top_k"]),
+                     "antipodal_success": mean(a["antipodal"]), "coverage": _nanmean(a["cov"]),
+                     "antipodal_coverage": _nanmean(a["cov_antipodal"])}
     return {"scenes": len(scenes), "grasps_per_scene": num_grasps, "clouds": out,
             "context_sizes": {"0": {"success": out[cloud_kinds[0]]["success"]}}}
 

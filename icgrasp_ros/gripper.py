@@ -65,26 +65,30 @@ def collision_boxes(width: float) -> list[Box]:
     ]
 
 
-def points_in_gripper(points_gripper: np.ndarray, width: float, margin: float = 0.0) -> np.ndarray:
-    """Boolean mask of points (N, 3, gripper frame) inside any collision box grown by ``margin``."""
-    hit = np.zeros(len(points_gripper), dtype=bool)
-    for box in collision_boxes(width):
-        hit |= np.all(np.abs(points_gripper - box.center) <= box.half + margin, axis=-1)
-    return hit
+def points_in_gripper(points_gripper: np.ndarray, width: np.ndarray | float, margin: float = 0.0) -> np.ndarray:
+    """Mask (..., N) of points (..., N, 3, gripper frame) inside the palm or a finger opened to
+    ``width`` (a scalar or one per leading index), boxes grown by ``margin``."""
+    p = np.asarray(points_gripper)
+    half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)[..., None]
+    palm = np.all(np.abs(p - PALM_CENTER) <= PALM_HALF + margin, axis=-1)
+    along = (np.abs(p[..., 1]) <= FINGER_HALF[1] + margin) & (np.abs(p[..., 2] - FINGER_CENTER_Z) <= FINGER_HALF[2] + margin)
+    x_finger = half_w + FINGER_THICK / 2
+    fingers = (np.abs(np.abs(p[..., 0]) - x_finger) <= FINGER_HALF[0] + margin) & along
+    return palm | fingers
 
 
-def points_between_fingers(points_gripper: np.ndarray, width: float) -> np.ndarray:
-    """Boolean mask of points (N, 3, gripper frame) in the closing volume between the pads.
+def points_between_fingers(points_gripper: np.ndarray, width: np.ndarray | float) -> np.ndarray:
+    """Mask (..., N) of points (..., N, 3, gripper frame) in the closing volume between the pads.
 
     This is the volume swept by the finger pads as they close: |x| < width/2, |y| within the
     pad depth, z along the finger length. The hit definition (DESIGN §1) builds on it."""
-    half_w = 0.5 * float(np.clip(width, 0.0, MAX_WIDTH))
-    p = points_gripper
+    half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)[..., None]
+    p = np.asarray(points_gripper)
     return (
-        (np.abs(p[:, 0]) < half_w)
-        & (np.abs(p[:, 1]) < FINGER_HALF[1])
-        & (p[:, 2] > FINGER_BASE_Z)
-        & (p[:, 2] < FINGER_TIP_Z)
+        (np.abs(p[..., 0]) < half_w)
+        & (np.abs(p[..., 1]) < FINGER_HALF[1])
+        & (p[..., 2] > FINGER_BASE_Z)
+        & (p[..., 2] < FINGER_TIP_Z)
     )
 
 

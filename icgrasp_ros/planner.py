@@ -2,10 +2,15 @@
 outcomes in as context.
 
 It keeps a bounded history of recent clouds so an outcome can name the cloud its grasp was
-planned on, validates outcomes before they reach the persistent context store, and ranks
-grasps by consensus: the share of the other planned grasps that agree with it (same
-fingertip centre within 2 cm and the same jaw axis within 20°, fingers swapped or not).
-A flow that lands many samples on one grasp marks a well-supported mode.
+planned on, validates outcomes before they reach the persistent context store, clears each
+grasp against the cloud (``grasp_refinement``) and ranks grasps by their score:
+
+    score = consensus            for grasps clear of the observed cloud,
+    score = consensus - 1        for grasps that still collide with it (so score < 0),
+
+where consensus is the share of the other planned grasps that agree with it (fingertip
+centre within 2 cm, approach and jaw axes within 20°, fingers swapped or not): a flow that
+lands many samples on one grasp marks a well-supported mode.
 """
 
 from __future__ import annotations
@@ -18,19 +23,21 @@ import numpy as np
 
 from icgrasp_ros import gripper
 from icgrasp_ros.context_store import ContextEntry, ContextStore
+from icgrasp_ros.grasp_refinement import refine_against_cloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
 
 CONSENSUS_RADIUS = 0.02             # m between fingertip centres
 CONSENSUS_ANGLE = np.radians(20.0)  # between approach axes and between jaw axes
 MAX_CONTEXT_DISTANCE = 0.10         # m from the fingertip centre to the nearest cloud point
 CONTEXT_CLOUD_POINTS = 2048         # points of a cloud stored with a context entry
+CLEARANCE_POINTS = 1024             # cloud points the clearance check uses
 
 
 @dataclass
 class PlanResult:
     poses: np.ndarray      # (N, 4, 4) best first, the cloud's frame
     widths: np.ndarray     # (N,)
-    scores: np.ndarray     # (N,) consensus in [0, 1], descending
+    scores: np.ndarray     # (N,) descending; consensus in [0, 1], minus 1 if not clear of the cloud
     latency_ms: float
     context_size: int
     dropped_by_plane: int = 0
@@ -95,7 +102,10 @@ class GraspPlanner:
             keep = above_plane(poses, widths, support_plane)
             dropped = int((~keep).sum())
             poses, widths = poses[keep], widths[keep]
-        scores = consensus_scores(poses)
+        check = downsample(pts, CLEARANCE_POINTS, np.random.default_rng(seed))
+        refined = refine_against_cloud(check, poses, widths)
+        poses, widths = refined.poses, refined.widths
+        scores = consensus_scores(poses) - (~refined.clear)
         order = np.argsort(-scores, kind="stable")
         return PlanResult(poses[order], widths[order], scores[order], 1000 * (time.perf_counter() - start),
                           self.store.count(), dropped)

@@ -104,10 +104,14 @@ class GraspPolicy(nn.Module):
             R.append(T[:3, :3])
             p.append((T[:3, 3] - c) / cfg.pos_scale)
         as_t = lambda xs: torch.as_tensor(np.stack(xs), dtype=torch.float32)
-        scene = self.encode_scene(build_scene_graph(centred, cfg.num_points, cfg.level_sizes))
         x = FlowState(as_t(R), as_t(p), torch.as_tensor(np.asarray(widths), dtype=torch.float32))
-        q = to_gripper_frame(self.joint_queries(scene, x, torch.ones(len(x.w))), x.R, x.p, cfg.l_max)
-        return ContextQueries(q.pos, q.feat)
+        return self.context_queries(build_scene_graph(centred, cfg.num_points, cfg.level_sizes), x)
+
+    def context_queries(self, graph: SceneGraph, x: FlowState) -> ContextQueries:
+        """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's frame."""
+        q = self.joint_queries(self.encode_scene(graph), x, torch.ones(len(x.w)))
+        local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
+        return ContextQueries(local.pos, local.feat)
 
     # -- one flow step ----------------------------------------------------------------
     def joint_queries(self, scene: EncodedScene, x: FlowState, t: torch.Tensor) -> JointQueries:

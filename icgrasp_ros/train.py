@@ -25,7 +25,7 @@ from icgrasp_ros.flow_matching import displacement, flow_loss, interpolate, near
 from icgrasp_ros.objects import resolve_objects
 from icgrasp_ros.policy import GraspPolicy, PolicyConfig
 from icgrasp_ros.scene_encoder import build_scene_graph
-from icgrasp_ros.training_data import draw_batch, load_samples
+from icgrasp_ros.training_data import Batch, draw_batch, load_samples
 
 
 @dataclass
@@ -42,6 +42,8 @@ class TrainConfig:
     weight_decay: float = 1e-5
     grad_clip: float = 1.0
     partial_fraction: float = 0.5
+    max_context: int = 0            # > 0: region-steering batches with up to this many context grasps
+    init_from: str = ""             # checkpoint whose matching weights start the run (e.g. base)
     checkpoint_every: int = 250
     val_every: int = 1000
     val_scenes: int = 16
@@ -62,16 +64,29 @@ def _dist_info() -> tuple[int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
 
 
-def training_loss(policy: GraspPolicy, clouds: list[np.ndarray], x1, gen: torch.Generator) -> torch.Tensor:
-    """Flow-matching loss of one batch (DESIGN §2.1)."""
+def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> torch.Tensor:
+    """Flow-matching loss of one batch (DESIGN §2.1), conditioned on the batch's context
+    when it has one (paper §III-B: trained end to end)."""
     cfg = policy.config
-    graph = build_scene_graph(clouds, cfg.num_points, cfg.level_sizes)
-    scene = policy.encode_scene(graph)
+    scene = policy.encode_scene(build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes))
+    x1 = batch.x1
     x0 = sample_prior(len(x1.w), gen, cfg.noise_std)
     x1.R = nearest_symmetric(x0.R, x1.R)
     t = torch.rand(len(x1.w), generator=gen) * T_MAX
     xt = interpolate(x0, x1, t)
-    return flow_loss(policy.displacement(scene, xt, t), displacement(xt, x1), t)
+    context, context_of = None, None
+    if batch.context_x is not None:
+        graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
+        context = policy.context_queries(graph, batch.context_x)
+        context_of = _context_mask(batch.context_mask, len(x1.w) // len(batch.clouds))
+    return flow_loss(policy.displacement(scene, xt, t, context, context_of), displacement(xt, x1), t)
+
+
+def _context_mask(slots: torch.Tensor, grasps_per_scene: int) -> torch.Tensor:
+    """(G, S * B): each grasp sees only the used context slots of its own scene."""
+    s, b = slots.shape
+    own = torch.eye(s, dtype=torch.bool).repeat_interleave(b, dim=1) & slots.reshape(1, -1)
+    return own.repeat_interleave(grasps_per_scene, dim=0)
 
 
 class Objective(torch.nn.Module):
@@ -81,8 +96,8 @@ class Objective(torch.nn.Module):
         super().__init__()
         self.policy = policy
 
-    def forward(self, clouds: list[np.ndarray], x1, gen: torch.Generator) -> torch.Tensor:
-        return training_loss(self.policy, clouds, x1, gen)
+    def forward(self, batch: Batch, gen: torch.Generator) -> torch.Tensor:
+        return training_loss(self.policy, batch, gen)
 
 
 def validate(policy: GraspPolicy, scenes, num_grasps: int, seed: int) -> float:
@@ -142,6 +157,9 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     policy = GraspPolicy(PolicyConfig.from_dict(cfg.policy)).train()
+    if cfg.init_from and not resume:
+        missing = policy.load_state_dict(GraspPolicy.load(cfg.init_from).state_dict(), strict=False).missing_keys
+        print(f"initialised from {cfg.init_from}; new: {len(missing)} tensors (e.g. the context encoder)")
     opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, rng, gen = 0, np.random.default_rng([cfg.seed, rank]), torch.Generator().manual_seed(cfg.seed * 1000 + rank)
     state_path, ckpt_path, log_path = out_dir / "train_state.pt", out_dir / "last.pt", out_dir / "log.jsonl"
@@ -166,9 +184,9 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     while step < end:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, cfg)
-        clouds, x1 = draw_batch(samples, cfg.scenes_per_batch, cfg.grasps_per_scene, pc.num_points, pc.pos_scale,
-                                cfg.partial_fraction, rng)
-        loss = model(clouds, x1, gen)
+        batch = draw_batch(samples, cfg.scenes_per_batch, cfg.grasps_per_scene, pc.num_points, pc.pos_scale,
+                           cfg.partial_fraction, rng, cfg.max_context)
+        loss = model(batch, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
