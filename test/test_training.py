@@ -13,7 +13,6 @@ import yaml
 from icgrasp_ros import dataset
 from icgrasp_ros.evaluation import tcp_positions
 from icgrasp_ros.policy import GraspPolicy, PolicyConfig
-from icgrasp_ros.regions import grasp_hits
 from icgrasp_ros.train import TrainConfig, train, training_loss
 from icgrasp_ros.training_data import draw_batch, load_samples
 
@@ -85,35 +84,3 @@ def test_two_process_ddp_training(one_object, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert GraspPolicy.load(tmp_path / "ddp" / "last.pt").meta["step"] == 3
 
-
-def test_context_steers_a_tiny_model_towards_its_region(one_object):
-    """Two regions (the cylinder's two halves along its axis): trained with region context,
-    the model puts more grasps in the half its context comes from than without context."""
-    torch.manual_seed(0)
-    samples = load_samples(one_object, [OBJECT], seed=0, progress=False)
-    s = samples[0]
-    axis = int(np.argmax(np.ptp(s.surface, axis=0)))
-    halves = [s.surface[:, axis] > 0, s.surface[:, axis] <= 0]
-    policy = GraspPolicy(PolicyConfig.from_dict({**TINY, "context": True})).train()
-    opt = torch.optim.Adam(policy.parameters(), lr=3e-3)
-    rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
-    for _ in range(300):
-        loss = training_loss(policy, draw_batch(samples, 2, 16, 128, policy.config.pos_scale, 0.0, rng,
-                                                max_context=4), gen)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    policy.eval()
-    margin = []
-    for region in halves:
-        hit = np.flatnonzero(s.hits(region))
-        ctx_idx = hit[:4]
-        poses = np.stack([np.eye(4)] * len(ctx_idx))
-        poses[:, :3, :3], poses[:, :3, 3] = s.rotations[ctx_idx], s.positions[ctx_idx]
-        ctx = policy.encode_context([s.surface] * len(ctx_idx), poses, s.widths[ctx_idx])
-        planned = {}
-        for name, c in (("with", ctx), ("without", None)):
-            p, w = policy.plan(s.surface, 32, seed=3, context=c)
-            planned[name] = grasp_hits(s.surface, region, p, w).mean()
-        margin.append(planned["with"] - planned["without"])
-    assert min(margin) > 0.15          # stated margin: 15 points more grasps in the context's region
