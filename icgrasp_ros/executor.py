@@ -14,6 +14,7 @@ Every grasp starts from ``mj_resetData``, so the same input gives the same outpu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -159,7 +160,7 @@ class GraspExecutor:
                     touching[k] = True
         return touching[0], touching[1]
 
-    def _run(self, duration: float, target: callable) -> None:
+    def _run(self, duration: float, target: Callable[[float], tuple[float, float, float]]) -> None:
         """Step for ``duration`` s, setting the x/y/z position targets from ``target(t)``."""
         p = self.protocol
         n = max(1, int(round(duration / p.timestep / p.control_every)))

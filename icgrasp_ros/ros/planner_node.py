@@ -66,9 +66,13 @@ class PlannerNode(Node):
         self.last_latency_ms = float("nan")
         self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store())
         self.add_on_set_parameters_callback(self._on_set)
-        qos = qos_profile_sensor_data if self._p("reliability") == "best_effort" else QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE)
-        qos = QoSProfile(depth=1, reliability=qos.reliability, durability=qos.durability, history=qos.history)
+        reliability = self._p("reliability")
+        if reliability not in RELIABILITIES:
+            raise ValueError(f"reliability must be one of {RELIABILITIES}, got {reliability!r}")
+        # depth 1: a slow plan never builds a backlog, the next plan takes the latest cloud
+        qos = QoSProfile(depth=1, durability=qos_profile_sensor_data.durability,
+                         reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
+                         else ReliabilityPolicy.RELIABLE)
         self.latest_cloud: PointCloud2 | None = None
         self.create_subscription(PointCloud2, "points", self._on_cloud, qos)
         self.create_subscription(PoseStamped, "grasp_success", lambda m: self._on_outcome(m, True), 10)
