@@ -19,7 +19,7 @@ from icgrasp_ros.camera import DepthCamera, capture_cloud
 from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import BrokenMeshError, GraspObject, load_object
-from icgrasp_ros import gripper
+from icgrasp_ros.gripper import tcp_positions
 
 COVERAGE_RADIUS = 0.02   # m between fingertip centres for a reference grasp to count as covered
 CLOUD_KINDS = ("full", "partial")
@@ -62,11 +62,6 @@ def make_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]
         R = random_rotations(1, rng)[0]
         scenes.append(EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s))
     return scenes
-
-
-def tcp_positions(poses: np.ndarray) -> np.ndarray:
-    """Fingertip-centre positions (N, 3) of gripper-base poses."""
-    return poses[:, :3, 3] + gripper.TCP_Z * poses[:, :3, 2]
 
 
 def coverage(planned_tcp: np.ndarray, reference_tcp: np.ndarray, radius: float = COVERAGE_RADIUS) -> float:
@@ -114,9 +109,7 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
     planner's score; coverage of the refined successes; the antipodal baseline beside them."""
     from tqdm import tqdm
 
-    from icgrasp_ros.grasp_refinement import refine_against_cloud
-    from icgrasp_ros.planner import consensus_scores
-    from icgrasp_ros.point_cloud import downsample
+    from icgrasp_ros.planner import rank_against_cloud
 
     scenes = make_scenes(names, num_scenes, seed)
     keys = ("raw", "refined", "clear", "clear_success", "top_k", "antipodal", "cov", "cov_antipodal")
@@ -130,17 +123,16 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
             cloud = scene.cloud(kind, ex)
             poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed)
             raw_ok = np.array([r.success for r in ex.execute_many(poses, widths)], bool)
-            fixed = refine_against_cloud(downsample(cloud, 1024, np.random.default_rng(scene.seed)), poses, widths)
-            ok = np.array([r.success for r in ex.execute_many(fixed.poses, fixed.widths)], bool)
-            order = np.argsort(-(consensus_scores(fixed.poses) - ~fixed.clear), kind="stable")
+            ranked, ranked_widths, _, clear = rank_against_cloud(cloud, poses, widths, scene.seed)
+            ok = np.array([r.success for r in ex.execute_many(ranked, ranked_widths)], bool)
             a = acc[kind]
             a["raw"] += list(raw_ok)
             a["refined"] += list(ok)
-            a["clear"] += list(fixed.clear)
-            a["clear_success"] += list(ok[fixed.clear])
-            a["top_k"] += list(ok[order[:top_k]])
+            a["clear"] += list(clear)
+            a["clear_success"] += list(ok[clear])
+            a["top_k"] += list(ok[:top_k])
             a["antipodal"] += list(base_ok)
-            a["cov"].append(coverage(tcp_positions(fixed.poses[ok]), ref_tcp))
+            a["cov"].append(coverage(tcp_positions(ranked[ok]), ref_tcp))
             a["cov_antipodal"].append(coverage(tcp_positions(base_poses[base_ok]), ref_tcp))
     out = {}
     for kind, a in acc.items():

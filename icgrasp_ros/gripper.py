@@ -35,6 +35,11 @@ class Box:
     half: np.ndarray
 
 
+def tcp_positions(poses: np.ndarray) -> np.ndarray:
+    """Fingertip-centre positions (..., 3) of gripper-base poses (..., 4, 4)."""
+    return poses[..., :3, 3] + TCP_Z * poses[..., :3, 2]
+
+
 def pad_positions(width: np.ndarray | float) -> np.ndarray:
     """Centres of the left (+x) and right (-x) finger pads in the gripper frame, (..., 2, 3).
 

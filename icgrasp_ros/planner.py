@@ -43,16 +43,12 @@ class PlanResult:
     dropped_by_plane: int = 0
 
 
-def tcp(poses: np.ndarray) -> np.ndarray:
-    return poses[..., :3, 3] + gripper.TCP_Z * poses[..., :3, 2]
-
-
 def consensus_scores(poses: np.ndarray) -> np.ndarray:
     """Fraction of the other grasps agreeing with each grasp (see module docstring)."""
     n = len(poses)
     if n < 2:
         return np.ones(n)
-    close = np.linalg.norm(tcp(poses)[:, None] - tcp(poses)[None], axis=-1) < CONSENSUS_RADIUS
+    close = np.linalg.norm(gripper.tcp_positions(poses)[:, None] - gripper.tcp_positions(poses)[None], axis=-1) < CONSENSUS_RADIUS
     cos = np.cos(CONSENSUS_ANGLE)
     approach = poses[:, :3, 2] @ poses[:, :3, 2].T > cos
     jaw = np.abs(poses[:, :3, 0] @ poses[:, :3, 0].T) > cos   # ±x: the jaw is symmetric
@@ -70,6 +66,17 @@ def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.
         corners = gripper.box_corners(float(w)) @ T[:3, :3].T + T[:3, 3]
         keep[i] = np.all(corners @ n + d >= 0.0) if n_norm > 0 else True
     return keep
+
+
+def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Clear grasps against (a seeded subset of) the cloud and sort them best first by score
+    (module docstring). Returns poses, widths, scores and the clear mask, all in that order."""
+    check = downsample(points, CLEARANCE_POINTS, np.random.default_rng(seed))
+    refined = refine_against_cloud(check, poses, widths)
+    scores = consensus_scores(refined.poses) - (~refined.clear)
+    order = np.argsort(-scores, kind="stable")
+    return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
 
 
 class GraspPlanner:
@@ -102,13 +109,8 @@ class GraspPlanner:
             keep = above_plane(poses, widths, support_plane)
             dropped = int((~keep).sum())
             poses, widths = poses[keep], widths[keep]
-        check = downsample(pts, CLEARANCE_POINTS, np.random.default_rng(seed))
-        refined = refine_against_cloud(check, poses, widths)
-        poses, widths = refined.poses, refined.widths
-        scores = consensus_scores(poses) - (~refined.clear)
-        order = np.argsort(-scores, kind="stable")
-        return PlanResult(poses[order], widths[order], scores[order], 1000 * (time.perf_counter() - start),
-                          self.store.count(), dropped)
+        poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed)
+        return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), self.store.count(), dropped)
 
     def outcome(self, key: int, frame_id: str, pose: np.ndarray, width: float, success: bool) -> ContextEntry:
         """Validate and store an executed grasp. ``key`` 0 means the latest cloud. ValueError
@@ -119,7 +121,7 @@ class GraspPlanner:
         cloud_frame, cloud = self.clouds[key]
         if frame_id and frame_id != cloud_frame:
             raise ValueError(f"frame '{frame_id}' does not match the cloud's frame '{cloud_frame}'")
-        gap = float(np.linalg.norm(cloud - tcp(pose), axis=1).min())
+        gap = float(np.linalg.norm(cloud - gripper.tcp_positions(pose), axis=1).min())
         if gap > MAX_CONTEXT_DISTANCE:
             raise ValueError(f"grasp centre is {gap:.2f} m from the cloud (more than {MAX_CONTEXT_DISTANCE} m)")
         entry = ContextEntry(cloud, pose, float(np.clip(width, 0.0, gripper.MAX_WIDTH)), cloud_frame, success)

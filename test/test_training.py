@@ -11,7 +11,7 @@ import torch
 import yaml
 
 from icgrasp_ros import dataset
-from icgrasp_ros.evaluation import tcp_positions
+from icgrasp_ros.gripper import tcp_positions
 from icgrasp_ros.policy import GraspPolicy, PolicyConfig
 from icgrasp_ros.train import TrainConfig, train, training_loss
 from icgrasp_ros.training_data import draw_batch, load_samples
