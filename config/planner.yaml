@@ -3,7 +3,10 @@ icgrasp_planner:
   ros__parameters:
     num_grasps: 32          # grasps planned per cloud (1..512)
     flow_steps: 20          # Euler steps of the flow (1..200); more is slower and finer
-    context_size: 16        # successful grasps kept as context, rolling, oldest out (0..64)
+    context_size: 16        # stored successes chosen as context for each plan (0..64; 0: no context)
+    context_pool: 64        # successes and failures kept in the store, each a rolling buffer (1..4096)
+    context_selection: fifo # fifo (newest), clean (leave out successes among failures), diverse
+    context_ranking: true   # rank grasps by feature similarity to the context as well as by consensus
     context_db: ""          # SQLite file of the context buffer; "" keeps it in memory (default: ~/.local/state/icgrasp_ros/context.sqlite)
     checkpoint: ""          # policy checkpoint path or shipped name; "" = the shipped default
     device: auto            # auto, cpu or cuda (read-only)

@@ -7,24 +7,47 @@ import time
 import numpy as np
 import torch
 
+from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import load_object
 
 
+def bench_context(policy, obj, size: int, seed: int):
+    """``size`` context entries on ``obj`` (each in its own random pose, a grasp the policy
+    plans there), encoded once as the planner's cache does; None for size 0."""
+    if not size or policy.context_encoder is None:
+        return None
+    rng = np.random.default_rng(seed + 1)
+    clouds, poses, widths = [], [], []
+    for k in range(size):
+        Q = make_pose(random_rotations(1, rng)[0], rng.uniform(-0.2, 0.2, 3))
+        pts, _ = obj.sample_surface(1024, rng)
+        cloud = pts @ Q[:3, :3].T + Q[:3, 3]
+        pose, width = policy.plan(cloud, 1, seed=seed + k)
+        clouds.append(cloud), poses.append(pose[0]), widths.append(width[0])
+    return policy.encode_context(clouds, np.stack(poses), np.array(widths))
+
+
 def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple[int, ...] = (512, 1024, 4096),
-               steps: int = 20, repeats: int = 10, obj: str = "proc/mug_000", seed: int = 0) -> dict:
-    """p50/p95 wall time of ``policy.plan`` per (grasps, cloud size), after one warm-up call.
-    The cloud is a seeded surface sample of ``obj``; each repeat uses another flow seed."""
+               steps: int = 20, repeats: int = 10, obj: str = "proc/mug_000", seed: int = 0,
+               context_sizes: tuple[int, ...] = (0,)) -> dict:
+    """p50/p95 wall time of ``policy.plan`` per (context size, grasps, cloud size), after one
+    warm-up call. The cloud is a seeded surface sample of ``obj``; each repeat uses another
+    flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped)."""
     o = load_object(obj)
     configs = []
-    for n_pts in points:
-        cloud, _ = o.sample_surface(n_pts, np.random.default_rng(seed))
-        for n in num_grasps:
-            policy.plan(cloud, n, seed=seed, steps=steps)
-            times = []
-            for r in range(repeats):
-                start = time.perf_counter()
-                policy.plan(cloud, n, seed=seed + r, steps=steps)
-                times.append(1000 * (time.perf_counter() - start))
-            configs.append({"num_grasps": n, "points": n_pts, "context": 0, "steps": steps,
-                            "p50_ms": float(np.percentile(times, 50)), "p95_ms": float(np.percentile(times, 95))})
+    for size in context_sizes:
+        context = bench_context(policy, o, size, seed)
+        if size and context is None:
+            continue
+        for n_pts in points:
+            cloud, _ = o.sample_surface(n_pts, np.random.default_rng(seed))
+            for n in num_grasps:
+                policy.plan(cloud, n, seed=seed, steps=steps, context=context)
+                times = []
+                for r in range(repeats):
+                    start = time.perf_counter()
+                    policy.plan(cloud, n, seed=seed + r, steps=steps, context=context)
+                    times.append(1000 * (time.perf_counter() - start))
+                configs.append({"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
+                                "p50_ms": float(np.percentile(times, 50)), "p95_ms": float(np.percentile(times, 95))})
     return {"threads": torch.get_num_threads(), "device": "cpu", "configs": configs}

@@ -75,20 +75,45 @@ def _load_policy(name: str, threads: int):
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from icgrasp_ros.evaluation import evaluate_base
     from icgrasp_ros.objects import resolve_objects
 
     policy = _load_policy(args.checkpoint, args.threads)
-    kinds = tuple(args.clouds.split(","))
     result = {"checkpoint": args.checkpoint, "seed": args.seed, "sets": {}}
-    for spec in args.objects.split(";"):
-        result["sets"][spec] = evaluate_base(policy, resolve_objects(spec), args.scenes, args.grasps, args.seed, kinds,
-                                             args.dataset, progress=not args.no_progress)
-        for kind, r in result["sets"][spec]["clouds"].items():
-            print(f"{spec:>8s} {kind:>7s}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
-                  file=sys.stderr)
+    if policy.context_encoder is None:
+        from icgrasp_ros.evaluation import evaluate_base
+
+        kinds = tuple(args.clouds.split(","))
+        for spec in args.objects.split(";"):
+            result["sets"][spec] = evaluate_base(policy, resolve_objects(spec), args.scenes, args.grasps, args.seed,
+                                                 kinds, args.dataset, progress=not args.no_progress)
+            for kind, r in result["sets"][spec]["clouds"].items():
+                print(f"{spec:>8s} {kind:>7s}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
+                      file=sys.stderr)
+    else:
+        _eval_context(policy, args, result)
     _emit_json(result, args.json)
     return 0
+
+
+def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
+    """Tables I and II (``context_evaluation``), the curves and, if asked, the Fig. 1-like view."""
+    from icgrasp_ros.context_evaluation import evaluate_context, make_region_tasks, tables_markdown
+    from icgrasp_ros.context_figures import plot_curves, plot_examples
+    from icgrasp_ros.objects import resolve_objects
+    from icgrasp_ros.policy import GraspPolicy
+
+    sizes = tuple(int(b) for b in args.context_sizes.split(","))
+    baseline = GraspPolicy.load(args.baseline) if args.baseline else None
+    for spec in args.objects.split(";"):
+        result["sets"][spec] = evaluate_context(policy, baseline, resolve_objects(spec), sizes, args.scenes,
+                                                args.grasps, args.seed, args.dataset, not args.no_progress)
+    print(tables_markdown(result), file=sys.stderr)
+    if args.plot:
+        plot_curves(result, args.plot)
+    if args.examples:
+        spec = args.objects.split(";")[0]
+        tasks = make_region_tasks(resolve_objects(spec), args.scenes, args.seed, args.dataset, max(sizes))
+        plot_examples(policy, tasks[:3], (0, max(sizes)), args.grasps, args.examples)
 
 
 def _cmd_bench_layers(args: argparse.Namespace) -> int:
@@ -109,11 +134,21 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
 
     policy = _load_policy(args.checkpoint, args.threads)
     ints = lambda s: tuple(int(x) for x in s.split(","))
-    result = bench_plan(policy, ints(args.grasps), ints(args.points), args.steps, args.repeats)
+    result = bench_plan(policy, ints(args.grasps), ints(args.points), args.steps, args.repeats,
+                        context_sizes=ints(args.context))
     if not args.json:
         for c in result["configs"]:
-            print(f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, {c['steps']} steps: "
+            print(f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d}, {c['steps']} steps: "
                   f"p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms")
+    if args.json:
+        _emit_json(result, args.json)
+    return 0
+
+
+def _cmd_experiment(args: argparse.Namespace) -> int:
+    from icgrasp_ros.ros.experiment import run
+
+    result = run(args)
     if args.json:
         _emit_json(result, args.json)
     return 0
@@ -126,8 +161,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     rows = run_demo(args)
     executed = sum(r["executed"] for r in rows)
-    rate = sum(r["success"] * r["executed"] for r in rows) / max(executed, 1)
-    print(f"{len(rows)} episodes, {executed} grasps executed, success rate {rate:.2f}, "
+    rate = lambda key: sum(r[key] * r["executed"] for r in rows) / max(executed, 1)
+    task = f", task hit {rate('task_hit'):.2f}, task success {rate('task_success'):.2f}" if args.task else ""
+    print(f"{len(rows)} episodes, {executed} grasps executed, lift success {rate('lift_success'):.2f}{task}, "
           f"median latency {np.median([r['latency_ms'] for r in rows]):.0f} ms")
     return 0
 
@@ -172,13 +208,22 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
 
-    ev = sub.add_parser("eval", help="success/coverage of a checkpoint in the executor, beside the antipodal baseline")
+    ev = sub.add_parser("eval", help="success and coverage beside the antipodal baseline; with a context encoder, "
+                         "the paper's Tables I and II by context size")
     ev.add_argument("--checkpoint", default="base", help="shipped name or path")
     ev.add_argument("--objects", default="id;ood", help="object sets separated by ';' (each a selection as in dataset build)")
-    ev.add_argument("--scenes", type=int, default=100, help="scenes per set (objects cycle, each scene a new random pose)")
+    ev.add_argument("--scenes", type=int, default=200, help="scenes per set (objects cycle, each scene a new random pose)")
+    ev.add_argument("--context-sizes", default="0,2,4,10,20,40",
+                    help="context sizes for a checkpoint with a context encoder (Tables I and II)")
+    ev.add_argument("--baseline", default="base",
+                    help="checkpoint without a context encoder for the `wo` column ('' to skip)")
+    ev.add_argument("--plot", default=None, help="PNG of hit rate and success by context size")
+    ev.add_argument("--examples", default=None,
+                    help="PNG of three scenes of the first set: grasps at context 0 and the largest size")
     ev.add_argument("--grasps", type=int, default=32, help="grasps planned and executed per scene")
     ev.add_argument("--clouds", default="full,partial", help="cloud kinds: full (surface samples), partial (one camera view)")
-    ev.add_argument("--dataset", default=DEFAULT_DATASET, help="dataset folder for the coverage reference")
+    ev.add_argument("--dataset", default=DEFAULT_DATASET,
+                    help="dataset folder: coverage reference, and the verified grasps the context is drawn from")
     ev.add_argument("--threads", type=int, default=2, help="torch threads")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--json", default=None, help="write the JSON result to this file too")
@@ -189,6 +234,13 @@ def build_parser() -> argparse.ArgumentParser:
     from icgrasp_ros.ros.demo import add_arguments as demo_arguments
     demo_arguments(de)
     de.set_defaults(func=_cmd_demo)
+
+    exp = sub.add_parser("experiment", help="closed-loop experiments through the real nodes")
+    exp_sub = exp.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
+    si = exp_sub.add_parser("self-improve", help="rounds of plan, execute, feed back per object: does success climb?")
+    from icgrasp_ros.ros.experiment import add_arguments as experiment_arguments
+    experiment_arguments(si)
+    si.set_defaults(func=_cmd_experiment)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -210,6 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
     bp.add_argument("--steps", type=int, default=20, help="flow steps")
+    bp.add_argument("--context", default="0,40",
+                    help="comma-separated context sizes (encoded once, as the planner caches them; "
+                         "sizes > 0 only for a checkpoint with a context encoder)")
     bp.add_argument("--repeats", type=int, default=10)
     bp.add_argument("--threads", type=int, default=2, help="torch threads")
     bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)

@@ -11,6 +11,12 @@ spherical harmonics of the relative position; plus the flow time. A gate picks t
 context queries per current query, a message MLP enriches the edge scalars, the gated sum is
 refined by multi-head attention over the four current queries, and the result gives one
 weight w_i^l per channel and degree that scales each irrep uniformly (eq. 5).
+
+Two choices the paper leaves open, both measured on a two-region mug (test_context_steering
+and the README): the edge scalars also carry the context queries' own invariants (the paper
+lists similarity, distance, direction and time; without them the context barely changed the
+loss), and w = 1 + linear(·) is unbounded and may change sign (with 1 + tanh(·) in (0, 2) the
+flow could only reweight, never flip, a channel's vote, and steering was not learnt).
 """
 
 from __future__ import annotations
@@ -38,6 +44,10 @@ class ContextQueries:
     def __len__(self) -> int:
         return self.pos.shape[0]
 
+    def per_scene(self, num_scenes: int) -> "ContextQueries":
+        """(S, B / S, 4, ...): entries grouped by the scene they condition (S * B in order)."""
+        return ContextQueries(self.pos.unflatten(0, (num_scenes, -1)), self.feat.unflatten(0, (num_scenes, -1)))
+
 
 def to_gripper_frame(q: JointQueries, R: torch.Tensor, p: torch.Tensor, l_max: int) -> JointQueries:
     """Joint queries (world) of grasps at (R, p) expressed in each grasp's own frame:
@@ -54,46 +64,49 @@ class ContextEncoder(nn.Module):
         hidden = hidden or 2 * channels
         self.w_similarity = nn.Parameter(torch.ones(l_max + 1, channels) / (l_max + 1))     # W_c^l, eq. 1
         self.w_direction = nn.Parameter(torch.ones(l_max + 1, channels) / (l_max + 1))      # M_c^l, eq. 4
-        edge_in = 2 * channels + DIST_FEATURES + TIME_FEATURES + (l_max + 1) * channels
+        edge_in = 2 * channels + DIST_FEATURES + TIME_FEATURES + 2 * (l_max + 1) * channels
         self.gate = nn.Sequential(nn.Linear(edge_in, hidden), nn.SiLU(), nn.Linear(hidden, heads))
         self.message = nn.Sequential(nn.Linear(edge_in, hidden), nn.SiLU(), nn.Linear(hidden, channels))
         self.heads = heads
         self.refine = nn.MultiheadAttention(channels, heads, batch_first=True)
         self.out = nn.Linear(channels, (l_max + 1) * channels)
-        nn.init.zeros_(self.out.weight)   # start as the identity modulation: w = 1
+        # near the identity modulation (w = 1) at the start, but not at it: with zero weights no
+        # gradient reaches the gate and message MLPs, and steering was not learnt (measured)
+        nn.init.normal_(self.out.weight, std=0.05)
         nn.init.zeros_(self.out.bias)
 
     def weights(self, current: JointQueries, context: ContextQueries, t: torch.Tensor,
-                context_of: torch.Tensor | None = None) -> torch.Tensor:
-        """w_i^l (G, 4, l_max+1, C) from current queries in their gripper frames (G, 4, ...)
-        and context queries (B, 4, ...). ``context_of`` (G, B) masks which context entries
-        each grasp may use (None: all)."""
-        g, b = current.pos.shape[0], len(context)
-        cur = current.feat                                                   # (G, 4, n, C)
-        ctx = context.feat.reshape(b * NUM_QUERIES, *context.feat.shape[2:])  # (K, n, C)
-        sim = torch.stack([torch.einsum("gimc,kmc->gikc", cur[..., degree_slice(l), :], ctx[:, degree_slice(l)])
-                           for l in range(self.l_max + 1)], dim=-1)          # (G, 4, K, C, L)
-        v = (sim * self.w_similarity.T).sum(-1)                              # eq. 1
-        rel = current.pos[:, :, None] - context.pos.reshape(1, 1, -1, 3)     # (G, 4, K, 3)
-        d = sinusoidal_encoding(rel.norm(dim=-1), DIST_FEATURES, 4.0)        # eq. 3
-        Y = spherical_harmonics(rel, self.l_max)                             # (G, 4, K, n)
-        s = torch.stack([torch.einsum("gimc,gikm->gikc", cur[..., degree_slice(l), :], Y[..., degree_slice(l)])
+                mask: torch.Tensor | None = None) -> torch.Tensor:
+        """w_i^l (S, g, 4, l_max+1, C) for S scenes of g grasps each: current queries in their
+        gripper frames (S, g, 4, ...), the scenes' context queries (S, B, 4, ...) and flow
+        times t (S, g). ``mask`` (S, B) says which context slots are used (None: all)."""
+        sc, g, b = current.pos.shape[0], current.pos.shape[1], context.pos.shape[1]
+        k = b * NUM_QUERIES
+        cur = current.feat                                                    # (S, g, 4, n, C)
+        ctx = context.feat.reshape(sc, k, *context.feat.shape[3:])            # (S, K, n, C)
+        sim = torch.stack([torch.einsum("sgimc,skmc->sgikc", cur[..., degree_slice(l), :], ctx[:, :, degree_slice(l)])
+                           for l in range(self.l_max + 1)], dim=-1)           # (S, g, 4, K, C, L)
+        v = (sim * self.w_similarity.T).sum(-1)                               # eq. 1
+        rel = current.pos[:, :, :, None] - context.pos.reshape(sc, 1, 1, k, 3)   # (S, g, 4, K, 3)
+        d = sinusoidal_encoding(rel.norm(dim=-1), DIST_FEATURES, 4.0)         # eq. 3
+        Y = spherical_harmonics(rel, self.l_max)                              # (S, g, 4, K, n)
+        s = torch.stack([torch.einsum("sgimc,sgikm->sgikc", cur[..., degree_slice(l), :], Y[..., degree_slice(l)])
                          for l in range(self.l_max + 1)], dim=-1)
-        s = (s * self.w_direction.T).sum(-1)                                 # eq. 4
-        k = rel.shape[2]
-        time = sinusoidal_encoding(t, TIME_FEATURES, 1.0)[:, None, None].expand(g, NUM_QUERIES, k, -1)
-        inv = invariants(cur, self.l_max)[:, :, None].expand(-1, -1, k, -1)
-        edge = torch.cat([v, s, d, time, inv], dim=-1)                        # (G, 4, K, E)
-        logits = self.gate(edge)                                             # (G, 4, K, heads)
-        if context_of is not None:
-            mask = context_of.repeat_interleave(NUM_QUERIES, dim=1)          # (G, K)
-            logits = logits.masked_fill(~mask[:, None, :, None], float("-inf"))
-        alpha = torch.nan_to_num(torch.softmax(logits, dim=2))               # no context: all zero
-        msg = self.message(edge).unflatten(-1, (self.heads, -1))             # (G, 4, K, heads, C/heads)
-        agg = (alpha[..., None] * msg).sum(2).flatten(-2)                    # (G, 4, C)
+        s = (s * self.w_direction.T).sum(-1)                                  # eq. 4
+        time = sinusoidal_encoding(t, TIME_FEATURES, 1.0)[:, :, None, None].expand(-1, -1, NUM_QUERIES, k, -1)
+        inv = invariants(cur, self.l_max)[:, :, :, None].expand(-1, -1, -1, k, -1)
+        inv_ctx = invariants(ctx, self.l_max)[:, None, None].expand(-1, g, NUM_QUERIES, -1, -1)
+        edge = torch.cat([v, s, d, time, inv, inv_ctx], dim=-1)                # (S, g, 4, K, E)
+        logits = self.gate(edge)                                              # (S, g, 4, K, heads)
+        if mask is not None:
+            used = mask.repeat_interleave(NUM_QUERIES, dim=1)                 # (S, K)
+            logits = logits.masked_fill(~used[:, None, None, :, None], float("-inf"))
+        alpha = torch.nan_to_num(torch.softmax(logits, dim=3))                # no context: all zero
+        msg = self.message(edge).unflatten(-1, (self.heads, -1))              # (S, g, 4, K, heads, C/heads)
+        agg = (alpha[..., None] * msg).sum(3).flatten(-2).flatten(0, 1)       # (S*g, 4, C)
         agg = agg + self.refine(agg, agg, agg, need_weights=False)[0]
-        w = 1.0 + torch.tanh(self.out(agg)).unflatten(-1, (self.l_max + 1, -1))
-        return w
+        w = 1.0 + self.out(agg).unflatten(-1, (self.l_max + 1, -1))
+        return w.unflatten(0, (sc, g))
 
     @staticmethod
     def modulate(feat: torch.Tensor, w: torch.Tensor, l_max: int) -> torch.Tensor:

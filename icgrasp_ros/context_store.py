@@ -1,9 +1,9 @@
 """The persistent context buffer: grasps that worked (and those that failed), in SQLite.
 
 Each entry is what the context encoder needs (paper §II): the scene cloud the grasp was
-planned on, the grasp pose in that cloud's frame and its width. Successes form a rolling
-buffer of ``capacity`` entries (oldest out first); failures are kept for statistics and
-context selection. Every ``add`` is committed before it returns (synchronous=FULL), so an
+planned on, the grasp pose in that cloud's frame and its width. Successes and failures each
+form a rolling buffer of ``capacity`` entries (oldest out first): the successes are the
+candidates for the context, the failures inform its selection (``context_selection``). Every ``add`` is committed before it returns (synchronous=FULL), so an
 acknowledged entry survives a crash or kill -9. A database that cannot be read is moved
 aside (``<name>.corrupt-<time>``) with a warning and a fresh one is started.
 """
@@ -82,7 +82,7 @@ class ContextStore:
 
     # -- writing ----------------------------------------------------------------------
     def add(self, entry: ContextEntry) -> int:
-        """Store one entry durably; successes beyond ``capacity`` drop the oldest success."""
+        """Store one entry durably; beyond ``capacity`` of its kind the oldest of that kind goes."""
         pose = np.asarray(entry.pose, np.float64)
         cloud = np.ascontiguousarray(entry.cloud, np.float32)
         if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
@@ -93,13 +93,13 @@ class ContextStore:
             cur = self.conn.execute(
                 "INSERT INTO entries (created, success, frame_id, pose, width, cloud) VALUES (?, ?, ?, ?, ?, ?)",
                 (time.time(), int(entry.success), entry.frame_id, pose.tobytes(), float(entry.width), cloud.tobytes()))
-            if entry.success:
-                self._trim()
+            self._trim()
         return int(cur.lastrowid)
 
     def _trim(self) -> None:
-        self.conn.execute("""DELETE FROM entries WHERE success = 1 AND id NOT IN
-            (SELECT id FROM entries WHERE success = 1 ORDER BY id DESC LIMIT ?)""", (self.capacity,))
+        for kind in (0, 1):
+            self.conn.execute("""DELETE FROM entries WHERE success = ? AND id NOT IN
+                (SELECT id FROM entries WHERE success = ? ORDER BY id DESC LIMIT ?)""", (kind, kind, self.capacity))
 
     def set_capacity(self, capacity: int) -> None:
         self.capacity = capacity
@@ -107,9 +107,9 @@ class ContextStore:
             self._trim()
 
     def clear(self) -> int:
-        """Forget every success (the context); failures stay for statistics. Returns how many."""
+        """Forget every entry, successes and failures (e.g. for a new object). Returns how many."""
         with self.conn:
-            return self.conn.execute("DELETE FROM entries WHERE success = 1").rowcount
+            return self.conn.execute("DELETE FROM entries").rowcount
 
     # -- reading ----------------------------------------------------------------------
     def entries(self, success: bool = True) -> list[ContextEntry]:

@@ -127,6 +127,13 @@ def gripper_mjcf(name: str = "gripper") -> str:
     </body>"""
 
 
+def skeleton_segments(width: float) -> np.ndarray:
+    """Line segments (4, 2, 3) drawing the gripper in its frame: approach stem, palm, two fingers."""
+    h, zb, zt = 0.5 * float(width), FINGER_BASE_Z, FINGER_TIP_Z
+    return np.array([((0, 0, 0), (0, 0, zb)), ((-h, 0, zb), (h, 0, zb)), ((h, 0, zb), (h, 0, zt)),
+                     ((-h, 0, zb), (-h, 0, zt))], dtype=float)
+
+
 def box_corners(width: float) -> np.ndarray:
     """Corners (24, 3) of the palm and both fingers opened to ``width``, gripper frame."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)

@@ -2,15 +2,18 @@
 outcomes in as context.
 
 It keeps a bounded history of recent clouds so an outcome can name the cloud its grasp was
-planned on, validates outcomes before they reach the persistent context store, clears each
-grasp against the cloud (``grasp_refinement``) and ranks grasps by their score:
+planned on, validates outcomes before they reach the persistent context store, picks the
+context from the stored successes (``context_selection``), clears each grasp against the
+cloud (``grasp_refinement``) and ranks grasps by their score:
 
-    score = consensus            for grasps clear of the observed cloud,
-    score = consensus - 1        for grasps that still collide with it (so score < 0),
+    score = consensus                                  without context,
+    score = (consensus + (1 + affinity) / 2) / 2       with context (``context_affinity``),
+    minus 1 for grasps that still collide with the cloud (so their score < 0),
 
 where consensus is the share of the other planned grasps that agree with it (fingertip
 centre within 2 cm, approach and jaw axes within 20°, fingers swapped or not): a flow that
-lands many samples on one grasp marks a well-supported mode.
+lands many samples on one grasp marks a well-supported mode; affinity is the grasp's best
+feature similarity to the context's successes.
 """
 
 from __future__ import annotations
@@ -18,10 +21,16 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
+import torch
 
 from icgrasp_ros import gripper
+from icgrasp_ros.context_affinity import DescriptorCentre, affinity, planned_descriptors, raw_descriptors, unit
+from icgrasp_ros.context_cache import ContextCache
+from icgrasp_ros.context_encoder import ContextQueries
+from icgrasp_ros.context_selection import select
 from icgrasp_ros.context_store import ContextEntry, ContextStore
 from icgrasp_ros.grasp_refinement import refine_against_cloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
@@ -31,6 +40,7 @@ CONSENSUS_ANGLE = np.radians(20.0)  # between approach axes and between jaw axes
 MAX_CONTEXT_DISTANCE = 0.10         # m from the fingertip centre to the nearest cloud point
 CONTEXT_CLOUD_POINTS = 2048         # points of a cloud stored with a context entry
 CLEARANCE_POINTS = 1024             # cloud points the clearance check uses
+MIN_POOL_FOR_CENTRE = 8             # stored grasps whose mean may centre descriptors before any plan
 
 
 @dataclass
@@ -68,23 +78,36 @@ def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.
     return keep
 
 
-def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int
+def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
+                       affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Clear grasps against (a seeded subset of) the cloud and sort them best first by score
-    (module docstring). Returns poses, widths, scores and the clear mask, all in that order."""
+    (module docstring; with ``affinity_of(poses, widths)`` of the cleared grasps if given).
+    Returns poses, widths, scores and the clear mask, all in that order."""
     check = downsample(points, CLEARANCE_POINTS, np.random.default_rng(seed))
     refined = refine_against_cloud(check, poses, widths)
-    scores = consensus_scores(refined.poses) - (~refined.clear)
+    scores = consensus_scores(refined.poses)
+    if affinity_of is not None and len(refined.poses):
+        scores = 0.5 * (scores + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
+    scores = scores - (~refined.clear)
     order = np.argsort(-scores, kind="stable")
     return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
 
 
 class GraspPlanner:
-    """Policy + cloud history + context store."""
+    """Policy + cloud history + context store (+ the cached context queries of its entries).
+    ``context_size`` successes chosen by ``selection`` steer the flow (if the policy has a
+    context encoder) and, with ``rank_by_context``, the ranking."""
 
-    def __init__(self, policy, store: ContextStore, history: int = 16):
+    def __init__(self, policy, store: ContextStore, history: int = 16, context_size: int = 16,
+                 selection: str = "fifo", rank_by_context: bool = True):
         self.policy = policy
         self.store = store
+        self.context_size = context_size
+        self.selection = selection
+        self.rank_by_context = rank_by_context
+        self.cache = ContextCache()
+        self.centre = DescriptorCentre()
         self.history = history
         self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
         self.latest: int | None = None
@@ -100,17 +123,48 @@ class GraspPlanner:
 
     def plan(self, points: np.ndarray, num_grasps: int, steps: int, seed: int,
              support_plane: np.ndarray | None = None) -> PlanResult:
-        """Plan, drop grasps through the support plane (if given), rank by consensus."""
+        """Plan (steered by the stored successes if the policy has a context encoder), drop grasps
+        through the support plane (if given), rank by consensus."""
         start = time.perf_counter()
         pts = validate_cloud(points)
-        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps)
+        context = self.context()
+        steer = context if self.policy.context_encoder is not None else None
+        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer)
         dropped = 0
         if support_plane is not None:
             keep = above_plane(poses, widths, support_plane)
             dropped = int((~keep).sum())
             poses, widths = poses[keep], widths[keep]
-        poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed)
-        return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), self.store.count(), dropped)
+        rank = self.rank_by_context and context is not None and len(context) > 0
+        poses, widths, scores, _ = rank_against_cloud(
+            pts, poses, widths, seed, (lambda P, W: self._affinity(pts, P, W, seed, context)) if rank else None)
+        size = len(context) if context is not None else 0
+        return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped)
+
+    def _affinity(self, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
+                  context: ContextQueries) -> np.ndarray:
+        """Affinity of planned grasps to the context (``context_affinity``); updates the centre."""
+        raw = planned_descriptors(self.policy, points, poses, widths, seed)
+        self.centre.update(self.policy, raw)
+        c = self.centre.get(self.policy)
+        return affinity(unit(raw, c), unit(raw_descriptors(context), c))
+
+    def context(self) -> ContextQueries | None:
+        """The chosen successes' context queries (None if there are none or context_size is 0)."""
+        successes = self.store.entries(success=True)
+        if not successes or self.context_size == 0:
+            return None
+        failures = self.store.entries(success=False) if self.selection == "clean" else []
+        q = self.cache.get(self.policy, successes + failures)
+        raw = raw_descriptors(q)
+        centre = self.centre.get(self.policy)
+        if centre is None and len(raw) >= MIN_POOL_FOR_CENTRE:
+            centre = raw.mean(0)
+        # without a centre, similarities say little: clean cannot judge yet and keeps the newest
+        method = "fifo" if centre is None and self.selection == "clean" else self.selection
+        d = unit(raw, centre)
+        chosen = torch.as_tensor(select(method, d[:len(successes)], d[len(successes):], self.context_size).copy())
+        return ContextQueries(q.pos[chosen], q.feat[chosen])
 
     def outcome(self, key: int, frame_id: str, pose: np.ndarray, width: float, success: bool) -> ContextEntry:
         """Validate and store an executed grasp. ``key`` 0 means the latest cloud. ValueError

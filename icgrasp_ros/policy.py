@@ -93,6 +93,7 @@ class GraspPolicy(nn.Module):
     def encode_scene(self, graph: SceneGraph) -> EncodedScene:
         return self.scene_encoder(graph)
 
+    @torch.no_grad()
     def encode_context(self, clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
         """Context joint queries of successful grasps (pose 4x4 and width in the frame of its
         cloud), each in its own grasp frame: computed once per entry, then cached by callers."""
@@ -107,6 +108,17 @@ class GraspPolicy(nn.Module):
         x = FlowState(as_t(R), as_t(p), torch.as_tensor(np.asarray(widths), dtype=torch.float32))
         return self.context_queries(build_scene_graph(centred, cfg.num_points, cfg.level_sizes), x)
 
+    @torch.no_grad()
+    def grasp_queries(self, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int = 0) -> ContextQueries:
+        """ϕ at given grasps (4x4 in the cloud's frame) on one cloud, each in its own grasp frame,
+        exactly as a context entry of that grasp would be encoded (same cloud subset as ``plan``
+        with this seed)."""
+        prepared = self.prepare(points, np.random.default_rng(seed))
+        as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
+        x = FlowState(as_t(poses[:, :3, :3]), as_t((poses[:, :3, 3] - prepared.centroid) / self.config.pos_scale),
+                      as_t(widths))
+        return self.context_queries(prepared.graph, x)
+
     def context_queries(self, graph: SceneGraph, x: FlowState) -> ContextQueries:
         """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's frame."""
         q = self.joint_queries(self.encode_scene(graph), x, torch.ones(len(x.w)))
@@ -118,20 +130,31 @@ class GraspPolicy(nn.Module):
         return self.gripper_encoder(scene, x.R, x.p, x.w, t)
 
     def displacement(self, scene: EncodedScene, x: FlowState, t: torch.Tensor,
-                     context: ContextQueries | None = None, context_of: torch.Tensor | None = None) -> tuple:
-        """Predicted remaining displacement to the grasp (ω, v, δw) at flow time t; with a
-        context encoder the joint queries are modulated by ``context`` first (eq. 5)."""
+                     context: ContextQueries | None = None, mask: torch.Tensor | None = None) -> tuple:
+        """Predicted remaining displacement to the grasp (ω, v, δw) at flow time t, grasps
+        grouped by scene; with a context encoder the joint queries are first modulated
+        (eq. 5) by ``context``: (B, ...) entries shared by all scenes, or (S, B, ...) per
+        scene with ``mask`` (S, B) marking the used slots."""
         q = self.joint_queries(scene, x, t)
         if self.context_encoder is not None:
-            ctx = context if context is not None else self.empty_context()
+            s = scene.graph.num_scenes
+            ctx = self._per_scene(context if context is not None else self.empty_context(), s)
             local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
-            w = self.context_encoder.weights(local, ctx, t, context_of)
+            by_scene = JointQueries(local.pos.unflatten(0, (s, -1)), local.feat.unflatten(0, (s, -1)))
+            w = self.context_encoder.weights(by_scene, ctx, t.unflatten(0, (s, -1)), mask).flatten(0, 1)
             q = JointQueries(q.pos, ContextEncoder.modulate(q.feat, w, self.config.l_max))
         return self.flow_head(q)
 
     def empty_context(self) -> ContextQueries:
         n, c = num_components(self.config.l_max), self.config.channels
         return ContextQueries(torch.zeros(0, 4, 3), torch.zeros(0, 4, n, c))
+
+    @staticmethod
+    def _per_scene(context: ContextQueries, num_scenes: int) -> ContextQueries:
+        if context.pos.dim() == 4:
+            return context
+        return ContextQueries(context.pos.expand(num_scenes, *context.pos.shape),
+                              context.feat.expand(num_scenes, *context.feat.shape))
 
     # -- sampling ---------------------------------------------------------------------
     @torch.no_grad()

@@ -33,6 +33,38 @@ def grasp_hits(points: np.ndarray, in_region: np.ndarray, poses: np.ndarray, wid
     return hits
 
 
+def named_region_mask(obj, points: np.ndarray, name: str, tol: float = 1e-3) -> np.ndarray:
+    """Mask of surface ``points`` (object frame) on the parts of ``obj``'s named region (e.g. a
+    mug's ``handle``): within ``tol`` m of, or inside, one of those convex parts."""
+    if name not in obj.regions:
+        have = ", ".join(sorted(obj.regions)) or "none"
+        raise ValueError(f"{obj.name} has no region '{name}' (named regions: {have})")
+    mask = np.zeros(len(points), dtype=bool)
+    for i in obj.regions[name]:
+        eq = obj.planes[i]
+        mask |= np.max(points @ eq[:, :3].T + eq[:, 3], axis=1) < tol
+    return mask
+
+
+def task_region_mask(obj, points: np.ndarray, spec: str) -> np.ndarray:
+    """Mask of object-frame ``points`` in a task region given as text: a named region of the
+    object (``handle``), ``sphere:x,y,z,r`` or ``halfspace:nx,ny,nz,d`` (the side n·x ≥ d), all
+    in the object frame in metres. ValueError, with the reason, for anything else."""
+    kind, _, args = spec.partition(":")
+    if not args:
+        return named_region_mask(obj, points, spec)
+    try:
+        values = np.array([float(v) for v in args.split(",")])
+    except ValueError:
+        raise ValueError(f"task region '{spec}': numbers expected after '{kind}:'") from None
+    if kind == "sphere" and len(values) == 4 and values[3] > 0:
+        return np.linalg.norm(points - values[:3], axis=1) <= values[3]
+    if kind == "halfspace" and len(values) == 4 and np.linalg.norm(values[:3]) > 0:
+        n = values[:3] / np.linalg.norm(values[:3])
+        return points @ n >= values[3]
+    raise ValueError(f"task region '{spec}': use a region name, sphere:x,y,z,r (r > 0) or halfspace:nx,ny,nz,d")
+
+
 def sample_region(points: np.ndarray, rng: np.random.Generator,
                   fraction: tuple[float, float] = REGION_FRACTION) -> np.ndarray:
     """A random target region: the points nearest a random surface point, covering a

@@ -43,6 +43,7 @@ class TrainConfig:
     grad_clip: float = 1.0
     partial_fraction: float = 0.5
     max_context: int = 0            # > 0: region-steering batches with up to this many context grasps
+    context_lr_scale: float = 10.0  # learning-rate factor of the context encoder (it starts from scratch)
     init_from: str = ""             # checkpoint whose matching weights start the run (e.g. base)
     checkpoint_every: int = 250
     val_every: int = 1000
@@ -74,19 +75,11 @@ def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> to
     x1.R = nearest_symmetric(x0.R, x1.R)
     t = torch.rand(len(x1.w), generator=gen) * T_MAX
     xt = interpolate(x0, x1, t)
-    context, context_of = None, None
+    context = None
     if batch.context_x is not None:
         graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
-        context = policy.context_queries(graph, batch.context_x)
-        context_of = _context_mask(batch.context_mask, len(x1.w) // len(batch.clouds))
-    return flow_loss(policy.displacement(scene, xt, t, context, context_of), displacement(xt, x1), t)
-
-
-def _context_mask(slots: torch.Tensor, grasps_per_scene: int) -> torch.Tensor:
-    """(G, S * B): each grasp sees only the used context slots of its own scene."""
-    s, b = slots.shape
-    own = torch.eye(s, dtype=torch.bool).repeat_interleave(b, dim=1) & slots.reshape(1, -1)
-    return own.repeat_interleave(grasps_per_scene, dim=0)
+        context = policy.context_queries(graph, batch.context_x).per_scene(len(batch.clouds))
+    return flow_loss(policy.displacement(scene, xt, t, context, batch.context_mask), displacement(xt, x1), t)
 
 
 class Objective(torch.nn.Module):
@@ -160,7 +153,7 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     if cfg.init_from and not resume:
         missing = policy.load_state_dict(GraspPolicy.load(cfg.init_from).state_dict(), strict=False).missing_keys
         print(f"initialised from {cfg.init_from}; new: {len(missing)} tensors (e.g. the context encoder)")
-    opt = torch.optim.AdamW(policy.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(_param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay)
     step, rng, gen = 0, np.random.default_rng([cfg.seed, rank]), torch.Generator().manual_seed(cfg.seed * 1000 + rank)
     state_path, ckpt_path, log_path = out_dir / "train_state.pt", out_dir / "last.pt", out_dir / "log.jsonl"
     if resume and state_path.exists():
@@ -183,7 +176,7 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     end = min(cfg.steps, stop_after or cfg.steps)
     while step < end:
         for g in opt.param_groups:
-            g["lr"] = lr_at(step, cfg)
+            g["lr"] = lr_at(step, cfg) * g["scale"]
         batch = draw_batch(samples, cfg.scenes_per_batch, cfg.grasps_per_scene, pc.num_points, pc.pos_scale,
                            cfg.partial_fraction, rng, cfg.max_context)
         loss = model(batch, gen)
@@ -209,6 +202,14 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     if world > 1:
         torch.distributed.barrier()
     return ckpt_path
+
+
+def _param_groups(policy: GraspPolicy, context_scale: float) -> list[dict]:
+    """The context encoder in its own group (learning rate times ``context_scale``)."""
+    ctx = list(policy.context_encoder.parameters()) if policy.context_encoder is not None else []
+    ids = {id(p) for p in ctx}
+    groups = [{"params": [p for p in policy.parameters() if id(p) not in ids], "scale": 1.0}]
+    return groups + ([{"params": ctx, "scale": context_scale}] if ctx else [])
 
 
 def _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path) -> None:

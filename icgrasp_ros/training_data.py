@@ -31,6 +31,7 @@ class ObjectSamples:
     rotations: np.ndarray        # (N, 3, 3)
     widths: np.ndarray           # (N,)
     enclosed: list[np.ndarray]   # per grasp, indices of the surface points between its fingers
+    regions: list[np.ndarray] | None = None   # fixed target regions (surface masks); None: random ones
 
     def hits(self, region: np.ndarray) -> np.ndarray:
         """The hit definition (regions.grasp_hits) on the cached enclosed points, vectorised."""
@@ -121,10 +122,12 @@ def draw_batch(samples: list[ObjectSamples], num_scenes: int, grasps_per_scene: 
 
 def _region_pool(s: ObjectSamples, rng: np.random.Generator, max_context: int, tries: int = 5
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Grasps hitting a random region (targets) and a random number of them as context;
-    an object with no region holding two hitting grasps gives all grasps and no context."""
+    """Grasps hitting a region (targets: random, or one of the object's fixed ``regions``) and a
+    random number of them as context; an object with no region holding two hitting grasps
+    gives all grasps and no context."""
     for _ in range(tries):
-        hits = np.flatnonzero(s.hits(sample_region(s.surface, rng)))
+        region = s.regions[rng.integers(len(s.regions))] if s.regions else sample_region(s.surface, rng)
+        hits = np.flatnonzero(s.hits(region))
         if len(hits) >= 2:
             k = int(rng.integers(0, max_context + 1))
             return hits, rng.choice(hits, min(k, len(hits)), replace=False)

@@ -26,7 +26,15 @@ def test_rolling_buffer_keeps_newest_successes(tmp_path):
     assert store.count(success=False) == 1
     store.set_capacity(2)
     assert [e.pose[0, 3] for e in store.entries()] == [3, 4]
-    assert store.clear() == 2 and store.count() == 0 and store.count(success=False) == 1
+    assert store.clear() == 3 and store.count() == 0 and store.count(success=False) == 0
+
+
+def test_failures_roll_too(tmp_path):
+    store = ContextStore(tmp_path / "c.sqlite", capacity=2)
+    for i in range(4):
+        store.add(entry(i, success=False))
+    store.add(entry(9))
+    assert [e.pose[0, 3] for e in store.entries(success=False)] == [2, 3] and store.count() == 1
 
 
 def test_entries_survive_reopening(tmp_path):

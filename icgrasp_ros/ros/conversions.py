@@ -104,9 +104,7 @@ def gripper_markers(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, h
         m.scale.x = 0.002
         good = float((s - scores.min()) / span) if span > 0 else 1.0
         m.color = ColorRGBA(r=1.0 - good, g=good, b=0.1, a=0.9)
-        h, zb, zt = 0.5 * float(w), gripper.FINGER_BASE_Z, gripper.FINGER_TIP_Z
-        segments = [((0, 0, 0), (0, 0, zb)), ((-h, 0, zb), (h, 0, zb)), ((h, 0, zb), (h, 0, zt)),
-                    ((-h, 0, zb), (-h, 0, zt))]
-        m.points = [Point(x=float(a), y=float(b), z=float(c)) for seg in segments for (a, b, c) in seg]
+        m.points = [Point(x=float(a), y=float(b), z=float(c)) for seg in gripper.skeleton_segments(w)
+                    for (a, b, c) in seg]
         out.markers.append(m)
     return out

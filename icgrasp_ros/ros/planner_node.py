@@ -20,6 +20,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from icgrasp_ros import gripper
+from icgrasp_ros.context_selection import SELECTIONS
 from icgrasp_ros.context_store import ContextStore, default_db_path
 from icgrasp_ros.planner import GraspPlanner
 from icgrasp_ros.policy import GraspPolicy
@@ -39,7 +40,13 @@ def _int(desc: str, lo: int, hi: int) -> ParameterDescriptor:
 PARAMETERS = {
     "num_grasps": (32, _int("grasps planned per cloud", 1, 512)),
     "flow_steps": (20, _int("Euler steps of the flow (more: slower, finer)", 1, 200)),
-    "context_size": (16, _int("successful grasps kept as context (rolling, oldest out)", 0, 64)),
+    "context_size": (16, _int("stored successes chosen as context for each plan (0: no context)", 0, 64)),
+    "context_pool": (64, _int("successes and failures kept in the context store (each a rolling buffer)", 1, 4096)),
+    "context_selection": ("fifo", ParameterDescriptor(
+        description="how the context is chosen from the stored successes: fifo (newest), clean (leave out "
+                    "successes among failures) or diverse (spread over feature space)")),
+    "context_ranking": (True, ParameterDescriptor(
+        description="rank grasps by their feature similarity to the context as well as by consensus")),
     "context_db": (str(default_db_path()), ParameterDescriptor(
         description="SQLite file of the context buffer; empty string keeps it in memory only", read_only=True)),
     "checkpoint": ("", ParameterDescriptor(description="policy checkpoint path or shipped name; empty = shipped default")),
@@ -64,7 +71,13 @@ class PlannerNode(Node):
         self.rejected = 0
         self.plans = 0
         self.last_latency_ms = float("nan")
-        self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store())
+        self.last_context_size = 0
+        self.outcomes = 0   # outcome messages handled (stored or rejected)
+        if self._p("context_selection") not in SELECTIONS:
+            raise ValueError(f"context_selection must be one of {SELECTIONS}")
+        self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store(),
+                                    context_size=self._p("context_size"), selection=self._p("context_selection"),
+                                    rank_by_context=self._p("context_ranking"))
         self.add_on_set_parameters_callback(self._on_set)
         reliability = self._p("reliability")
         if reliability not in RELIABILITIES:
@@ -100,7 +113,7 @@ class PlannerNode(Node):
 
     def _open_store(self) -> ContextStore:
         path = self._p("context_db")
-        return ContextStore(Path(path) if path else None, capacity=self._p("context_size"))
+        return ContextStore(Path(path) if path else None, capacity=self._p("context_pool"))
 
     def _on_set(self, params) -> SetParametersResult:
         for p in params:
@@ -110,7 +123,15 @@ class PlannerNode(Node):
                 except (ValueError, OSError) as err:
                     return SetParametersResult(successful=False, reason=str(err))
             elif p.name == "context_size":
+                self.planner.context_size = p.value
+            elif p.name == "context_pool":
                 self.planner.store.set_capacity(p.value)
+            elif p.name == "context_selection":
+                if p.value not in SELECTIONS:
+                    return SetParametersResult(successful=False, reason=f"context_selection must be one of {SELECTIONS}")
+                self.planner.selection = p.value
+            elif p.name == "context_ranking":
+                self.planner.rank_by_context = bool(p.value)
             elif p.name == "support_plane" and len(p.value) != 4:
                 return SetParametersResult(successful=False, reason="support_plane needs 4 numbers a,b,c,d")
         return SetParametersResult(successful=True)
@@ -147,6 +168,7 @@ class PlannerNode(Node):
             return f"rejected: {err}"
         self.plans += 1
         self.last_latency_ms = result.latency_ms
+        self.last_context_size = result.context_size
         self.pub_widths.publish(floats(result.widths))
         self.pub_scores.publish(floats(result.scores))
         self.pub_grasps.publish(poses_to_array(result.poses, header))
@@ -175,6 +197,7 @@ class PlannerNode(Node):
 
     # -- context ---------------------------------------------------------------------
     def _on_outcome(self, msg: PoseStamped, success: bool) -> None:
+        self.outcomes += 1
         kind = "success" if success else "failure"
         try:
             pose = pose_to_matrix(msg.pose)

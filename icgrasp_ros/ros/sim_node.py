@@ -5,6 +5,10 @@ executes the best ``execute_top_k`` of each received PoseArray in the executor a
 each outcome on ``grasp_success`` / ``grasp_failure`` with the PoseArray's header, so the
 planner's context fills by itself. ``~/reset`` starts a new episode (a new resting pose),
 ``~/next_object`` moves on in the ``objects`` list.
+
+Task mode (parameter ``task_region``, see ``regions.task_region_mask``): a grasp succeeds for
+the task only if it holds *and* hits the region (the one hit definition); only such grasps are
+published on ``grasp_success``. Episodes keep lift success and task success apart.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray, Header
@@ -23,10 +27,12 @@ from icgrasp_ros.camera import DepthCamera, capture_cloud
 from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene, settle_on_table
 from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.objects import BrokenMeshError, load_object
+from icgrasp_ros.regions import grasp_hits, task_region_mask
 from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import matrix_to_pose, pose_to_matrix, xyz_to_cloud
 
 FRAME = "world"
+SURFACE_POINTS = 2048   # object-frame surface samples the task region and the hits are judged on
 
 
 @dataclass
@@ -34,10 +40,25 @@ class Episode:
     number: int
     object: str
     executed: list[GraspResult] = field(default_factory=list)
+    hits: list[bool] = field(default_factory=list)    # per executed grasp: in the task region (task mode)
+    task_region: str = ""
 
     @property
     def success_rate(self) -> float:
+        """Lift success: the object held through lift and shake."""
         return float(np.mean([r.success for r in self.executed])) if self.executed else 0.0
+
+    @property
+    def hit_rate(self) -> float:
+        return float(np.mean(self.hits)) if self.hits else 0.0
+
+    @property
+    def task_success_rate(self) -> float:
+        """Held and in the task region (equals lift success without a task region)."""
+        if not self.task_region:
+            return self.success_rate
+        ok = [r.success and h for r, h in zip(self.executed, self.hits)]
+        return float(np.mean(ok)) if ok else 0.0
 
 
 class SimNode(Node):
@@ -55,6 +76,10 @@ class SimNode(Node):
             description="camera viewpoints merged into the cloud (1 = one depth camera)",
             integer_range=[IntegerRange(from_value=1, to_value=8, step=1)]))
         self.declare_parameter("noise_std", 0.001, ParameterDescriptor(description="depth noise of the camera (m)"))
+        self.declare_parameter("task_region", "", ParameterDescriptor(
+            description="task mode: a named region (handle on mugs, head on hammers), sphere:x,y,z,r or "
+                        "halfspace:nx,ny,nz,d in the object frame (m); a grasp succeeds only if it holds "
+                        "and hits it; empty: plain mode"))
         self.pub_points = self.create_publisher(PointCloud2, "points", 10)
         self.pub_success = self.create_publisher(PoseStamped, "grasp_success", 10)
         self.pub_failure = self.create_publisher(PoseStamped, "grasp_failure", 10)
@@ -68,6 +93,9 @@ class SimNode(Node):
         self._pending: PoseArray | None = None
         self._widths: list[float] | None = None
         self.executor_: GraspExecutor | None = None
+        self.region: np.ndarray | None = None
+        self.batches = 0    # PoseArrays executed (each its best execute_top_k grasps)
+        self.add_on_set_parameters_callback(self._on_set)
         self.reset(self.get_parameter("object").value)
 
     # -- episodes --------------------------------------------------------------------
@@ -86,14 +114,38 @@ class SimNode(Node):
             return f"failed: {err}"
         rng = np.random.default_rng([self.get_parameter("seed").value, number])
         pose = settle_on_table(obj, random_rotations(1, rng)[0])
+        self.obj, self.object_pose = obj, pose
+        self.surface, _ = obj.sample_surface(SURFACE_POINTS, np.random.default_rng([self.get_parameter("seed").value]))
+        self.region = self._region(self.get_parameter("task_region").value)
         self.executor_ = GraspExecutor(Scene(obj, pose, table=True))
         cam = DepthCamera(noise_std=self.get_parameter("noise_std").value)
         self.cloud = capture_cloud(self.executor_, self.get_parameter("camera_views").value, rng, cam)
         if self.episode is not None:
             self.history.append(self.episode)
-        self.episode = Episode(number, name)
+        self.episode = Episode(number, name, task_region=self.get_parameter("task_region").value
+                               if self.region is not None else "")
         self.publish_cloud()
         return f"episode {number}: {name}, {len(self.cloud)} points"
+
+    def _region(self, spec: str) -> np.ndarray | None:
+        """The task region's mask on the object's surface samples; None in plain mode or if the
+        spec does not fit this object (logged; the episode runs in plain mode)."""
+        if not spec:
+            return None
+        try:
+            return task_region_mask(self.obj, self.surface, spec)
+        except ValueError as err:
+            self.get_logger().error(f"{err}; running in plain mode")
+            return None
+
+    def _on_set(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "task_region" and p.value and self.executor_ is not None:
+                try:
+                    task_region_mask(self.obj, self.surface, p.value)
+                except ValueError as err:
+                    return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
 
     def publish_cloud(self) -> None:
         header = Header(frame_id=FRAME, stamp=self.get_clock().now().to_msg())
@@ -126,6 +178,7 @@ class SimNode(Node):
             return
         msg, widths = self._pending, self._widths
         self._pending = self._widths = None
+        self.batches += 1
         k = self.get_parameter("execute_top_k").value
         for pose_msg, width in list(zip(msg.poses, widths))[:k]:
             try:
@@ -134,12 +187,22 @@ class SimNode(Node):
                 self.get_logger().warning(f"skipped a grasp: {err}")
                 continue
             result = self.executor_.execute(T, float(width))
+            hit = self._hits(T, float(width))
             self.episode.executed.append(result)
+            self.episode.hits.append(hit)
             out = PoseStamped(header=msg.header, pose=matrix_to_pose(T))
-            (self.pub_success if result.success else self.pub_failure).publish(out)
+            (self.pub_success if result.success and hit else self.pub_failure).publish(out)
         ep = self.episode
+        task = f", task success {ep.task_success_rate:.2f} (hits {ep.hit_rate:.2f})" if ep.task_region else ""
         self.get_logger().info(f"episode {ep.number} ({ep.object}): {len(ep.executed)} executed, "
-                               f"success rate {ep.success_rate:.2f}")
+                               f"lift success {ep.success_rate:.2f}{task}")
+
+    def _hits(self, T: np.ndarray, width: float) -> bool:
+        """Whether a world-frame grasp hits the task region (always true in plain mode)."""
+        if self.region is None:
+            return True
+        local = np.linalg.inv(self.object_pose) @ T
+        return bool(grasp_hits(self.surface, self.region, local[None], np.array([width]))[0])
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,157 @@
+"""The paper's in-context protocol (§IV-a): target-region hit rate (Table I) and grasp success
+(Table II) by context size.
+
+A *region task* is an evaluation scene (an object in an unseen random pose, full cloud) with a
+random target region on the object's surface (``regions.sample_region``, the training
+distribution) and its context source: the object's verified dataset grasps that hit the
+region. Each context entry is one of those grasps on the same object under another random
+pose and another point sampling, so the context only helps if it is truly invariant. Context
+sets are nested (the first B of one seeded permutation), so a larger context contains the
+smaller ones and the sizes differ only in what they add.
+
+Planned grasps go through the planner's clearance and ranking (what the node publishes), then
+the hit definition (``regions.grasp_hits``) and the executor.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from icgrasp_ros.dataset import file_for, load_object_grasps
+from icgrasp_ros.evaluation import EvalScene, make_scenes
+from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.planner import rank_against_cloud
+from icgrasp_ros.regions import grasp_hits, sample_region
+
+SURFACE_POINTS = 2048
+REGION_TRIES = 20
+DEFAULT_SIZES = (0, 2, 4, 10, 20, 40)
+PAPER_HIT = {"id": {0: 0.66, 2: 0.83, 4: 0.84, 10: 0.86, 20: 0.88, 40: 0.90},
+             "ood": {0: 0.63, 2: 0.90, 4: 0.89, 10: 0.90, 20: 0.90, 40: 0.90}}
+
+
+@dataclass
+class RegionTask:
+    scene: EvalScene
+    surface: np.ndarray        # (P, 3) object frame
+    region: np.ndarray         # (P,) target-region mask
+    grasp_poses: np.ndarray    # (H, 4, 4) verified grasps hitting the region, object frame
+    grasp_widths: np.ndarray   # (H,)
+
+    def world_cloud(self) -> np.ndarray:
+        P = self.scene.pose
+        return self.surface @ P[:3, :3].T + P[:3, 3]
+
+    def hits(self, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+        """Hit mask of world-frame grasps (the one hit definition, in the object frame)."""
+        local = np.linalg.inv(self.scene.pose) @ poses
+        return grasp_hits(self.surface, self.region, local, widths)
+
+    def context(self, size: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        """``size`` context entries (clouds, poses, widths), each in its own random pose and point
+        sampling; nested over sizes, drawn with replacement only if the region has fewer grasps."""
+        rng = np.random.default_rng(self.scene.seed + 3)
+        h = len(self.grasp_widths)
+        order = rng.permutation(h) if h >= size else rng.choice(h, size)
+        clouds, poses = [], []
+        for k, i in enumerate(order[:size]):
+            r = np.random.default_rng([self.scene.seed, k])
+            Q = make_pose(random_rotations(1, r)[0], r.uniform(-0.3, 0.3, 3))
+            pts, _ = self.scene.obj.sample_surface(SURFACE_POINTS, r)
+            clouds.append(pts @ Q[:3, :3].T + Q[:3, 3])
+            poses.append(Q @ self.grasp_poses[i])
+        return clouds, np.array(poses).reshape(-1, 4, 4), self.grasp_widths[order[:size]]
+
+
+def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir: str | Path,
+                      min_hits: int = 40) -> list[RegionTask]:
+    """Scenes as ``evaluation.make_scenes`` with a seeded target region each: the first of up to
+    REGION_TRIES random regions with at least ``min_hits`` hitting grasps, else the one with
+    the most. Objects without at least two hitting grasps in any try are skipped."""
+    tasks, cache = [], {}
+    for scene in make_scenes(names, num_scenes, seed):
+        name = scene.obj.name
+        if name not in cache:
+            path = file_for(Path(dataset_dir), name)
+            og = load_object_grasps(path) if path.exists() else None
+            cache[name] = og.grasps if og is not None and not og.error and len(og.grasps) else None
+        grasps = cache[name]
+        if grasps is None:
+            continue
+        rng = np.random.default_rng(zlib.crc32(f"region:{scene.seed}".encode()))
+        surface, _ = scene.obj.sample_surface(SURFACE_POINTS, rng)
+        best = None
+        for _ in range(REGION_TRIES):
+            region = sample_region(surface, rng)
+            hit = np.flatnonzero(grasp_hits(surface, region, grasps.poses, grasps.widths))
+            if best is None or len(hit) > len(best[1]):
+                best = (region, hit)
+            if len(hit) >= min_hits:
+                break
+        region, hit = best
+        if len(hit) >= 2:
+            tasks.append(RegionTask(scene, surface, region, grasps.poses[hit], grasps.widths[hit]))
+    return tasks
+
+
+def run_task(policy, task: RegionTask, size: int, num_grasps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Published grasps (poses, widths) for one task at one context size, their hit mask and
+    their success in the executor."""
+    cloud = task.world_cloud()
+    context = None
+    if size and policy.context_encoder is not None:
+        context = policy.encode_context(*task.context(size))
+    poses, widths = policy.plan(cloud, num_grasps, seed=task.scene.seed, context=context)
+    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, task.scene.seed)
+    ok = np.array([r.success for r in task.scene.executor().execute_many(poses, widths)], bool)
+    return poses, widths, task.hits(poses, widths), ok
+
+
+def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...], num_scenes: int, num_grasps: int,
+                     seed: int, dataset_dir: str | Path, progress: bool = True) -> dict:
+    """Table I (hit rate mean/std over scenes) and Table II (success over all grasps) for one
+    object set, with the ``wo`` column from ``baseline`` (no context encoder) when given."""
+    from tqdm import tqdm
+
+    tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
+    hit = {b: [] for b in sizes}
+    ok = {b: [] for b in sizes}
+    wo_ok, wo_hit = [], []
+    for task in tqdm(tasks, desc="context eval", unit="scene", disable=not progress):
+        for b in sizes:
+            _, _, h, s = run_task(policy, task, b, num_grasps)
+            hit[b].append(h.mean() if len(h) else 0.0)
+            ok[b] += list(s)
+        if baseline is not None:
+            _, _, h, s = run_task(baseline, task, 0, num_grasps)
+            wo_hit.append(h.mean() if len(h) else 0.0)
+            wo_ok += list(s)
+    mean = lambda xs: float(np.mean(xs)) if len(xs) else None
+    out = {"scenes": len(tasks), "grasps_per_scene": num_grasps,
+           "context_sizes": {str(b): {"hit_mean": mean(hit[b]), "hit_std": float(np.std(hit[b])) if hit[b] else None,
+                                      "success": mean(ok[b])} for b in sizes}}
+    if baseline is not None:
+        out["wo_success"], out["wo_hit_mean"] = mean(wo_ok), mean(wo_hit)
+    return out
+
+
+def tables_markdown(result: dict) -> str:
+    """Table I and Table II of the paper as markdown, one row per object set."""
+    sets = result["sets"]
+    sizes = list(next(iter(sets.values()))["context_sizes"])
+    head = "| set | scenes | " + " | ".join(sizes) + " |\n|---|---|" + "---|" * len(sizes) + "\n"
+    t1 = "Target-region hit rate, mean (std) over scenes, by context size:\n\n" + head
+    t2 = "Grasp success rate by context size, and without a context encoder (`wo`, the base checkpoint):\n\n"
+    t2 += "| set | scenes | " + " | ".join(sizes) + " | wo |\n|---|---|" + "---|" * (len(sizes) + 1) + "\n"
+    fmt = lambda v: "–" if v is None else f"{v:.2f}"
+    for name, r in sets.items():
+        cs = r["context_sizes"]
+        t1 += f"| {name} | {r['scenes']} | " + " | ".join(f"{fmt(cs[b]['hit_mean'])} ({fmt(cs[b]['hit_std'])})"
+                                                          for b in sizes) + " |\n"
+        t2 += f"| {name} | {r['scenes']} | " + " | ".join(fmt(cs[b]["success"]) for b in sizes)
+        t2 += f" | {fmt(r.get('wo_success'))} |\n"
+    return t1 + "\n" + t2

@@ -1,0 +1,107 @@
+"""The planner and the sim node in one process, driven episode by episode (demo and experiment).
+
+Everything goes through the nodes' topics as it would between two machines: the sim
+publishes the cloud, the planner plans on it and publishes grasps, the sim executes the best
+``execute_top_k`` and publishes each outcome, the planner stores it. An episode ends when the
+planner has handled all of its outcomes, so the next plan sees them in its context.
+Demonstrations are published on ``grasp_success`` by a third node, as a user would.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from std_msgs.msg import Header
+
+from icgrasp_ros.ros.conversions import matrix_to_pose
+from icgrasp_ros.ros.planner_node import PlannerNode
+from icgrasp_ros.ros.sim_node import FRAME, SimNode
+
+TABLE_PLANE = [0.0, 0.0, 1.0, 0.0]   # the sim's table top, z = 0 in frame world
+
+
+@dataclass
+class EpisodeRow:
+    episode: int
+    object: str
+    context: int           # context entries the planner used for this episode's plan
+    executed: int
+    lift_success: float
+    task_hit: float        # share of executed grasps in the task region (1.0 in plain mode)
+    task_success: float
+    latency_ms: float
+
+
+class ClosedLoop:
+    """Context manager owning an rclpy context, both nodes and an executor."""
+
+    def __init__(self, planner_params: dict, sim_params: dict, timeout: float = 60.0):
+        self.planner_params = {"support_plane": TABLE_PLANE, "context_db": "", **planner_params}
+        self.sim_params = sim_params
+        self.timeout = timeout
+
+    def __enter__(self) -> "ClosedLoop":
+        os.environ.setdefault("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))   # keep off other graphs
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        as_params = lambda d: [Parameter(k, value=v) for k, v in d.items()]
+        self.planner = PlannerNode(context=self.ctx, parameter_overrides=as_params(self.planner_params))
+        self.sim = SimNode(context=self.ctx, parameter_overrides=as_params(self.sim_params))
+        self.user = rclpy.create_node("icgrasp_demonstrator", context=self.ctx)
+        self.pub_demo = self.user.create_publisher(PoseStamped, "grasp_success", 10)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        for node in (self.planner, self.sim, self.user):
+            self.executor.add_node(node)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.executor.shutdown()
+        for node in (self.user, self.sim, self.planner):
+            node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+    def _spin_until(self, done, deadline: float) -> bool:
+        while not done() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        return done()
+
+    def episode(self, number: int, object_name: str | None = None, new_pose: bool = True) -> EpisodeRow:
+        """One plan → execute (the best ``execute_top_k`` of one PoseArray) → feed back; a new
+        resting pose (and object, if named) first."""
+        if new_pose:
+            self.sim.reset(object_name)
+        deadline = time.monotonic() + self.timeout
+        batches, outcomes = self.sim.batches, self.planner.outcomes
+        while self.sim.batches == batches and time.monotonic() < deadline:
+            self.sim.publish_cloud()   # again after 2 s: discovery may drop the first
+            self._spin_until(lambda: self.sim.batches > batches, min(time.monotonic() + 2.0, deadline))
+        executed = len(self.sim.episode.executed)
+        self._spin_until(lambda: self.planner.outcomes - outcomes >= executed, deadline)
+        ep = self.sim.episode
+        return EpisodeRow(number, ep.object, self.planner.last_context_size, executed, ep.success_rate,
+                          ep.hit_rate if ep.task_region else 1.0, ep.task_success_rate, self.planner.last_latency_ms)
+
+    def clear_context(self) -> None:
+        self.planner.planner.store.clear()
+
+    def demonstrate(self, poses: np.ndarray) -> int:
+        """Publish world-frame grasps on ``grasp_success`` for the current cloud, as a user would;
+        the planner sees the cloud first but does not plan on it. Returns how many it stored."""
+        stored = self.planner.planner.store.count()
+        seen = self.planner.planner.latest
+        self.planner.set_parameters([Parameter("plan_on_cloud", value=False)])
+        self.sim.publish_cloud()
+        self._spin_until(lambda: self.planner.planner.latest != seen, time.monotonic() + self.timeout)
+        self.planner.set_parameters([Parameter("plan_on_cloud", value=True)])
+        outcomes = self.planner.outcomes
+        for T in poses:
+            self.pub_demo.publish(PoseStamped(header=Header(frame_id=FRAME), pose=matrix_to_pose(T)))
+        self._spin_until(lambda: self.planner.outcomes - outcomes >= len(poses), time.monotonic() + self.timeout)
+        return self.planner.planner.store.count() - stored

@@ -1,0 +1,144 @@
+"""``icgrasp experiment self-improve``: does the planner get better while it works?
+
+Per object, starting from an empty context: R rounds of plan → execute → feed back through
+the real nodes (``closed_loop``), each round a new resting pose. Plain mode counts lift
+success; with ``--task`` a grasp succeeds only if it holds and hits the task region, so only
+those enter the context. With ``--demonstrations N``, after round 0 the context is cleared and
+N verified grasps that hit the task region are published on ``grasp_success`` by hand, as a
+user would; later rounds show where the planner goes from there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from icgrasp_ros.dataset import file_for, load_object_grasps
+from icgrasp_ros.objects import resolve_objects
+from icgrasp_ros.regions import grasp_hits
+from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
+from icgrasp_ros.ros.demo import HEADER, format_row
+
+WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--objects", default="ood", help="object selection (see dataset build), e.g. ood, id, proc:1")
+    parser.add_argument("--num-objects", type=int, default=30, help="objects drawn (seeded) from the selection")
+    parser.add_argument("--rounds", type=int, default=6, help="rounds per object (round 0 has no context)")
+    parser.add_argument("--task", default="", help="task region for every object (see the sim's task_region)")
+    parser.add_argument("--demonstrations", type=int, default=0,
+                        help="after round 0, clear the context and publish this many verified in-region grasps")
+    parser.add_argument("--selection", default="fifo", help="planner context_selection: fifo, clean, diverse")
+    parser.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
+    parser.add_argument("--execute-top-k", type=int, default=4, help="grasps executed per round")
+    parser.add_argument("--num-grasps", type=int, default=32, help="grasps planned per cloud")
+    parser.add_argument("--dataset", default="data/grasps", help="verified grasps for --demonstrations")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the object draw, poses, camera and flow")
+    parser.add_argument("--timeout", type=float, default=60.0, help="seconds a round may take")
+    parser.add_argument("--json", nargs="?", const="-", default=None,
+                        help="print the result as JSON (last stdout line) and write it to this file")
+    parser.add_argument("--plot", default=None, help="PNG of the per-round curves")
+    parser.add_argument("--quiet", action="store_true", help="no table row per round")
+
+
+def draw_objects(spec: str, count: int, seed: int) -> list[str]:
+    names = resolve_objects(spec)
+    rng = np.random.default_rng(seed)
+    return sorted(rng.choice(names, min(count, len(names)), replace=False).tolist())
+
+
+def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) -> np.ndarray:
+    """World-frame verified grasps of the sim's object that hit its task region."""
+    sim = loop.sim
+    path = file_for(Path(dataset), sim.obj.name)
+    if sim.region is None or not path.exists():
+        return np.zeros((0, 4, 4))
+    grasps = load_object_grasps(path).grasps
+    hit = np.flatnonzero(grasp_hits(sim.surface, sim.region, grasps.poses, grasps.widths))
+    pick = np.random.default_rng(seed).permutation(hit)[:count]
+    return sim.object_pose @ grasps.poses[pick]
+
+
+def self_improve(args: argparse.Namespace) -> dict:
+    names = draw_objects(args.objects, args.num_objects, args.seed)
+    planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
+               "context_selection": args.selection}
+    sim = {"object": names[0], "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task}
+    per_object: list[list[EpisodeRow]] = []
+    if not args.quiet:
+        print(HEADER, file=sys.stderr, flush=True)
+    with ClosedLoop(planner, sim, args.timeout) as loop:
+        for k, name in enumerate(names):
+            loop.clear_context()
+            rows = []
+            for r in range(args.rounds):
+                rows.append(loop.episode(r, object_name=name))
+                if r == 0 and args.demonstrations:
+                    loop.clear_context()
+                    loop.demonstrate(_demonstration_poses(loop, args.dataset, args.demonstrations, args.seed + k))
+                if not args.quiet:
+                    print(format_row(rows[-1]), file=sys.stderr, flush=True)
+            per_object.append(rows)
+    return summarise(per_object, args)
+
+
+def _round_means(per_object: list[list[EpisodeRow]], rounds: int) -> list[dict]:
+    out = []
+    for r in range(rounds):
+        rows = [obj[r] for obj in per_object]
+        w = np.array([x.executed for x in rows], float)
+        avg = lambda key: float(np.average([getattr(x, key) for x in rows], weights=w)) if w.sum() else 0.0
+        out.append({"round": r, "lift_success": avg("lift_success"), "task_hit": avg("task_hit"),
+                    "task_success": avg("task_success"), "context_size": float(np.mean([x.context for x in rows])),
+                    "latency_ms": float(np.median([x.latency_ms for x in rows]))})
+    return out
+
+
+def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> dict:
+    """Per-round means over objects, and the same for the worst WORST_FRACTION at round 0."""
+    key = "task_success" if args.task else "lift_success"
+    first = np.array([getattr(obj[0], key) for obj in per_object])
+    worst = np.argsort(first, kind="stable")[:max(1, int(round(WORST_FRACTION * len(per_object))))]
+    return {"seed": args.seed, "set": args.objects, "objects": [obj[0].object for obj in per_object],
+            "task_region": args.task, "demonstrations": args.demonstrations, "selection": args.selection,
+            "execute_top_k": args.execute_top_k, "rounds": _round_means(per_object, args.rounds),
+            "worst": {"objects": [per_object[i][0].object for i in worst],
+                      "rounds": _round_means([per_object[i] for i in worst], args.rounds)},
+            "per_object": [[asdict(x) for x in obj] for obj in per_object]}
+
+
+def plot_rounds(result: dict, out_png: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    rounds = [r["round"] for r in result["rounds"]]
+    ax.plot(rounds, [r["lift_success"] for r in result["rounds"]], "o-", label="lift success")
+    ax.plot(rounds, [r["lift_success"] for r in result["worst"]["rounds"]], "o--",
+            label=f"lift success, worst {int(WORST_FRACTION * 100)} % at round 0")
+    if result["task_region"]:
+        ax.plot(rounds, [r["task_hit"] for r in result["rounds"]], "s-", label="task-region hit")
+    ax.set_xlabel("round")
+    ax.set_ylim(0, 1.02)
+    ax.set_title(f"self-improvement: {result['set']}, {len(result['objects'])} objects, seed {result['seed']}, "
+                 f"{result['selection']}", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> dict:
+    result = self_improve(args)
+    for r in result["rounds"]:
+        print(f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}, "
+              f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms", file=sys.stderr)
+    if args.plot:
+        plot_rounds(result, args.plot)
+    return result

@@ -1,0 +1,162 @@
+"""Context in the planner: cached queries, selection, affinity ranking, and the paper's
+evaluation protocol (issues 4 and 6)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from icgrasp_ros.context_affinity import HALF_TURN, affinity, planned_descriptors, raw_descriptors, unit
+from icgrasp_ros.context_evaluation import make_region_tasks, run_task, tables_markdown
+from icgrasp_ros.context_selection import select, sits_among_failures
+from icgrasp_ros.context_store import ContextEntry, ContextStore
+from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.objects import load_object
+from icgrasp_ros.planner import GraspPlanner
+from icgrasp_ros.policy import GraspPolicy, PolicyConfig
+
+DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
+TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
+                    k_query_coarse=4, query_layers=1, heads=2, flow_steps=4, context=True)
+
+
+@pytest.fixture(scope="module")
+def policy():
+    torch.manual_seed(0)
+    return GraspPolicy(TINY).eval()
+
+
+@pytest.fixture(scope="module")
+def cloud():
+    pts, _ = load_object("proc/mug_002").sample_surface(400, np.random.default_rng(0))
+    return pts
+
+
+def grasp_near(cloud, i):
+    """A top-down grasp whose fingertip centre sits on cloud point i."""
+    p = cloud[i] - np.array([0, 0, 0.1034])
+    return make_pose(np.eye(3), p)
+
+
+def motion(seed):
+    rng = np.random.default_rng(seed)
+    return make_pose(random_rotations(1, rng)[0], rng.uniform(-0.3, 0.3, 3))
+
+
+def stored_planner(policy, cloud, successes, failures=0, **kw) -> GraspPlanner:
+    store = ContextStore(None, capacity=64)
+    for i in range(successes + failures):
+        store.add(ContextEntry(cloud.astype(np.float32), grasp_near(cloud, 7 * i), 0.05, "world", i < successes))
+    return GraspPlanner(policy, store, **kw)
+
+
+def test_context_queries_are_encoded_once_per_entry_and_per_policy(policy, cloud):
+    planner = stored_planner(policy, cloud, 3)
+    calls = []
+    original = policy.encode_context
+    policy.encode_context = lambda *a: calls.append(len(a[0])) or original(*a)
+    try:
+        planner.plan(cloud, 4, steps=2, seed=0)
+        planner.plan(cloud, 4, steps=2, seed=1)
+        assert calls == [3]
+        planner.store.add(ContextEntry(cloud.astype(np.float32), grasp_near(cloud, 100), 0.05, "world", True))
+        result = planner.plan(cloud, 4, steps=2, seed=2)
+        assert calls == [3, 1] and result.context_size == 4 and len(planner.cache) == 4
+    finally:
+        del policy.encode_context
+    other = GraspPolicy(TINY).eval()
+    planner.policy = other
+    planner.plan(cloud, 4, steps=2, seed=0)
+    assert planner.cache.policy is other and len(planner.cache) == 4
+
+
+def test_context_changes_the_plan_and_size_zero_turns_it_off(policy, cloud):
+    with_ctx = stored_planner(policy, cloud, 4, rank_by_context=False).plan(cloud, 6, steps=3, seed=0)
+    none = stored_planner(policy, cloud, 0).plan(cloud, 6, steps=3, seed=0)
+    off = stored_planner(policy, cloud, 4, context_size=0).plan(cloud, 6, steps=3, seed=0)
+    assert with_ctx.context_size == 4 and off.context_size == 0
+    np.testing.assert_allclose(off.poses, none.poses)
+    assert not np.allclose(with_ctx.poses, none.poses)
+
+
+def test_descriptors_are_invariant_and_know_the_jaw_symmetry(policy, cloud):
+    poses = np.stack([grasp_near(cloud, i) for i in (3, 50, 90)])
+    widths = np.full(3, 0.05)
+    g = motion(4)
+    a = planned_descriptors(policy, cloud, poses, widths, seed=0)
+    b = planned_descriptors(policy, cloud @ g[:3, :3].T + g[:3, 3], g @ poses, widths, seed=0)
+    np.testing.assert_allclose(a, b, atol=1e-4)
+    turned = planned_descriptors(policy, cloud, poses @ HALF_TURN, widths, seed=0)
+    np.testing.assert_allclose(turned[::-1], a, atol=1e-4)
+    centre = a.reshape(-1, a.shape[-1]).mean(0)
+    np.testing.assert_allclose(affinity(unit(a, centre), unit(a[0], centre)), 1.0, atol=1e-6)
+    ctx = policy.encode_context([cloud], poses[:1], widths[:1])
+    np.testing.assert_allclose(raw_descriptors(ctx)[0], a[0, 0], atol=1e-4)
+
+
+def test_clean_selection_drops_a_success_among_failures():
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(4, 16))
+    unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)
+    successes = unit(np.stack([base[0], base[1], base[2]]))              # success 0 sits among failures
+    failures = unit(base[0] + 0.05 * rng.normal(size=(3, 16)))
+    assert sits_among_failures(successes, failures).tolist() == [True, False, False]
+    assert sorted(select("clean", successes, failures, 8)) == [1, 2]
+    assert select("fifo", successes, failures, 2).tolist() == [2, 1]
+    with pytest.raises(ValueError):
+        select("best", successes, failures, 2)
+
+
+def test_diverse_selection_spreads_over_feature_space():
+    unit = lambda x: x / np.linalg.norm(x, axis=-1, keepdims=True)
+    a, b = np.eye(8)[0], np.eye(8)[1]
+    successes = unit(np.stack([a, b, a + 0.01 * b, a + 0.02 * b]))      # newest (3) ~ a
+    assert sorted(select("diverse", successes, np.zeros((0, 8)), 2)) == [1, 3]
+    assert sorted(select("fifo", successes, np.zeros((0, 8)), 2)) == [2, 3]
+
+
+def test_clean_selection_in_the_planner_leaves_out_a_success_among_failures():
+    """With the shipped policy's features: three mug-handle grasps failed, then one more handle
+    grasp and one body grasp succeeded; clean keeps the body grasp only, fifo both."""
+    from icgrasp_ros.objects import load_object
+    from icgrasp_ros.regions import named_region_mask
+    from icgrasp_ros.training_data import load_samples
+
+    s = load_samples(DATASET, ["proc/mug_001"], seed=0, progress=False)[0]
+    handle = np.flatnonzero(s.hits(named_region_mask(load_object("proc/mug_001"), s.surface, "handle")))
+    poses = make_pose(s.rotations, s.positions)
+    body = int(np.setdiff1d(np.arange(len(poses)), handle)[0])
+    store = ContextStore(None, capacity=64)
+    for i, ok in [(handle[0], False), (handle[1], False), (handle[2], False), (handle[3], True), (body, True)]:
+        store.add(ContextEntry(s.surface.astype(np.float32), poses[i], float(s.widths[i]), "world", ok))
+    base = GraspPolicy.load("base")
+    fifo, clean = GraspPlanner(base, store, selection="fifo"), GraspPlanner(base, store, selection="clean")
+    clean.plan(s.surface, 16, steps=4, seed=0)   # the first plan with context sets the descriptor centre
+    assert len(fifo.context()) == 2
+    kept = clean.context()
+    assert clean.centre.count == 32 and len(kept) == 1
+    body_q = base.encode_context([s.surface], poses[body:body + 1], s.widths[body:body + 1])
+    torch.testing.assert_close(kept.feat, body_q.feat, atol=1e-4, rtol=0)
+
+
+def test_region_tasks_draw_nested_invariant_context():
+    tasks = make_region_tasks(["proc/mug_001", "proc/box_000"], 2, seed=0, dataset_dir=DATASET, min_hits=10)
+    assert len(tasks) == 2
+    t = tasks[0]
+    small, large = t.context(2), t.context(10)
+    np.testing.assert_array_equal(small[1], large[1][:2])
+    np.testing.assert_array_equal(small[0][1], large[0][1])
+    world = t.scene.pose @ t.grasp_poses
+    assert t.hits(world, t.grasp_widths).all()    # the context grasps hit their region, wherever the object is
+    assert 0 < t.region.mean() < 1
+
+
+def test_run_task_and_tables(policy):
+    task = make_region_tasks(["proc/mug_001"], 1, seed=0, dataset_dir=DATASET, min_hits=4)[0]
+    poses, widths, hits, ok = run_task(policy, task, 4, 6)
+    assert poses.shape == (6, 4, 4) and hits.shape == ok.shape == (6,)
+    result = {"seed": 0, "sets": {"id": {"scenes": 1, "wo_success": 0.5, "context_sizes": {
+        "0": {"hit_mean": 0.25, "hit_std": 0.1, "success": 0.5}, "4": {"hit_mean": 0.75, "hit_std": 0.2, "success": 0.6}}}}}
+    md = tables_markdown(result)
+    assert "| id | 1 | 0.25 (0.10) | 0.75 (0.20) |" in md and "| id | 1 | 0.50 | 0.60 | 0.50 |" in md
