@@ -1,14 +1,20 @@
 """Context affinity: how much a grasp looks like stored grasps, in ϕ's invariant feature space.
 
-A context entry's joint queries in its own grasp frame (``ContextQueries``) describe the
-grasp–scene geometry wherever the scene was. A planned grasp is described the same way
-(``GraspPolicy.grasp_queries``) under both jaw orientations, since the gripper is the same
-after a half turn about its approach axis. A descriptor is the flattened features, taken
-relative to a centre (the mean descriptor of the grasps planned so far: raw features share a
-large common part, so raw cosines are all above 0.95; centred, grasps in one region of a mug
-handle median 0.61 and across regions -0.05, measured with ``base``) and scaled to unit
-length. The planner ranks its grasps by their affinity to the context (the best match among
-the successes); the context selection uses it to find successes that sit among failures.
+Two invariant descriptors of a grasp on its cloud, each compared by cosine similarity under
+both jaw orientations (the gripper is the same after a half turn about its approach axis):
+- ϕ's joint-query features in the grasp's own frame, as a context entry is encoded
+  (``ContextQueries``; planned grasps through ``GraspPolicy.grasp_queries``), taken relative
+  to a centre (the mean descriptor of the grasps planned so far: raw features share a large
+  common part, so raw cosines all exceed 0.95; centred, grasps within a mug's handle have a
+  median of 0.61 and across handle and body -0.05, measured with ``base``). They see the
+  local geometry.
+- a coarse histogram of the cloud in the grasp's frame (``shape_descriptors``): where the rest
+  of the object lies as seen from the grasp, which ϕ's receptive field does not reach.
+The affinity of a grasp to the context is the mean of the two best matches among the context
+entries. On 16 OOD region tasks (seed 0, 4 context grasps, 32 planned) the share of the top 4
+in the region rose from 0.16 (consensus only) to 0.27 (ϕ), 0.34 (shape) and 0.30 (both); on
+15 procedural ones 0.35 → 0.50, 0.37, 0.50; both is the default. The context selection uses
+ϕ's descriptors to find successes that sit among failures.
 """
 
 from __future__ import annotations
@@ -46,6 +52,23 @@ def affinity(planned: np.ndarray, reference: np.ndarray) -> np.ndarray:
     return (planned @ reference.T).max(axis=(0, 2))
 
 
+def entry_shapes(clouds: list[np.ndarray], poses: np.ndarray) -> np.ndarray:
+    """(B, D) shape descriptors of B context entries (each grasp on its own cloud, as given)."""
+    return np.concatenate([shape_descriptors(c, T[None])[0] for c, T in zip(clouds, poses)]) if len(poses) \
+        else np.zeros((0, SHAPE_BINS ** 3))
+
+
+def grasp_affinity(policy, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
+                   context: ContextQueries, context_shapes: np.ndarray, centre: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) affinity of planned grasps to the context (module docstring), and their raw ϕ
+    descriptors (2, N, D) for the caller's centre; ``centre`` None centres on this plan."""
+    raw = planned_descriptors(policy, points, poses, widths, seed)
+    c = centre if centre is not None else raw.reshape(-1, raw.shape[-1]).mean(0)
+    phi = affinity(unit(raw, c), unit(raw_descriptors(context), c))
+    return 0.5 * (phi + affinity(shape_descriptors(points, poses, seed), context_shapes)), raw
+
+
 class DescriptorCentre:
     """Running mean of the descriptors of planned grasps, per policy."""
 
@@ -61,3 +84,25 @@ class DescriptorCentre:
 
     def get(self, policy) -> np.ndarray | None:
         return self.sum / self.count if policy is self.policy and self.count else None
+
+
+SHAPE_BINS = 6          # per axis of the shape histogram
+SHAPE_HALF = 0.15       # m: the histogram spans ±SHAPE_HALF about the fingertip centre
+SHAPE_POINTS = 1024     # cloud points the histogram is built from
+
+
+def shape_descriptors(cloud: np.ndarray, poses: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(2, N, D) unit-length histograms of the cloud in each grasp's frame about its fingertip
+    centre, as given and half-turned: where the rest of the object lies as seen from the
+    grasp, which ϕ's local features do not reach. Invariant to moving cloud and grasp together."""
+    rng = np.random.default_rng(seed)
+    pts = cloud[rng.choice(len(cloud), SHAPE_POINTS, replace=False)] if len(cloud) > SHAPE_POINTS else cloud
+    local = np.einsum("gji,gpj->gpi", poses[:, :3, :3], pts[None] - poses[:, None, :3, 3])
+    local[..., 2] -= 0.1034
+    idx = np.clip(((local / SHAPE_HALF + 1) * SHAPE_BINS / 2).astype(int), -1, SHAPE_BINS)
+    inside = np.all((idx >= 0) & (idx < SHAPE_BINS), axis=-1)
+    hist = np.zeros((len(poses), SHAPE_BINS, SHAPE_BINS, SHAPE_BINS))
+    g = np.repeat(np.arange(len(poses)), pts.shape[0]).reshape(len(poses), -1)
+    np.add.at(hist, (g[inside], *idx[inside].T), 1.0)
+    both = np.stack([hist, hist[:, ::-1, ::-1]]).reshape(2, len(poses), -1)
+    return unit(np.sqrt(both), None)

@@ -10,7 +10,9 @@ sets are nested (the first B of one seeded permutation), so a larger context con
 smaller ones and the sizes differ only in what they add.
 
 Planned grasps go through the planner's clearance and ranking (what the node publishes), then
-the hit definition (``regions.grasp_hits``) and the executor.
+the hit definition (``regions.grasp_hits``) and the executor. Table I and II count all of them
+(the flow's own steering, as the paper does); the top-k figures count the best k by the
+planner's score, which with context includes the affinity to it (``context_affinity``).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icgrasp_ros.context_affinity import entry_shapes, grasp_affinity
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.evaluation import EvalScene, make_scenes
 from icgrasp_ros.geometry import make_pose, random_rotations
@@ -69,10 +72,12 @@ class RegionTask:
 
 def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir: str | Path,
                       min_hits: int = 40) -> list[RegionTask]:
-    """Scenes as ``evaluation.make_scenes`` with a seeded target region each: the first of up to
+    """Scenes as ``evaluation.make_scenes`` over a seeded permutation of ``names`` (so a set's
+    first objects do not dominate), each with a seeded target region: the first of up to
     REGION_TRIES random regions with at least ``min_hits`` hitting grasps, else the one with
     the most. Objects without at least two hitting grasps in any try are skipped."""
     tasks, cache = [], {}
+    names = list(np.random.default_rng(seed).permutation(names))   # a seeded draw over the whole set
     for scene in make_scenes(names, num_scenes, seed):
         name = scene.obj.name
         if name not in cache:
@@ -99,33 +104,39 @@ def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir:
 
 
 def run_task(policy, task: RegionTask, size: int, num_grasps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Published grasps (poses, widths) for one task at one context size, their hit mask and
-    their success in the executor."""
+    """Published grasps (poses, widths; ranked by consensus and, with context, by affinity to
+    it as the planner does, centred on this plan's grasps), their hit mask and their success."""
     cloud = task.world_cloud()
-    context = None
-    if size and policy.context_encoder is not None:
-        context = policy.encode_context(*task.context(size))
-    poses, widths = policy.plan(cloud, num_grasps, seed=task.scene.seed, context=context)
-    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, task.scene.seed)
+    entries = task.context(size)
+    context = policy.encode_context(*entries) if size else None
+    steer = context if policy.context_encoder is not None else None
+    poses, widths = policy.plan(cloud, num_grasps, seed=task.scene.seed, context=steer)
+    affinity_of = None
+    if size:
+        shapes = entry_shapes(entries[0], entries[1])
+        affinity_of = lambda P, W: grasp_affinity(policy, cloud, P, W, task.scene.seed, context, shapes, None)[0]
+    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, task.scene.seed, affinity_of)
     ok = np.array([r.success for r in task.scene.executor().execute_many(poses, widths)], bool)
     return poses, widths, task.hits(poses, widths), ok
 
 
 def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...], num_scenes: int, num_grasps: int,
-                     seed: int, dataset_dir: str | Path, progress: bool = True) -> dict:
+                     seed: int, dataset_dir: str | Path, progress: bool = True, top_k: int = 4) -> dict:
     """Table I (hit rate mean/std over scenes) and Table II (success over all grasps) for one
-    object set, with the ``wo`` column from ``baseline`` (no context encoder) when given."""
+    object set, with the ``wo`` column from ``baseline`` (no context encoder) when given; also
+    hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs)."""
     from tqdm import tqdm
 
     tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
-    hit = {b: [] for b in sizes}
-    ok = {b: [] for b in sizes}
+    hit, ok, top_hit, top_ok = ({b: [] for b in sizes} for _ in range(4))
     wo_ok, wo_hit = [], []
     for task in tqdm(tasks, desc="context eval", unit="scene", disable=not progress):
         for b in sizes:
             _, _, h, s = run_task(policy, task, b, num_grasps)
             hit[b].append(h.mean() if len(h) else 0.0)
             ok[b] += list(s)
+            top_hit[b] += list(h[:top_k])
+            top_ok[b] += list(s[:top_k])
         if baseline is not None:
             _, _, h, s = run_task(baseline, task, 0, num_grasps)
             wo_hit.append(h.mean() if len(h) else 0.0)
@@ -133,7 +144,8 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
     mean = lambda xs: float(np.mean(xs)) if len(xs) else None
     out = {"scenes": len(tasks), "grasps_per_scene": num_grasps,
            "context_sizes": {str(b): {"hit_mean": mean(hit[b]), "hit_std": float(np.std(hit[b])) if hit[b] else None,
-                                      "success": mean(ok[b])} for b in sizes}}
+                                      "success": mean(ok[b]), f"top{top_k}_hit": mean(top_hit[b]),
+                                      f"top{top_k}_success": mean(top_ok[b])} for b in sizes}}
     if baseline is not None:
         out["wo_success"], out["wo_hit_mean"] = mean(wo_ok), mean(wo_hit)
     return out
@@ -154,4 +166,14 @@ def tables_markdown(result: dict) -> str:
                                                           for b in sizes) + " |\n"
         t2 += f"| {name} | {r['scenes']} | " + " | ".join(fmt(cs[b]["success"]) for b in sizes)
         t2 += f" | {fmt(r.get('wo_success'))} |\n"
-    return t1 + "\n" + t2
+    t3 = ""
+    top = [k for k in next(iter(sets.values()))["context_sizes"][sizes[0]] if k.endswith("_hit")]
+    if top:
+        k = top[0][:-len("_hit")]
+        t3 = (f"\nHit rate / success of the best {k[3:]} by the planner's ranking (consensus, plus affinity to the "
+              f"context):\n\n" + head)
+        for name, r in sets.items():
+            cs = r["context_sizes"]
+            t3 += f"| {name} | {r['scenes']} | " + " | ".join(f"{fmt(cs[b][k + '_hit'])} / {fmt(cs[b][k + '_success'])}"
+                                                              for b in sizes) + " |\n"
+    return t1 + "\n" + t2 + t3

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from icgrasp_ros import gripper
-from icgrasp_ros.context_affinity import DescriptorCentre, affinity, planned_descriptors, raw_descriptors, unit
+from icgrasp_ros.context_affinity import DescriptorCentre, entry_shapes, grasp_affinity, raw_descriptors, unit
 from icgrasp_ros.context_cache import ContextCache
 from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_selection import select
@@ -127,7 +127,7 @@ class GraspPlanner:
         through the support plane (if given), rank by consensus."""
         start = time.perf_counter()
         pts = validate_cloud(points)
-        context = self.context()
+        chosen, context = self.context()
         steer = context if self.policy.context_encoder is not None else None
         poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer)
         dropped = 0
@@ -137,23 +137,25 @@ class GraspPlanner:
             poses, widths = poses[keep], widths[keep]
         rank = self.rank_by_context and context is not None and len(context) > 0
         poses, widths, scores, _ = rank_against_cloud(
-            pts, poses, widths, seed, (lambda P, W: self._affinity(pts, P, W, seed, context)) if rank else None)
+            pts, poses, widths, seed, (lambda P, W: self._affinity(pts, P, W, seed, chosen, context)) if rank else None)
         size = len(context) if context is not None else 0
         return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped)
 
     def _affinity(self, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
-                  context: ContextQueries) -> np.ndarray:
+                  entries: list[ContextEntry], context: ContextQueries) -> np.ndarray:
         """Affinity of planned grasps to the context (``context_affinity``); updates the centre."""
-        raw = planned_descriptors(self.policy, points, poses, widths, seed)
+        shapes = entry_shapes([e.cloud for e in entries], np.stack([e.pose for e in entries]))
+        aff, raw = grasp_affinity(self.policy, points, poses, widths, seed, context, shapes,
+                                  self.centre.get(self.policy))
         self.centre.update(self.policy, raw)
-        c = self.centre.get(self.policy)
-        return affinity(unit(raw, c), unit(raw_descriptors(context), c))
+        return aff
 
-    def context(self) -> ContextQueries | None:
-        """The chosen successes' context queries (None if there are none or context_size is 0)."""
+    def context(self) -> tuple[list[ContextEntry], ContextQueries | None]:
+        """The chosen successes and their context queries (none if there are none or
+        context_size is 0)."""
         successes = self.store.entries(success=True)
         if not successes or self.context_size == 0:
-            return None
+            return [], None
         failures = self.store.entries(success=False) if self.selection == "clean" else []
         q = self.cache.get(self.policy, successes + failures)
         raw = raw_descriptors(q)
@@ -163,8 +165,9 @@ class GraspPlanner:
         # without a centre, similarities say little: clean cannot judge yet and keeps the newest
         method = "fifo" if centre is None and self.selection == "clean" else self.selection
         d = unit(raw, centre)
-        chosen = torch.as_tensor(select(method, d[:len(successes)], d[len(successes):], self.context_size).copy())
-        return ContextQueries(q.pos[chosen], q.feat[chosen])
+        chosen = select(method, d[:len(successes)], d[len(successes):], self.context_size)
+        idx = torch.as_tensor(chosen.copy())
+        return [successes[i] for i in chosen], ContextQueries(q.pos[idx], q.feat[idx])
 
     def outcome(self, key: int, frame_id: str, pose: np.ndarray, width: float, success: bool) -> ContextEntry:
         """Validate and store an executed grasp. ``key`` 0 means the latest cloud. ValueError

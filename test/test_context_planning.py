@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from icgrasp_ros.context_affinity import HALF_TURN, affinity, planned_descriptors, raw_descriptors, unit
+from icgrasp_ros.context_affinity import (HALF_TURN, affinity, planned_descriptors, raw_descriptors,
+                                         shape_descriptors, unit)
 from icgrasp_ros.context_evaluation import make_region_tasks, run_task, tables_markdown
 from icgrasp_ros.context_selection import select, sits_among_failures
 from icgrasp_ros.context_store import ContextEntry, ContextStore
@@ -93,6 +94,10 @@ def test_descriptors_are_invariant_and_know_the_jaw_symmetry(policy, cloud):
     np.testing.assert_allclose(affinity(unit(a, centre), unit(a[0], centre)), 1.0, atol=1e-6)
     ctx = policy.encode_context([cloud], poses[:1], widths[:1])
     np.testing.assert_allclose(raw_descriptors(ctx)[0], a[0, 0], atol=1e-4)
+    sa = shape_descriptors(cloud, poses)
+    sb = shape_descriptors(cloud @ g[:3, :3].T + g[:3, 3], g @ poses)
+    assert np.all(np.sum(sa * sb, axis=-1) > 0.99)   # hard bins: a point on a bin edge may move over
+    assert np.all(np.sum(shape_descriptors(cloud, poses @ HALF_TURN)[::-1] * sa, axis=-1) > 0.99)
 
 
 def test_clean_selection_drops_a_success_among_failures():
@@ -133,8 +138,9 @@ def test_clean_selection_in_the_planner_leaves_out_a_success_among_failures():
     base = GraspPolicy.load("base")
     fifo, clean = GraspPlanner(base, store, selection="fifo"), GraspPlanner(base, store, selection="clean")
     clean.plan(s.surface, 16, steps=4, seed=0)   # the first plan with context sets the descriptor centre
-    assert len(fifo.context()) == 2
-    kept = clean.context()
+    assert len(fifo.context()[1]) == 2
+    entries, kept = clean.context()
+    assert [e.success for e in entries] == [True] and np.allclose(entries[0].pose, poses[body])
     assert clean.centre.count == 32 and len(kept) == 1
     body_q = base.encode_context([s.surface], poses[body:body + 1], s.widths[body:body + 1])
     torch.testing.assert_close(kept.feat, body_q.feat, atol=1e-4, rtol=0)
