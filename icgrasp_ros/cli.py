@@ -237,7 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     exp = sub.add_parser("experiment", help="closed-loop experiments through the real nodes")
     exp_sub = exp.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
-    si = exp_sub.add_parser("self-improve", help="rounds of plan, execute, feed back per object: does success climb?")
+    from icgrasp_ros.ros import experiment
+    si = exp_sub.add_parser("self-improve", help="rounds of plan, execute, feed back per object: does success climb?",
+                            description=experiment.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     from icgrasp_ros.ros.experiment import add_arguments as experiment_arguments
     experiment_arguments(si)
     si.set_defaults(func=_cmd_experiment)
