@@ -28,7 +28,7 @@ from torch import nn
 
 from icgrasp_ros.equivariant_layers import sinusoidal_encoding
 from icgrasp_ros.gripper_encoder import NUM_QUERIES, TIME_FEATURES, JointQueries, invariants
-from icgrasp_ros.irreps import degree_slice, expand_per_degree
+from icgrasp_ros.irreps import expand_per_degree
 from icgrasp_ros.wigner import spherical_harmonics, wigner_D
 
 DIST_FEATURES = 16
@@ -55,6 +55,17 @@ def to_gripper_frame(q: JointQueries, R: torch.Tensor, p: torch.Tensor, l_max: i
     pos = torch.einsum("gji,gqj->gqi", R, q.pos - p[:, None])
     feat = torch.einsum("gji,gqjc->gqic", wigner_D(R, l_max), q.feat)
     return JointQueries(pos, feat)
+
+
+def _first_layer(layer: nn.Linear, edge: torch.Tensor, per_query: torch.Tensor, per_context: torch.Tensor
+                 ) -> torch.Tensor:
+    """``layer`` on the edge scalars [edge, per_query, per_context] (S, g, 4, K, ·) without
+    building them: the layer is linear, so the parts that depend only on the current query
+    or only on the context query are multiplied once per node and broadcast."""
+    e, q = edge.shape[-1], per_query.shape[-1]
+    w = layer.weight
+    return (edge @ w[:, :e].T + (per_query @ w[:, e:e + q].T)[:, :, :, None]
+            + (per_context @ w[:, e + q:].T)[:, None, None] + layer.bias)
 
 
 class ContextEncoder(nn.Module):
@@ -84,25 +95,23 @@ class ContextEncoder(nn.Module):
         k = b * NUM_QUERIES
         cur = current.feat                                                    # (S, g, 4, n, C)
         ctx = context.feat.reshape(sc, k, *context.feat.shape[3:])            # (S, K, n, C)
-        sim = torch.stack([torch.einsum("sgimc,skmc->sgikc", cur[..., degree_slice(l), :], ctx[:, :, degree_slice(l)])
-                           for l in range(self.l_max + 1)], dim=-1)           # (S, g, 4, K, C, L)
-        v = (sim * self.w_similarity.T).sum(-1)                               # eq. 1
+        # eq. 1: Σ_l W_c^l Σ_m φ_cm(q_i) φ_cm(q̂_j), the per-degree weights folded into one product
+        v = torch.einsum("sgimc,skmc->sgikc", cur * expand_per_degree(self.w_similarity, self.l_max), ctx)
         rel = current.pos[:, :, :, None] - context.pos.reshape(sc, 1, 1, k, 3)   # (S, g, 4, K, 3)
         d = sinusoidal_encoding(rel.norm(dim=-1), DIST_FEATURES, 4.0)         # eq. 3
         Y = spherical_harmonics(rel, self.l_max)                              # (S, g, 4, K, n)
-        s = torch.stack([torch.einsum("sgimc,sgikm->sgikc", cur[..., degree_slice(l), :], Y[..., degree_slice(l)])
-                         for l in range(self.l_max + 1)], dim=-1)
-        s = (s * self.w_direction.T).sum(-1)                                  # eq. 4
-        time = sinusoidal_encoding(t, TIME_FEATURES, 1.0)[:, :, None, None].expand(-1, -1, NUM_QUERIES, k, -1)
-        inv = invariants(cur, self.l_max)[:, :, :, None].expand(-1, -1, -1, k, -1)
-        inv_ctx = invariants(ctx, self.l_max)[:, None, None].expand(-1, g, NUM_QUERIES, -1, -1)
-        edge = torch.cat([v, s, d, time, inv, inv_ctx], dim=-1)                # (S, g, 4, K, E)
-        logits = self.gate(edge)                                              # (S, g, 4, K, heads)
+        s = torch.einsum("sgimc,sgikm->sgikc", cur * expand_per_degree(self.w_direction, self.l_max), Y)   # eq. 4
+        time = sinusoidal_encoding(t, TIME_FEATURES, 1.0)[:, :, None].expand(-1, -1, NUM_QUERIES, -1)
+        per_query = torch.cat([time, invariants(cur, self.l_max)], dim=-1)   # (S, g, 4, Q)
+        per_context = invariants(ctx, self.l_max)                            # (S, K, X)
+        edge = torch.cat([v, s, d], dim=-1)                                  # (S, g, 4, K, E)
+        logits = self.gate[2](self.gate[1](_first_layer(self.gate[0], edge, per_query, per_context)))
         if mask is not None:
             used = mask.repeat_interleave(NUM_QUERIES, dim=1)                 # (S, K)
             logits = logits.masked_fill(~used[:, None, None, :, None], float("-inf"))
         alpha = torch.nan_to_num(torch.softmax(logits, dim=3))                # no context: all zero
-        msg = self.message(edge).unflatten(-1, (self.heads, -1))              # (S, g, 4, K, heads, C/heads)
+        msg = self.message[2](self.message[1](_first_layer(self.message[0], edge, per_query, per_context)))
+        msg = msg.unflatten(-1, (self.heads, -1))                             # (S, g, 4, K, heads, C/heads)
         agg = (alpha[..., None] * msg).sum(3).flatten(-2).flatten(0, 1)       # (S*g, 4, C)
         agg = agg + self.refine(agg, agg, agg, need_weights=False)[0]
         w = 1.0 + self.out(agg).unflatten(-1, (self.l_max + 1, -1))

@@ -107,3 +107,17 @@ def test_context_checkpoint_round_trip(policy, scene, tmp_path):
     ctx = loaded.encode_context([pts], grasp[None], np.array([0.05]))
     np.testing.assert_array_equal(policy.plan(pts, 3, seed=2, context=policy.encode_context([pts], grasp[None], np.array([0.05])))[0],
                                   loaded.plan(pts, 3, seed=2, context=ctx)[0])
+
+
+def test_factored_edge_layers_equal_the_concatenated_ones(policy):
+    """The gate and message MLPs see [v, s, d, time, current invariants, context invariants];
+    their first layer is applied without building that concatenation (context_encoder._first_layer)."""
+    from icgrasp_ros.context_encoder import _first_layer
+
+    torch.manual_seed(1)
+    layer = policy.context_encoder.gate[0]
+    e, q, x = 10, 7, layer.in_features - 17
+    edge, per_q, per_c = torch.randn(2, 3, 4, 5, e), torch.randn(2, 3, 4, q), torch.randn(2, 5, x)
+    full = torch.cat([edge, per_q[:, :, :, None].expand(-1, -1, -1, 5, -1),
+                      per_c[:, None, None].expand(-1, 3, 4, -1, -1)], dim=-1)
+    torch.testing.assert_close(_first_layer(layer, edge, per_q, per_c), layer(full), atol=1e-5, rtol=1e-5)
