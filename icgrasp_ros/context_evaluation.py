@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from icgrasp_ros.context_affinity import entry_shapes, grasp_affinity
+from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.evaluation import EvalScene, make_scenes
 from icgrasp_ros.geometry import make_pose, random_rotations
@@ -103,18 +104,37 @@ def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir:
     return tasks
 
 
-def run_task(policy, task: RegionTask, size: int, num_grasps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+@dataclass
+class EncodedContext:
+    """A task's context entries with their cached queries and shape descriptors."""
+
+    queries: ContextQueries  # (B, ...)
+    shapes: np.ndarray       # (B, D)
+
+    def first(self, size: int) -> "EncodedContext":
+        q = self.queries
+        return EncodedContext(ContextQueries(q.pos[:size], q.feat[:size]), self.shapes[:size])
+
+
+def encode_task_context(policy, task: RegionTask, size: int) -> EncodedContext:
+    """The first ``size`` context entries of ``task``, encoded once (the sizes are nested)."""
+    clouds, poses, widths = task.context(size)
+    return EncodedContext(policy.encode_context(clouds, poses, widths), entry_shapes(clouds, poses))
+
+
+def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Published grasps (poses, widths; ranked by consensus and, with context, by affinity to
-    it as the planner does, centred on this plan's grasps), their hit mask and their success."""
+    it as the planner does, centred on this plan's grasps), their hit mask and their success.
+    ``encoded`` (at least ``size`` entries of this task, same policy) skips re-encoding."""
     cloud = task.world_cloud()
-    entries = task.context(size)
-    context = policy.encode_context(*entries) if size else None
-    steer = context if policy.context_encoder is not None else None
+    ctx = (encoded or encode_task_context(policy, task, size)).first(size) if size else None
+    steer = ctx.queries if ctx is not None and policy.context_encoder is not None else None
     poses, widths = policy.plan(cloud, num_grasps, seed=task.scene.seed, context=steer)
     affinity_of = None
-    if size:
-        shapes = entry_shapes(entries[0], entries[1])
-        affinity_of = lambda P, W: grasp_affinity(policy, cloud, P, W, task.scene.seed, context, shapes, None)[0]
+    if ctx is not None:
+        affinity_of = lambda P, W: grasp_affinity(policy, cloud, P, W, task.scene.seed, ctx.queries, ctx.shapes,
+                                                  None)[0]
     poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, task.scene.seed, affinity_of)
     ok = np.array([r.success for r in task.scene.executor().execute_many(poses, widths)], bool)
     return poses, widths, task.hits(poses, widths), ok
@@ -131,8 +151,9 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
     hit, ok, top_hit, top_ok = ({b: [] for b in sizes} for _ in range(4))
     wo_ok, wo_hit = [], []
     for task in tqdm(tasks, desc="context eval", unit="scene", disable=not progress):
+        encoded = encode_task_context(policy, task, max(sizes))
         for b in sizes:
-            _, _, h, s = run_task(policy, task, b, num_grasps)
+            _, _, h, s = run_task(policy, task, b, num_grasps, encoded)
             hit[b].append(h.mean() if len(h) else 0.0)
             ok[b] += list(s)
             top_hit[b] += list(h[:top_k])

@@ -22,13 +22,18 @@ HEADER = (f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} {'lift'
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=10, help="episodes (each a new resting pose)")
     parser.add_argument("--object", default="proc/mug_000", help="catalogue name or mesh path")
+    parser.add_argument("--context-db", default="", help="SQLite context file (empty: memory, a fresh start)")
+    add_loop_arguments(parser)
+
+
+def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the closed loop shared by the demo and the experiments."""
     parser.add_argument("--task", default="", help="task region (e.g. handle; see the sim's task_region); "
                                                    "empty: plain mode")
     parser.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
     parser.add_argument("--execute-top-k", type=int, default=4, help="grasps executed per episode")
     parser.add_argument("--num-grasps", type=int, default=32, help="grasps planned per cloud")
-    parser.add_argument("--context-db", default="", help="SQLite context file (empty: memory, a fresh start)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of poses, camera and flow noise")
+    parser.add_argument("--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise")
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
 
 

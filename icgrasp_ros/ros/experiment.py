@@ -21,7 +21,7 @@ from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.objects import resolve_objects
 from icgrasp_ros.regions import grasp_hits
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
-from icgrasp_ros.ros.demo import HEADER, format_row
+from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row
 
 WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
 
@@ -30,16 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objects", default="ood", help="object selection (see dataset build), e.g. ood, id, proc:1")
     parser.add_argument("--num-objects", type=int, default=30, help="objects drawn (seeded) from the selection")
     parser.add_argument("--rounds", type=int, default=6, help="rounds per object (round 0 has no context)")
-    parser.add_argument("--task", default="", help="task region for every object (see the sim's task_region)")
     parser.add_argument("--demonstrations", type=int, default=0,
                         help="after round 0, clear the context and publish this many verified in-region grasps")
     parser.add_argument("--selection", default="fifo", help="planner context_selection: fifo, clean, diverse")
-    parser.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
-    parser.add_argument("--execute-top-k", type=int, default=4, help="grasps executed per round")
-    parser.add_argument("--num-grasps", type=int, default=32, help="grasps planned per cloud")
     parser.add_argument("--dataset", default="data/grasps", help="verified grasps for --demonstrations")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the object draw, poses, camera and flow")
-    parser.add_argument("--timeout", type=float, default=60.0, help="seconds a round may take")
+    add_loop_arguments(parser)
     parser.add_argument("--json", nargs="?", const="-", default=None,
                         help="print the result as JSON (last stdout line) and write it to this file")
     parser.add_argument("--plot", default=None, help="PNG of the per-round curves")
