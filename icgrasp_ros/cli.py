@@ -210,7 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="success and coverage beside the antipodal baseline; with a context encoder, "
                          "the paper's Tables I and II by context size")
-    ev.add_argument("--checkpoint", default="base", help="shipped name or path")
+    ev.add_argument("--checkpoint", default="incontext", help="shipped name (incontext, base) or path")
     ev.add_argument("--objects", default="id;ood", help="object sets separated by ';' (each a selection as in dataset build)")
     ev.add_argument("--scenes", type=int, default=200, help="scenes per set (objects cycle, each scene a new random pose)")
     ev.add_argument("--context-sizes", default="0,2,4,10,20,40",
@@ -260,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bl.set_defaults(func=_cmd_bench_layers)
     bp = bench_sub.add_parser("plan", help="planning latency p50/p95, cloud in to grasps out")
-    bp.add_argument("--checkpoint", default="base", help="shipped name or path")
+    bp.add_argument("--checkpoint", default="incontext", help="shipped name (incontext, base) or path")
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
     bp.add_argument("--steps", type=int, default=20, help="flow steps")

@@ -57,15 +57,14 @@ def to_gripper_frame(q: JointQueries, R: torch.Tensor, p: torch.Tensor, l_max: i
     return JointQueries(pos, feat)
 
 
-def _first_layer(layer: nn.Linear, edge: torch.Tensor, per_query: torch.Tensor, per_context: torch.Tensor
-                 ) -> torch.Tensor:
-    """``layer`` on the edge scalars [edge, per_query, per_context] (S, g, 4, K, ·) without
-    building them: the layer is linear, so the parts that depend only on the current query
-    or only on the context query are multiplied once per node and broadcast."""
+def _first_layer(weight: torch.Tensor, bias: torch.Tensor, edge: torch.Tensor, per_query: torch.Tensor,
+                 per_context: torch.Tensor) -> torch.Tensor:
+    """A linear layer on the edge scalars [edge, per_query, per_context] (S, g, 4, K, ·) without
+    building them: the parts that depend only on the current query or only on the context
+    query are multiplied once per node and broadcast."""
     e, q = edge.shape[-1], per_query.shape[-1]
-    w = layer.weight
-    return (edge @ w[:, :e].T + (per_query @ w[:, e:e + q].T)[:, :, :, None]
-            + (per_context @ w[:, e + q:].T)[:, None, None] + layer.bias)
+    return (edge @ weight[:, :e].T + (per_query @ weight[:, e:e + q].T)[:, :, :, None]
+            + (per_context @ weight[:, e + q:].T)[:, None, None] + bias)
 
 
 class ContextEncoder(nn.Module):
@@ -105,14 +104,22 @@ class ContextEncoder(nn.Module):
         per_query = torch.cat([time, invariants(cur, self.l_max)], dim=-1)   # (S, g, 4, Q)
         per_context = invariants(ctx, self.l_max)                            # (S, K, X)
         edge = torch.cat([v, s, d], dim=-1)                                  # (S, g, 4, K, E)
-        logits = self.gate[2](self.gate[1](_first_layer(self.gate[0], edge, per_query, per_context)))
+        first = (self.gate[0], self.message[0])                             # one product for both MLPs
+        hidden = _first_layer(torch.cat([f.weight for f in first]), torch.cat([f.bias for f in first]),
+                              edge, per_query, per_context)
+        h_gate, h_msg = (self.gate[1](h) for h in hidden.chunk(2, dim=-1))
+        logits = self.gate[2](h_gate)                                        # (S, g, 4, K, heads)
         if mask is not None:
             used = mask.repeat_interleave(NUM_QUERIES, dim=1)                 # (S, K)
             logits = logits.masked_fill(~used[:, None, None, :, None], float("-inf"))
         alpha = torch.nan_to_num(torch.softmax(logits, dim=3))                # no context: all zero
-        msg = self.message[2](self.message[1](_first_layer(self.message[0], edge, per_query, per_context)))
-        msg = msg.unflatten(-1, (self.heads, -1))                             # (S, g, 4, K, heads, C/heads)
-        agg = (alpha[..., None] * msg).sum(3).flatten(-2).flatten(0, 1)       # (S*g, 4, C)
+        # gated sum of the message MLP's outputs; its last layer is linear, so it is applied
+        # after the sum (per head: Σ_k α_k (W h_k + b) = W Σ_k α_k h_k + b Σ_k α_k)
+        z = torch.einsum("sgikh,sgikd->sgihd", alpha, h_msg)                  # (S, g, 4, heads, hidden)
+        last = self.message[2]
+        w_last = last.weight.view(self.heads, -1, last.weight.shape[1])      # (heads, C/heads, hidden)
+        agg = torch.einsum("sgihd,hcd->sgihc", z, w_last) + alpha.sum(3)[..., None] * last.bias.view(self.heads, -1)
+        agg = agg.flatten(-2).flatten(0, 1)                                   # (S*g, 4, C)
         agg = agg + self.refine(agg, agg, agg, need_weights=False)[0]
         w = 1.0 + self.out(agg).unflatten(-1, (self.l_max + 1, -1))
         return w.unflatten(0, (sc, g))

@@ -76,10 +76,13 @@ def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir:
     """Scenes as ``evaluation.make_scenes`` over a seeded permutation of ``names`` (so a set's
     first objects do not dominate), each with a seeded target region: the first of up to
     REGION_TRIES random regions with at least ``min_hits`` hitting grasps, else the one with
-    the most. Objects without at least two hitting grasps in any try are skipped."""
+    the most. Scenes whose object has no dataset grasps or fewer than two hitting grasps in
+    every try are skipped, and further scenes are drawn until there are ``num_scenes``."""
     tasks, cache = [], {}
     names = list(np.random.default_rng(seed).permutation(names))   # a seeded draw over the whole set
-    for scene in make_scenes(names, num_scenes, seed):
+    for scene in make_scenes(names, 2 * num_scenes, seed):   # more than needed: some objects are skipped
+        if len(tasks) == num_scenes:
+            break
         name = scene.obj.name
         if name not in cache:
             path = file_for(Path(dataset_dir), name)

@@ -49,17 +49,18 @@ def plot_curves(result: dict, out_png: str | Path) -> None:
     plt.close(fig)
 
 
-def _draw_grasps(ax, poses: np.ndarray, widths: np.ndarray, hits: np.ndarray) -> None:
-    for T, w, h in zip(poses, widths, hits):
+def _draw_grasps(ax, poses: np.ndarray, widths: np.ndarray, hits: np.ndarray, top_k: int = 4) -> None:
+    """Grasps best first; the ``top_k`` a robot would run drawn bold."""
+    for i, (T, w, h) in enumerate(zip(poses, widths, hits)):
         seg = gripper.skeleton_segments(w) @ T[:3, :3].T + T[:3, 3]
         for a, b in seg:
-            ax.plot(*zip(a, b), color="tab:green" if h else "tab:orange", lw=0.8)
+            ax.plot(*zip(a, b), color="tab:green" if h else "tab:orange", lw=2.2 if i < top_k else 0.6)
 
 
 def plot_examples(policy, tasks: list[RegionTask], sizes: tuple[int, int], num_grasps: int,
                   out_png: str | Path) -> None:
     """One row per task: the object's cloud (target region red) with the published grasps at
-    each of ``sizes`` (green: hits the region, orange: misses)."""
+    each of ``sizes`` (green: hits the region, orange: misses; the best 4 bold)."""
     plt = _pyplot()
     fig = plt.figure(figsize=(4 * len(sizes), 3.6 * len(tasks)))
     for row, task in enumerate(tasks):
@@ -74,7 +75,8 @@ def plot_examples(policy, tasks: list[RegionTask], sizes: tuple[int, int], num_g
             for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
                 setlim(c - span, c + span)
             ax.set_axis_off()
-            ax.set_title(f"{task.scene.obj.name}, context {size}: hit {hits.mean():.2f}", fontsize=9)
+            ax.set_title(f"{task.scene.obj.name}, context {size}: hit {hits.mean():.2f}, top 4 {hits[:4].mean():.2f}",
+                         fontsize=9)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

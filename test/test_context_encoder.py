@@ -120,4 +120,5 @@ def test_factored_edge_layers_equal_the_concatenated_ones(policy):
     edge, per_q, per_c = torch.randn(2, 3, 4, 5, e), torch.randn(2, 3, 4, q), torch.randn(2, 5, x)
     full = torch.cat([edge, per_q[:, :, :, None].expand(-1, -1, -1, 5, -1),
                       per_c[:, None, None].expand(-1, 3, 4, -1, -1)], dim=-1)
-    torch.testing.assert_close(_first_layer(layer, edge, per_q, per_c), layer(full), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(_first_layer(layer.weight, layer.bias, edge, per_q, per_c), layer(full),
+                               atol=1e-5, rtol=1e-5)

@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demonstrations", type=int, default=0,
                         help="after round 0, clear the context and publish this many verified in-region grasps")
     parser.add_argument("--selection", default="fifo", help="planner context_selection: fifo, clean, diverse")
+    parser.add_argument("--context-size", type=int, default=16,
+                        help="planner context_size; 0 is the control run (outcomes stored, never used)")
     parser.add_argument("--dataset", default="data/grasps", help="verified grasps for --demonstrations")
     add_loop_arguments(parser)
     parser.add_argument("--json", nargs="?", const="-", default=None,
@@ -62,7 +64,7 @@ def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) 
 def self_improve(args: argparse.Namespace) -> dict:
     names = draw_objects(args.objects, args.num_objects, args.seed)
     planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
-               "context_selection": args.selection}
+               "context_selection": args.selection, "context_size": args.context_size}
     sim = {"object": names[0], "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task}
     per_object: list[list[EpisodeRow]] = []
     if not args.quiet:
@@ -101,6 +103,7 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
     worst = np.argsort(first, kind="stable")[:max(1, int(round(WORST_FRACTION * len(per_object))))]
     return {"seed": args.seed, "set": args.objects, "objects": [obj[0].object for obj in per_object],
             "task_region": args.task, "demonstrations": args.demonstrations, "selection": args.selection,
+            "context_size": args.context_size,
             "execute_top_k": args.execute_top_k, "rounds": _round_means(per_object, args.rounds),
             "worst": {"objects": [per_object[i][0].object for i in worst],
                       "rounds": _round_means([per_object[i] for i in worst], args.rounds)},
@@ -121,8 +124,8 @@ def plot_rounds(result: dict, out_png: str) -> None:
         ax.plot(rounds, [r["task_hit"] for r in result["rounds"]], "s-", label="task-region hit")
     ax.set_xlabel("round")
     ax.set_ylim(0, 1.02)
-    ax.set_title(f"self-improvement: {result['set']}, {len(result['objects'])} objects, seed {result['seed']}, "
-                 f"{result['selection']}", fontsize=9)
+    ax.set_title(f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed {result['seed']}, "
+                 f"{result['selection']}, context {result['context_size']}", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)

@@ -28,7 +28,7 @@ from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import (cloud_to_xyz, floats, gripper_markers, pose_to_matrix, poses_to_array,
                                          quaternion_norm)
 
-DEFAULT_CHECKPOINT = "base"
+DEFAULT_CHECKPOINT = "incontext"
 DEVICES = ("auto", "cpu", "cuda")
 RELIABILITIES = ("best_effort", "reliable")
 
