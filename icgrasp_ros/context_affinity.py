@@ -23,8 +23,13 @@ import numpy as np
 
 from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.geometry import make_pose
+from icgrasp_ros.gripper import TCP_Z
+from icgrasp_ros.policy import EncodedCloud
 
 HALF_TURN = make_pose(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))   # Rz(π): the jaw's symmetry
+SHAPE_BINS = 6          # per axis of the shape histogram
+SHAPE_HALF = 0.15       # m: the histogram spans ±SHAPE_HALF about the fingertip centre
+SHAPE_POINTS = 1024     # cloud points the histogram is built from
 
 
 def raw_descriptors(q: ContextQueries) -> np.ndarray:
@@ -38,10 +43,10 @@ def unit(raw: np.ndarray, centre: np.ndarray | None) -> np.ndarray:
     return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
 
 
-def planned_descriptors(policy, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int) -> np.ndarray:
-    """(2, N, D) raw descriptors of grasps planned on ``points``, as planned and half-turned."""
+def planned_descriptors(policy, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """(2, N, D) raw descriptors of grasps planned on an encoded cloud, as planned and half-turned."""
     both = np.concatenate([poses, poses @ HALF_TURN])
-    d = raw_descriptors(policy.grasp_queries(points, both, np.concatenate([widths, widths]), seed))
+    d = raw_descriptors(policy.grasp_queries(cloud, both, np.concatenate([widths, widths])))
     return d.reshape(2, len(poses), -1)
 
 
@@ -58,12 +63,13 @@ def entry_shapes(clouds: list[np.ndarray], poses: np.ndarray) -> np.ndarray:
         else np.zeros((0, SHAPE_BINS ** 3))
 
 
-def grasp_affinity(policy, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
-                   context: ContextQueries, context_shapes: np.ndarray, centre: np.ndarray | None
+def grasp_affinity(policy, points: np.ndarray, encoded: EncodedCloud, poses: np.ndarray, widths: np.ndarray,
+                   seed: int, context: ContextQueries, context_shapes: np.ndarray, centre: np.ndarray | None
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) affinity of planned grasps to the context (module docstring), and their raw ϕ
-    descriptors (2, N, D) for the caller's centre; ``centre`` None centres on this plan."""
-    raw = planned_descriptors(policy, points, poses, widths, seed)
+    """(N,) affinity of grasps planned on ``points`` (``encoded`` by the policy) to the context
+    (module docstring), and their raw ϕ descriptors (2, N, D) for the caller's centre;
+    ``centre`` None centres on this plan."""
+    raw = planned_descriptors(policy, encoded, poses, widths)
     c = centre if centre is not None else raw.reshape(-1, raw.shape[-1]).mean(0)
     phi = affinity(unit(raw, c), unit(raw_descriptors(context), c))
     return 0.5 * (phi + affinity(shape_descriptors(points, poses, seed), context_shapes)), raw
@@ -86,11 +92,6 @@ class DescriptorCentre:
         return self.sum / self.count if policy is self.policy and self.count else None
 
 
-SHAPE_BINS = 6          # per axis of the shape histogram
-SHAPE_HALF = 0.15       # m: the histogram spans ±SHAPE_HALF about the fingertip centre
-SHAPE_POINTS = 1024     # cloud points the histogram is built from
-
-
 def shape_descriptors(cloud: np.ndarray, poses: np.ndarray, seed: int = 0) -> np.ndarray:
     """(2, N, D) unit-length histograms of the cloud in each grasp's frame about its fingertip
     centre, as given and half-turned: where the rest of the object lies as seen from the
@@ -98,7 +99,7 @@ def shape_descriptors(cloud: np.ndarray, poses: np.ndarray, seed: int = 0) -> np
     rng = np.random.default_rng(seed)
     pts = cloud[rng.choice(len(cloud), SHAPE_POINTS, replace=False)] if len(cloud) > SHAPE_POINTS else cloud
     local = np.einsum("gji,gpj->gpi", poses[:, :3, :3], pts[None] - poses[:, None, :3, 3])
-    local[..., 2] -= 0.1034
+    local[..., 2] -= TCP_Z
     idx = np.clip(((local / SHAPE_HALF + 1) * SHAPE_BINS / 2).astype(int), -1, SHAPE_BINS)
     inside = np.all((idx >= 0) & (idx < SHAPE_BINS), axis=-1)
     hist = np.zeros((len(poses), SHAPE_BINS, SHAPE_BINS, SHAPE_BINS))

@@ -133,12 +133,14 @@ def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: Enco
     cloud = task.world_cloud()
     ctx = (encoded or encode_task_context(policy, task, size)).first(size) if size else None
     steer = ctx.queries if ctx is not None and policy.context_encoder is not None else None
-    poses, widths = policy.plan(cloud, num_grasps, seed=task.scene.seed, context=steer)
+    seed = task.scene.seed
+    encoded = policy.encode_cloud(cloud, seed)
+    poses, widths = policy.plan(cloud, num_grasps, seed=seed, context=steer, encoded=encoded)
     affinity_of = None
     if ctx is not None:
-        affinity_of = lambda P, W: grasp_affinity(policy, cloud, P, W, task.scene.seed, ctx.queries, ctx.shapes,
+        affinity_of = lambda P, W: grasp_affinity(policy, cloud, encoded, P, W, seed, ctx.queries, ctx.shapes,
                                                   None)[0]
-    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, task.scene.seed, affinity_of)
+    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, seed, affinity_of)
     ok = np.array([r.success for r in task.scene.executor().execute_many(poses, widths)], bool)
     return poses, widths, task.hits(poses, widths), ok
 

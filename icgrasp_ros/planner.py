@@ -33,6 +33,7 @@ from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_selection import select
 from icgrasp_ros.context_store import ContextEntry, ContextStore
 from icgrasp_ros.grasp_refinement import refine_against_cloud
+from icgrasp_ros.policy import EncodedCloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
 
 CONSENSUS_RADIUS = 0.02             # m between fingertip centres
@@ -129,7 +130,8 @@ class GraspPlanner:
         pts = validate_cloud(points)
         chosen, context = self.context()
         steer = context if self.policy.context_encoder is not None else None
-        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer)
+        encoded = self.policy.encode_cloud(pts, seed)   # once, for the flow and the affinity
+        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer, encoded=encoded)
         dropped = 0
         if support_plane is not None:
             keep = above_plane(poses, widths, support_plane)
@@ -137,15 +139,16 @@ class GraspPlanner:
             poses, widths = poses[keep], widths[keep]
         rank = self.rank_by_context and context is not None and len(context) > 0
         poses, widths, scores, _ = rank_against_cloud(
-            pts, poses, widths, seed, (lambda P, W: self._affinity(pts, P, W, seed, chosen, context)) if rank else None)
+            pts, poses, widths, seed,
+            (lambda P, W: self._affinity(pts, encoded, P, W, seed, chosen, context)) if rank else None)
         size = len(context) if context is not None else 0
         return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped)
 
-    def _affinity(self, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
-                  entries: list[ContextEntry], context: ContextQueries) -> np.ndarray:
+    def _affinity(self, points: np.ndarray, encoded: EncodedCloud, poses: np.ndarray, widths: np.ndarray,
+                  seed: int, entries: list[ContextEntry], context: ContextQueries) -> np.ndarray:
         """Affinity of planned grasps to the context (``context_affinity``); updates the centre."""
         shapes = entry_shapes([e.cloud for e in entries], np.stack([e.pose for e in entries]))
-        aff, raw = grasp_affinity(self.policy, points, poses, widths, seed, context, shapes,
+        aff, raw = grasp_affinity(self.policy, points, encoded, poses, widths, seed, context, shapes,
                                   self.centre.get(self.policy))
         self.centre.update(self.policy, raw)
         return aff

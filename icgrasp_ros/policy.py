@@ -65,6 +65,15 @@ class PreparedScene:
     centroid: np.ndarray    # (3,) metres, input frame
 
 
+@dataclass
+class EncodedCloud:
+    """One cloud through the scene encoder (``GraspPolicy.encode_cloud``), and the shift back to
+    its frame: what ``plan`` and ``grasp_queries`` share when both run on the same cloud."""
+
+    scene: EncodedScene
+    centroid: np.ndarray    # (3,) metres, input frame
+
+
 class GraspPolicy(nn.Module):
     def __init__(self, config: PolicyConfig | None = None):
         super().__init__()
@@ -109,19 +118,26 @@ class GraspPolicy(nn.Module):
         return self.context_queries(build_scene_graph(centred, cfg.num_points, cfg.level_sizes), x)
 
     @torch.no_grad()
-    def grasp_queries(self, points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int = 0) -> ContextQueries:
-        """ϕ at given grasps (4x4 in the cloud's frame) on one cloud, each in its own grasp frame,
-        exactly as a context entry of that grasp would be encoded (same cloud subset as ``plan``
-        with this seed)."""
+    def encode_cloud(self, points: np.ndarray, seed: int = 0) -> EncodedCloud:
+        """Validate, subsample (seeded), centre and encode one cloud."""
         prepared = self.prepare(points, np.random.default_rng(seed))
+        return EncodedCloud(self.encode_scene(prepared.graph), prepared.centroid)
+
+    @torch.no_grad()
+    def grasp_queries(self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
+        """ϕ at given grasps (4x4 in the cloud's frame) on one encoded cloud, each in its own grasp
+        frame, exactly as a context entry of that grasp would be encoded."""
         as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
-        x = FlowState(as_t(poses[:, :3, :3]), as_t((poses[:, :3, 3] - prepared.centroid) / self.config.pos_scale),
+        x = FlowState(as_t(poses[:, :3, :3]), as_t((poses[:, :3, 3] - cloud.centroid) / self.config.pos_scale),
                       as_t(widths))
-        return self.context_queries(prepared.graph, x)
+        return self._queries_in_grasp_frames(cloud.scene, x)
 
     def context_queries(self, graph: SceneGraph, x: FlowState) -> ContextQueries:
         """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's frame."""
-        q = self.joint_queries(self.encode_scene(graph), x, torch.ones(len(x.w)))
+        return self._queries_in_grasp_frames(self.encode_scene(graph), x)
+
+    def _queries_in_grasp_frames(self, scene: EncodedScene, x: FlowState) -> ContextQueries:
+        q = self.joint_queries(scene, x, torch.ones(len(x.w)))
         local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
         return ContextQueries(local.pos, local.feat)
 
@@ -168,18 +184,19 @@ class GraspPolicy(nn.Module):
 
     @torch.no_grad()
     def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
-             noise: FlowState | None = None, context: ContextQueries | None = None) -> tuple[np.ndarray, np.ndarray]:
+             noise: FlowState | None = None, context: ContextQueries | None = None,
+             encoded: EncodedCloud | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
         frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
         (network units about the centroid), which the equivariance tests use; ``context``
-        (from ``encode_context``) steers the grasps if the policy has a context encoder."""
+        (from ``encode_context``) steers the grasps if the policy has a context encoder;
+        ``encoded`` is ``encode_cloud(points, seed)`` when the caller already has it."""
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
-        rng = np.random.default_rng(seed)
-        prepared = self.prepare(points, rng)
+        cloud = encoded or self.encode_cloud(points, seed)
         x0 = noise or sample_prior(num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std)
-        x1 = self.sample(self.encode_scene(prepared.graph), x0, steps or self.config.flow_steps, context)
-        return self.to_poses(x1, prepared.centroid)
+        x1 = self.sample(cloud.scene, x0, steps or self.config.flow_steps, context)
+        return self.to_poses(x1, cloud.centroid)
 
     def to_poses(self, x: FlowState, centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         R = x.R.double().numpy()
