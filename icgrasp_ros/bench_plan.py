@@ -7,13 +7,15 @@ import time
 import numpy as np
 import torch
 
+from icgrasp_ros.context_transfer import transfer_grasps
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import load_object
 
 
 def bench_context(policy, obj, size: int, seed: int):
     """``size`` context entries on ``obj`` (each in its own random pose, a grasp the policy
-    plans there), encoded once as the planner's cache does; None for size 0."""
+    plans there): their clouds, poses and widths, and their queries encoded once as the
+    planner's cache does; None for size 0."""
     if not size or policy.context_encoder is None:
         return None
     rng = np.random.default_rng(seed + 1)
@@ -24,30 +26,39 @@ def bench_context(policy, obj, size: int, seed: int):
         cloud = pts @ Q[:3, :3].T + Q[:3, 3]
         pose, width = policy.plan(cloud, 1, seed=seed + k)
         clouds.append(cloud), poses.append(pose[0]), widths.append(width[0])
-    return policy.encode_context(clouds, np.stack(poses), np.array(widths))
+    poses, widths = np.stack(poses), np.array(widths)
+    return policy.encode_context(clouds, poses, widths), (clouds, poses, widths)
 
 
 def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple[int, ...] = (512, 1024, 4096),
                steps: int = 20, repeats: int = 10, obj: str = "proc/mug_000", seed: int = 0,
-               context_sizes: tuple[int, ...] = (0,)) -> dict:
+               context_sizes: tuple[int, ...] = (0,), transfer_t: float = 0.0) -> dict:
     """p50/p95 wall time of ``policy.plan`` per (context size, grasps, cloud size), after one
     warm-up call. The cloud is a seeded surface sample of ``obj``; each repeat uses another
-    flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped)."""
+    flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped);
+    with ``transfer_t`` > 0 the time includes the context transfer onto the cloud, as the
+    planner runs it."""
     o = load_object(obj)
     configs = []
     for size in context_sizes:
         context = bench_context(policy, o, size, seed)
         if size and context is None:
             continue
+        queries, entries = context if context else (None, None)
         for n_pts in points:
             cloud, _ = o.sample_surface(n_pts, np.random.default_rng(seed))
             for n in num_grasps:
-                policy.plan(cloud, n, seed=seed, steps=steps, context=context)
+                def plan(s: int, n: int = n) -> None:
+                    start = transfer_grasps(cloud, *entries, s) if entries and transfer_t else None
+                    policy.plan(cloud, n, seed=s, steps=steps, context=queries, start=start, start_t=transfer_t)
+
+                plan(seed)
                 times = []
                 for r in range(repeats):
                     start = time.perf_counter()
-                    policy.plan(cloud, n, seed=seed + r, steps=steps, context=context)
+                    plan(seed + r)
                     times.append(1000 * (time.perf_counter() - start))
                 configs.append({"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
+                                "transfer_t": transfer_t if size else 0.0,
                                 "p50_ms": float(np.percentile(times, 50)), "p95_ms": float(np.percentile(times, 95))})
     return {"threads": torch.get_num_threads(), "device": "cpu", "configs": configs}

@@ -106,14 +106,17 @@ def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
     baseline = GraspPolicy.load(args.baseline) if args.baseline else None
     for spec in args.objects.split(";"):
         result["sets"][spec] = evaluate_context(policy, baseline, resolve_objects(spec), sizes, args.scenes,
-                                                args.grasps, args.seed, args.dataset, not args.no_progress)
+                                                args.grasps, args.seed, args.dataset, not args.no_progress,
+                                                transfer_t=args.transfer_t)
+    result["transfer_t"] = args.transfer_t
     print(tables_markdown(result), file=sys.stderr)
     if args.plot:
         plot_curves(result, args.plot)
     if args.examples:
         spec = args.objects.split(";")[0]
         tasks = make_region_tasks(resolve_objects(spec), args.scenes, args.seed, args.dataset, max(sizes))
-        plot_examples(policy, tasks[:3], (0, max(sizes)), args.grasps, args.examples)
+        columns = [(0, 0.0), (max(sizes), 0.0)] + ([(max(sizes), args.transfer_t)] if args.transfer_t > 0 else [])
+        plot_examples(policy, tasks[:3], columns, args.grasps, args.examples)
 
 
 def _cmd_bench_layers(args: argparse.Namespace) -> int:
@@ -135,11 +138,28 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
     policy = _load_policy(args.checkpoint, args.threads)
     ints = lambda s: tuple(int(x) for x in s.split(","))
     result = bench_plan(policy, ints(args.grasps), ints(args.points), args.steps, args.repeats,
-                        context_sizes=ints(args.context))
+                        context_sizes=ints(args.context), transfer_t=args.transfer_t)
     if not args.json:
         for c in result["configs"]:
-            print(f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d}, {c['steps']} steps: "
+            print(f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} "
+                  f"(transfer {c['transfer_t']:g}), {c['steps']} steps: "
                   f"p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms")
+    if args.json:
+        _emit_json(result, args.json)
+    return 0
+
+
+def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench_context_loss import context_loss
+    from icgrasp_ros.objects import resolve_objects
+
+    policies = {name: _load_policy(name, args.threads) for name in args.checkpoints.split(",")}
+    result = context_loss(policies, Path(args.dataset), resolve_objects(args.objects), args.batches, seed=args.seed)
+    if not args.json:
+        print(f"{result['batches']} region batches on {result['objects']} objects, seed {result['seed']}:")
+        for name, r in result["policies"].items():
+            print(f"  {name}: loss with context {r['loss_context']:.3f}, context masked {r['loss_no_context']:.3f}, "
+                  f"ratio {r['ratio']:.3f}")
     if args.json:
         _emit_json(result, args.json)
     return 0
@@ -208,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
 
+    from icgrasp_ros.context_transfer import TRANSFER_T
     ev = sub.add_parser("eval", help="success and coverage beside the antipodal baseline; with a context encoder, "
                          "the paper's Tables I and II by context size")
     ev.add_argument("--checkpoint", default="incontext", help="shipped name (incontext, base) or path")
@@ -217,9 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="context sizes for a checkpoint with a context encoder (Tables I and II)")
     ev.add_argument("--baseline", default="base",
                     help="checkpoint without a context encoder for the `wo` column ('' to skip)")
+    ev.add_argument("--transfer-t", type=float, default=TRANSFER_T,
+                    help="context transfer: flow time at which planning starts near the context grasps carried onto "
+                         "the cloud, as the planner node does (0: pure noise, the learned context encoder alone)")
     ev.add_argument("--plot", default=None, help="PNG of hit rate and success by context size")
     ev.add_argument("--examples", default=None,
-                    help="PNG of three scenes of the first set: grasps at context 0 and the largest size")
+                    help="PNG of three scenes of the first set: grasps at context 0, and at the largest size "
+                         "without and with transfer")
     ev.add_argument("--grasps", type=int, default=32, help="grasps planned and executed per scene")
     ev.add_argument("--clouds", default="full,partial", help="cloud kinds: full (surface samples), partial (one camera view)")
     ev.add_argument("--dataset", default=DEFAULT_DATASET,
@@ -267,10 +292,23 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--context", default="0,40",
                     help="comma-separated context sizes (encoded once, as the planner caches them; "
                          "sizes > 0 only for a checkpoint with a context encoder)")
+    bp.add_argument("--transfer-t", type=float, default=TRANSFER_T,
+                    help="with context: include context transfer from this flow time, as the planner node does "
+                         "(0: the learned context encoder alone)")
     bp.add_argument("--repeats", type=int, default=10)
     bp.add_argument("--threads", type=int, default=2, help="torch threads")
     bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bp.set_defaults(func=_cmd_bench_plan)
+    bc = bench_sub.add_parser("context-loss", help="flow loss with the context against the context masked, "
+                              "on the same region batches: does the context inform the velocity?")
+    bc.add_argument("--checkpoints", default="incontext", help="comma-separated shipped names or paths")
+    bc.add_argument("--objects", default="rand/0000-0039", help="object selection (see dataset build)")
+    bc.add_argument("--dataset", default="data/grasps", help="grasp dataset directory")
+    bc.add_argument("--batches", type=int, default=20, help="region batches of 8 scenes x 16 grasps")
+    bc.add_argument("--seed", type=int, default=0)
+    bc.add_argument("--threads", type=int, default=2, help="torch threads")
+    bc.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+    bc.set_defaults(func=_cmd_bench_context_loss)
     br = bench_sub.add_parser("ros", help="cloud-to-PoseArray latency through DDS and a sustained 30 Hz load run")
     br.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
     br.add_argument("--grasps", type=int, default=32)

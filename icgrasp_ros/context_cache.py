@@ -5,7 +5,6 @@ checkpoint) empties the cache."""
 from __future__ import annotations
 
 import numpy as np
-import torch
 
 from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_store import ContextEntry
@@ -14,7 +13,7 @@ from icgrasp_ros.context_store import ContextEntry
 class ContextCache:
     def __init__(self):
         self.policy = None
-        self.queries: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.queries: dict[int, ContextQueries] = {}
 
     def __len__(self) -> int:
         return len(self.queries)
@@ -28,10 +27,9 @@ class ContextCache:
         if missing:
             q = policy.encode_context([e.cloud for e in missing], np.stack([e.pose for e in missing]),
                                       np.array([e.width for e in missing]))
-            self.queries.update({e.id: (q.pos[i], q.feat[i]) for i, e in enumerate(missing)})
+            self.queries.update({e.id: q.select([i]) for i, e in enumerate(missing)})
         wanted = {e.id for e in entries}
         self.queries = {k: v for k, v in self.queries.items() if k in wanted}
         if not entries:
             return policy.empty_context()
-        return ContextQueries(torch.stack([self.queries[e.id][0] for e in entries]),
-                              torch.stack([self.queries[e.id][1] for e in entries]))
+        return ContextQueries.cat([self.queries[e.id] for e in entries])

@@ -48,6 +48,14 @@ class ContextQueries:
         """(S, B / S, 4, ...): entries grouped by the scene they condition (S * B in order)."""
         return ContextQueries(self.pos.unflatten(0, (num_scenes, -1)), self.feat.unflatten(0, (num_scenes, -1)))
 
+    def select(self, index) -> "ContextQueries":
+        """The entries at ``index`` (a slice, a list or a long tensor), in that order."""
+        return ContextQueries(self.pos[index], self.feat[index])
+
+    @staticmethod
+    def cat(parts: list["ContextQueries"]) -> "ContextQueries":
+        return ContextQueries(torch.cat([q.pos for q in parts]), torch.cat([q.feat for q in parts]))
+
 
 def to_gripper_frame(q: JointQueries, R: torch.Tensor, p: torch.Tensor, l_max: int) -> JointQueries:
     """Joint queries (world) of grasps at (R, p) expressed in each grasp's own frame:

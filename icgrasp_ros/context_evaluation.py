@@ -28,6 +28,7 @@ from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.evaluation import EvalScene, make_scenes
 from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.context_transfer import transfer_grasps
 from icgrasp_ros.planner import rank_against_cloud
 from icgrasp_ros.regions import grasp_hits, sample_region
 
@@ -113,20 +114,24 @@ class EncodedContext:
 
     queries: ContextQueries  # (B, ...)
     shapes: np.ndarray       # (B, D)
+    clouds: list[np.ndarray]
+    poses: np.ndarray        # (B, 4, 4) in their clouds' frames
+    widths: np.ndarray       # (B,)
 
     def first(self, size: int) -> "EncodedContext":
-        q = self.queries
-        return EncodedContext(ContextQueries(q.pos[:size], q.feat[:size]), self.shapes[:size])
+        return EncodedContext(self.queries.select(slice(size)), self.shapes[:size], self.clouds[:size],
+                              self.poses[:size], self.widths[:size])
 
 
 def encode_task_context(policy, task: RegionTask, size: int) -> EncodedContext:
     """The first ``size`` context entries of ``task``, encoded once (the sizes are nested)."""
     clouds, poses, widths = task.context(size)
-    return EncodedContext(policy.encode_context(clouds, poses, widths), entry_shapes(clouds, poses))
+    return EncodedContext(policy.encode_context(clouds, poses, widths), entry_shapes(clouds, poses), clouds, poses,
+                          widths)
 
 
-def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None,
+             transfer_t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Published grasps (poses, widths; ranked by consensus and, with context, by affinity to
     it as the planner does, centred on this plan's grasps), their hit mask and their success.
     ``encoded`` (at least ``size`` entries of this task, same policy) skips re-encoding."""
@@ -135,7 +140,11 @@ def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: Enco
     steer = ctx.queries if ctx is not None and policy.context_encoder is not None else None
     seed = task.scene.seed
     encoded = policy.encode_cloud(cloud, seed)
-    poses, widths = policy.plan(cloud, num_grasps, seed=seed, context=steer, encoded=encoded)
+    start = None
+    if ctx is not None and transfer_t is not None:
+        start = transfer_grasps(cloud, ctx.clouds, ctx.poses, ctx.widths, seed)
+    poses, widths = policy.plan(cloud, num_grasps, seed=seed, context=steer, encoded=encoded, start=start,
+                                start_t=transfer_t or 0.0)
     affinity_of = None
     if ctx is not None:
         affinity_of = lambda P, W: grasp_affinity(policy, cloud, encoded, P, W, seed, ctx.queries, ctx.shapes,
@@ -146,10 +155,12 @@ def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: Enco
 
 
 def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...], num_scenes: int, num_grasps: int,
-                     seed: int, dataset_dir: str | Path, progress: bool = True, top_k: int = 4) -> dict:
+                     seed: int, dataset_dir: str | Path, progress: bool = True, top_k: int = 4,
+                     transfer_t: float = 0.0) -> dict:
     """Table I (hit rate mean/std over scenes) and Table II (success over all grasps) for one
     object set, with the ``wo`` column from ``baseline`` (no context encoder) when given; also
-    hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs)."""
+    hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs).
+    ``transfer_t`` > 0 plans with context transfer from that flow time, as the planner does."""
     from tqdm import tqdm
 
     tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
@@ -158,7 +169,7 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
     for task in tqdm(tasks, desc="context eval", unit="scene", disable=not progress):
         encoded = encode_task_context(policy, task, max(sizes))
         for b in sizes:
-            _, _, h, s = run_task(policy, task, b, num_grasps, encoded)
+            _, _, h, s = run_task(policy, task, b, num_grasps, encoded, transfer_t or None)
             hit[b].append(h.mean() if len(h) else 0.0)
             ok[b] += list(s)
             top_hit[b] += list(h[:top_k])

@@ -57,26 +57,28 @@ def _draw_grasps(ax, poses: np.ndarray, widths: np.ndarray, hits: np.ndarray, to
             ax.plot(*zip(a, b), color="tab:green" if h else "tab:orange", lw=2.2 if i < top_k else 0.6)
 
 
-def plot_examples(policy, tasks: list[RegionTask], sizes: tuple[int, int], num_grasps: int,
+def plot_examples(policy, tasks: list[RegionTask], columns: list[tuple[int, float]], num_grasps: int,
                   out_png: str | Path) -> None:
-    """One row per task: the object's cloud (target region red) with the published grasps at
-    each of ``sizes`` (green: hits the region, orange: misses; the best 4 bold)."""
+    """One row per task: the object's cloud (target region red) with the published grasps for
+    each column (context size, transfer time; 0: learned encoder alone) (green: hits the
+    region, orange: misses; the best 4 bold)."""
     plt = _pyplot()
-    fig = plt.figure(figsize=(4 * len(sizes), 3.6 * len(tasks)))
+    fig = plt.figure(figsize=(4 * len(columns), 3.6 * len(tasks)))
     for row, task in enumerate(tasks):
         cloud = task.world_cloud()
-        for col, size in enumerate(sizes):
-            ax = fig.add_subplot(len(tasks), len(sizes), row * len(sizes) + col + 1, projection="3d")
+        for col, (size, transfer_t) in enumerate(columns):
+            ax = fig.add_subplot(len(tasks), len(columns), row * len(columns) + col + 1, projection="3d")
             ax.scatter(*cloud[~task.region].T, s=1, c="0.6")
             ax.scatter(*cloud[task.region].T, s=2, c="tab:red")
-            poses, widths, hits, _ = run_task(policy, task, size, num_grasps)
+            poses, widths, hits, _ = run_task(policy, task, size, num_grasps, transfer_t=transfer_t or None)
             _draw_grasps(ax, poses, widths, hits)
             centre, span = cloud.mean(0), 0.12
             for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
                 setlim(c - span, c + span)
             ax.set_axis_off()
-            ax.set_title(f"{task.scene.obj.name}, context {size}: hit {hits.mean():.2f}, top 4 {hits[:4].mean():.2f}",
-                         fontsize=9)
+            how = f", transfer {transfer_t:g}" if size and transfer_t else ""
+            ax.set_title(f"{task.scene.obj.name}, context {size}{how}:\nhit {hits.mean():.2f}, "
+                         f"top 4 {hits[:4].mean():.2f}", fontsize=9)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

@@ -32,6 +32,7 @@ from icgrasp_ros.context_cache import ContextCache
 from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_selection import select
 from icgrasp_ros.context_store import ContextEntry, ContextStore
+from icgrasp_ros.context_transfer import TRANSFER_T, transfer_grasps
 from icgrasp_ros.grasp_refinement import refine_against_cloud
 from icgrasp_ros.policy import EncodedCloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
@@ -98,11 +99,14 @@ def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray
 class GraspPlanner:
     """Policy + cloud history + context store (+ the cached context queries of its entries).
     ``context_size`` successes chosen by ``selection`` steer the flow (if the policy has a
-    context encoder) and, with ``rank_by_context``, the ranking."""
+    context encoder) and, with ``rank_by_context``, the ranking; with ``transfer_t`` > 0 the
+    flow starts at that time on the paths to the chosen successes carried onto the cloud
+    (``context_transfer``; 0: from pure noise)."""
 
     def __init__(self, policy, store: ContextStore, history: int = 16, context_size: int = 16,
-                 selection: str = "fifo", rank_by_context: bool = True):
+                 selection: str = "fifo", rank_by_context: bool = True, transfer_t: float = TRANSFER_T):
         self.policy = policy
+        self.transfer_t = transfer_t
         self.store = store
         self.context_size = context_size
         self.selection = selection
@@ -131,7 +135,12 @@ class GraspPlanner:
         chosen, context = self.context()
         steer = context if self.policy.context_encoder is not None else None
         encoded = self.policy.encode_cloud(pts, seed)   # once, for the flow and the affinity
-        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer, encoded=encoded)
+        start_grasps = None
+        if chosen and self.transfer_t > 0:
+            start_grasps = transfer_grasps(pts, [e.cloud for e in chosen], np.stack([e.pose for e in chosen]),
+                                           np.array([e.width for e in chosen]), seed)
+        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer, encoded=encoded,
+                                         start=start_grasps, start_t=self.transfer_t)
         dropped = 0
         if support_plane is not None:
             keep = above_plane(poses, widths, support_plane)
@@ -170,7 +179,7 @@ class GraspPlanner:
         d = unit(raw, centre)
         chosen = select(method, d[:len(successes)], d[len(successes):], self.context_size)
         idx = torch.as_tensor(chosen.copy())
-        return [successes[i] for i in chosen], ContextQueries(q.pos[idx], q.feat[idx])
+        return [successes[i] for i in chosen], q.select(idx)
 
     def outcome(self, key: int, frame_id: str, pose: np.ndarray, width: float, success: bool) -> ContextEntry:
         """Validate and store an executed grasp. ``key`` 0 means the latest cloud. ValueError

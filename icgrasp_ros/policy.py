@@ -17,7 +17,7 @@ from torch import nn
 
 from icgrasp_ros.context_encoder import ContextEncoder, ContextQueries, to_gripper_frame
 from icgrasp_ros.flow_head import FlowHead
-from icgrasp_ros.flow_matching import FlowState, euler_step, sample_prior
+from icgrasp_ros.flow_matching import FlowState, euler_step, interpolate, nearest_symmetric, sample_prior
 from icgrasp_ros.geometry import make_pose
 from icgrasp_ros.gripper_encoder import GripperSceneEncoder, JointQueries
 from icgrasp_ros.irreps import num_components
@@ -174,10 +174,11 @@ class GraspPolicy(nn.Module):
 
     # -- sampling ---------------------------------------------------------------------
     @torch.no_grad()
-    def sample(self, scene: EncodedScene, x0: FlowState, steps: int, context: ContextQueries | None = None) -> FlowState:
-        """Euler integration from x0 (grasps grouped by scene) to t = 1."""
+    def sample(self, scene: EncodedScene, x0: FlowState, steps: int, context: ContextQueries | None = None,
+               first_step: int = 0) -> FlowState:
+        """Euler integration from x0 at t = first_step / steps (grasps grouped by scene) to t = 1."""
         x, dt = x0, 1.0 / steps
-        for k in range(steps):
+        for k in range(first_step, steps):
             t = k * dt
             x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt)
         return x
@@ -185,18 +186,37 @@ class GraspPolicy(nn.Module):
     @torch.no_grad()
     def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
              noise: FlowState | None = None, context: ContextQueries | None = None,
-             encoded: EncodedCloud | None = None) -> tuple[np.ndarray, np.ndarray]:
+             encoded: EncodedCloud | None = None, start: tuple[np.ndarray, np.ndarray] | None = None,
+             start_t: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
         """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
         frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
         (network units about the centroid), which the equivariance tests use; ``context``
         (from ``encode_context``) steers the grasps if the policy has a context encoder;
-        ``encoded`` is ``encode_cloud(points, seed)`` when the caller already has it."""
+        ``encoded`` is ``encode_cloud(points, seed)`` when the caller already has it.
+        ``start`` (poses (K, 4, 4) in the cloud's frame, widths (K,); context_transfer) starts
+        the flow at ``start_t`` on the paths from the noise to those grasps, cyclically (the
+        flow matching path of eq. DESIGN §2.1 at that time), so the grasps end up near them."""
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
         cloud = encoded or self.encode_cloud(points, seed)
         x0 = noise or sample_prior(num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std)
-        x1 = self.sample(cloud.scene, x0, steps or self.config.flow_steps, context)
+        steps = steps or self.config.flow_steps
+        first = 0
+        if start is not None and len(start[1]):
+            first = min(int(round(start_t * steps)), steps - 1)
+            x0 = interpolate(x0, self._start_state(start, cloud.centroid, num_grasps, x0), torch.full((num_grasps,), first / steps))
+        x1 = self.sample(cloud.scene, x0, steps, context, first)
         return self.to_poses(x1, cloud.centroid)
+
+    def _start_state(self, start: tuple[np.ndarray, np.ndarray], centroid: np.ndarray, num_grasps: int,
+                     x0: FlowState) -> FlowState:
+        """Grasps (cloud frame) as flow targets in network units, repeated to ``num_grasps``, each
+        rotation as the jaw-symmetric twin nearer its noise sample (as in training)."""
+        poses, widths = start
+        idx = np.arange(num_grasps) % len(widths)
+        as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
+        R = nearest_symmetric(x0.R, as_t(poses[idx, :3, :3]))
+        return FlowState(R, as_t((poses[idx, :3, 3] - centroid) / self.config.pos_scale), as_t(widths[idx]))
 
     def to_poses(self, x: FlowState, centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         R = x.R.double().numpy()

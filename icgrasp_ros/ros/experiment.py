@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.objects import resolve_objects
 from icgrasp_ros.regions import grasp_hits
@@ -35,6 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--selection", default="fifo", help="planner context_selection: fifo, clean, diverse")
     parser.add_argument("--context-size", type=int, default=16,
                         help="planner context_size; 0 is the control run (outcomes stored, never used)")
+    parser.add_argument("--transfer-t", type=float, default=TRANSFER_T,
+                        help="planner context_transfer (0: the learned context encoder alone)")
     parser.add_argument("--dataset", default="data/grasps", help="verified grasps for --demonstrations")
     add_loop_arguments(parser)
     parser.add_argument("--json", nargs="?", const="-", default=None,
@@ -64,7 +67,8 @@ def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) 
 def self_improve(args: argparse.Namespace) -> dict:
     names = draw_objects(args.objects, args.num_objects, args.seed)
     planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
-               "context_selection": args.selection, "context_size": args.context_size}
+               "context_selection": args.selection, "context_size": args.context_size,
+               "context_transfer": args.transfer_t}
     sim = {"object": names[0], "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task}
     per_object: list[list[EpisodeRow]] = []
     if not args.quiet:

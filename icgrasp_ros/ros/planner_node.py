@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
@@ -22,6 +22,7 @@ from visualization_msgs.msg import MarkerArray
 from icgrasp_ros import gripper
 from icgrasp_ros.context_selection import SELECTIONS
 from icgrasp_ros.context_store import ContextStore, default_db_path
+from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.planner import GraspPlanner
 from icgrasp_ros.policy import GraspPolicy
 from icgrasp_ros.ros.entry import spin_node
@@ -47,6 +48,10 @@ PARAMETERS = {
                     "successes among failures) or diverse (spread over feature space)")),
     "context_ranking": (True, ParameterDescriptor(
         description="rank grasps by their feature similarity to the context as well as by consensus")),
+    "context_transfer": (TRANSFER_T, ParameterDescriptor(
+        description="flow time (0..0.95) at which planning starts on the paths to the context's grasps carried onto "
+                    "the cloud by registration; 0: from pure noise (the learned context encoder alone)",
+        floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.95, step=0.0)])),
     "context_db": (str(default_db_path()), ParameterDescriptor(
         description="SQLite file of the context buffer; empty string keeps it in memory only", read_only=True)),
     "checkpoint": ("", ParameterDescriptor(description="policy checkpoint path or shipped name; empty = shipped default")),
@@ -77,7 +82,8 @@ class PlannerNode(Node):
             raise ValueError(f"context_selection must be one of {SELECTIONS}")
         self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store(),
                                     context_size=self._p("context_size"), selection=self._p("context_selection"),
-                                    rank_by_context=self._p("context_ranking"))
+                                    rank_by_context=self._p("context_ranking"),
+                                    transfer_t=self._p("context_transfer"))
         self.add_on_set_parameters_callback(self._on_set)
         reliability = self._p("reliability")
         if reliability not in RELIABILITIES:
@@ -132,6 +138,8 @@ class PlannerNode(Node):
                 self.planner.selection = p.value
             elif p.name == "context_ranking":
                 self.planner.rank_by_context = bool(p.value)
+            elif p.name == "context_transfer":
+                self.planner.transfer_t = float(p.value)
             elif p.name == "support_plane" and len(p.value) != 4:
                 return SetParametersResult(successful=False, reason="support_plane needs 4 numbers a,b,c,d")
         return SetParametersResult(successful=True)

@@ -1,0 +1,219 @@
+"""Context transfer: a context grasp carried into the current scene by registering its cloud.
+
+Our addition to the paper (README, "How context steers"). A context entry is a grasp that held
+on the same object seen in another pose, so the rigid motion that maps the entry's cloud onto
+the current cloud maps its grasp onto the current object, at the same place. The planner then
+starts part of the flow near those transferred grasps (``GraspPolicy.plan(start=...)``): the
+learned flow (with the context encoder) finishes them on the current cloud, so they stay in
+the region the context implies and still fit what the camera sees now.
+
+Registration: both clouds centred and put in their principal-axis frames, all 24 proper
+signed axis permutations tried (principal axes have no sign, and near-equal spreads have no
+order), each refined by trimmed point-to-point ICP, all candidates at once in torch; the one
+with the smallest trimmed residual wins. Equivariant by construction: moving the current
+cloud moves the transferred grasps with it. Ambiguous for symmetric objects, as any shape
+matching is; the residual says how well an entry fits.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.ndimage import distance_transform_edt
+
+from icgrasp_ros import gripper
+from icgrasp_ros.geometry import random_rotations
+from icgrasp_ros.point_cloud import validate_cloud
+
+VOXEL = 0.004           # m, the target's distance field
+MARGIN = 0.03           # m of field around the target's bounding box
+RANDOM_CANDIDATES = 3000  # seeded random rotations (in the principal frames) besides the 24 axis matches
+SCORE_POINTS = 64       # source points every candidate is scored with (plus the focus points)
+FOCUS_POINTS = 32       # source points nearest the focus, never trimmed, scored on top
+REFINE_KEEP = 12        # best candidates refined by ICP
+ICP = (128, 512, 8)     # source points, target points, iterations
+TRIM = 0.9              # share of nearest-neighbour pairs kept per ICP step (partial overlap)
+CAP = 0.02              # m, the most one source point adds to a candidate's score
+TRANSFER_T = 0.95      # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
+MAX_ENTRIES = 4       # entries transferred per plan (the newest; each costs one registration)
+RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
+
+
+def _proper_signed_permutations() -> torch.Tensor:
+    mats = []
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            P = np.zeros((3, 3))
+            P[range(3), perm] = signs
+            if np.linalg.det(P) > 0:
+                mats.append(P)
+    return torch.tensor(np.stack(mats), dtype=torch.float32)    # (24, 3, 3)
+
+
+CANDIDATES = _proper_signed_permutations()
+
+
+@dataclass
+class Registration:
+    T: np.ndarray       # (4, 4): T applied to the source cloud lands it on the target
+    residual: float     # trimmed mean nearest-neighbour distance after alignment (m)
+
+
+def _principal_axes(x: torch.Tensor) -> torch.Tensor:
+    """Principal axes of centred points as a rotation's columns (largest spread first), each
+    signed toward the points' skew, the last one fixing the handedness: a frame that moves
+    with the points, so candidates expressed in it (and the registration) are equivariant."""
+    _, vecs = torch.linalg.eigh(x.T @ x)
+    vecs = vecs.flip(-1)
+    skew = ((x @ vecs) ** 3).sum(0)
+    vecs = vecs * torch.where(skew < 0, -1.0, 1.0)
+    vecs[:, 2] = torch.linalg.cross(vecs[:, 0], vecs[:, 1])
+    return vecs
+
+
+def _kabsch(src: torch.Tensor, dst: torch.Tensor, keep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Batched least-squares rotation and shift with R src + t ≈ dst over the kept pairs."""
+    w = keep.to(src.dtype)[..., None]
+    n = w.sum(1, keepdim=True)
+    cs, cd = (src * w).sum(1, keepdim=True) / n, (dst * w).sum(1, keepdim=True) / n
+    H = ((src - cs) * w).transpose(1, 2) @ (dst - cd)
+    U, _, Vt = torch.linalg.svd(H)
+    d = torch.sign(torch.linalg.det(Vt.transpose(1, 2) @ U.transpose(1, 2)))
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
+    R = Vt.transpose(1, 2) @ D @ U.transpose(1, 2)
+    return R, cd.squeeze(1) - (R @ cs.transpose(1, 2)).squeeze(-1)
+
+
+def _subset(points: np.ndarray, size: int, rng: np.random.Generator) -> torch.Tensor:
+    pts = points
+    if len(pts) > size:
+        pts = pts[rng.choice(len(pts), size, replace=False)]
+    return torch.as_tensor(pts, dtype=torch.float32)
+
+
+class DistanceField:
+    """Distance (m) from any point to the nearest target point, on a voxel grid around the
+    target (its margin bounds what a point outside can score): thousands of candidate motions
+    are scored with one lookup per point."""
+
+    def __init__(self, points: np.ndarray):
+        self.lo = torch.as_tensor(points.min(0) - MARGIN, dtype=torch.float32)
+        shape = np.ceil((points.max(0) + MARGIN - self.lo.numpy()) / VOXEL).astype(int) + 1
+        occupied = np.zeros(shape, dtype=bool)
+        occupied[tuple(np.round((points - self.lo.numpy()) / VOXEL).astype(int).T)] = True
+        self.top = torch.as_tensor(shape - 1)
+        self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1])
+        self.field = torch.as_tensor(distance_transform_edt(~occupied) * VOXEL, dtype=torch.float32).reshape(-1)
+
+    def __call__(self, pts: torch.Tensor) -> torch.Tensor:
+        """(..., 3) -> (...), at the nearest voxel (clamped to the grid)."""
+        i = ((pts - self.lo) / VOXEL).round().long().clamp(min=0)
+        return self.field[(torch.minimum(i, self.top) * self.strides).sum(-1)]
+
+
+def _moved(pts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    return pts @ R.transpose(1, 2) + t[:, None]
+
+
+def _score(field: DistanceField, src: torch.Tensor, local: torch.Tensor, R: torch.Tensor, t: torch.Tensor
+           ) -> torch.Tensor:
+    """Mean distance of the moved source to the target, each capped (parts one view shows and
+    the other does not), plus the uncapped mean of the focus points."""
+    d = field(_moved(src, R, t)).clamp(max=CAP).mean(1)
+    return d + (field(_moved(local, R, t)).mean(1) if len(local) else 0.0)
+
+
+def _icp(src: torch.Tensor, dst: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
+         local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Trimmed point-to-point ICP of every candidate (R (K, 3, 3), t (K, 3)) at once, the
+    ``local`` points always kept (trimming would drop exactly a misplaced handle)."""
+    pts = torch.cat([src, local])
+    kept = int(TRIM * len(src))
+    for _ in range(iterations):
+        d, nn = torch.cdist(_moved(pts, R, t), dst).min(-1)                         # (K, N + L)
+        keep = d <= d[:, :len(src)].kthvalue(kept, dim=1, keepdim=True).values
+        keep[:, len(src):] = True
+        R, t = _kabsch(pts.expand(len(R), -1, -1), dst[nn], keep)
+    return R, t
+
+
+def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
+    """The k points nearest ``focus`` (none without a focus)."""
+    if focus is None:
+        return torch.zeros(0, 3)
+    order = np.argsort(np.linalg.norm(points - focus, axis=1))[:k]
+    return torch.as_tensor(points[order], dtype=torch.float32)
+
+
+@dataclass
+class _Target:
+    """A cloud prepared once to register any number of sources onto it."""
+
+    centroid: np.ndarray
+    axes: np.ndarray        # principal axes as columns
+    local: np.ndarray       # the cloud in its principal frame
+    field: DistanceField
+    icp: torch.Tensor       # ICP's subset of ``local``
+
+
+def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid and principal axes (``_principal_axes``) of a cloud."""
+    c = points.mean(0)
+    return c, _principal_axes(_subset(points, 1024, rng) - torch.as_tensor(c, dtype=torch.float32)).double().numpy()
+
+
+def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
+    c, axes = _principal_frame(validate_cloud(target), rng)
+    local = (target - c) @ axes
+    return _Target(c, axes, local, DistanceField(local), _subset(local, ICP[1], rng))
+
+
+def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
+             ) -> Registration:
+    """Rigid motion taking ``source`` (N, 3) onto ``target`` (M, 3), same object in two poses.
+    Both clouds are put in their principal frames (which move with them, so the result is
+    equivariant), every candidate rotation is scored on the target's distance field, the best
+    few are refined by ICP. With a ``focus`` point (source frame, e.g. a grasp's fingertip
+    centre) the points around it are never trimmed and their fit counts on top: the part a grasp
+    held must land on the same shape (a mug's handle, not its body)."""
+    rng = np.random.default_rng(seed)
+    return _register(source, _prepare_target(target, rng), rng, focus)
+
+
+def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, focus: np.ndarray | None
+              ) -> Registration:
+    source = validate_cloud(source)
+    cs, Us = _principal_frame(source, rng)
+    src_l = (source - cs) @ Us
+    src = _subset(src_l, SCORE_POINTS, rng)
+    local = _near(src_l, None if focus is None else (focus - cs) @ Us, FOCUS_POINTS)
+    R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
+    t = torch.zeros(len(R), 3)
+    best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
+    R, t = _icp(_subset(src_l, ICP[0], rng), target.icp, R[best], t[best], ICP[2], local)
+    score = _score(target.field, src, local, R, t)
+    i = int(score.argmin())
+    R_l, t_l = R[i].double().numpy(), t[i].double().numpy()
+    T = np.eye(4)
+    T[:3, :3] = target.axes @ R_l @ Us.T
+    T[:3, 3] = target.axes @ t_l + target.centroid - T[:3, :3] @ cs
+    return Registration(T, float(score[i]))
+
+
+def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
+                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
+    ``cloud``: the last MAX_ENTRIES entries registered, those that fit about as well as the best
+    one kept. Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    chosen = range(max(0, len(entry_clouds) - MAX_ENTRIES), len(entry_clouds))
+    if not len(chosen):
+        return np.zeros((0, 4, 4)), np.zeros(0)
+    target = _prepare_target(cloud, np.random.default_rng(seed))
+    regs = [_register(entry_clouds[i], target, np.random.default_rng([seed, i]), gripper.tcp_positions(poses[i][None])[0])
+            for i in chosen]
+    best = min(r.residual for r in regs)
+    keep = [(r, i) for r, i in zip(regs, chosen) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
+    return np.stack([r.T @ poses[i] for r, i in keep]), np.array([widths[i] for _, i in keep])

@@ -1,0 +1,98 @@
+"""Context transfer (context_transfer.py): registration recovers the motion between two views
+of an object, the transfer moves with the scene, and plans start on the way to the transferred
+grasps (issue 4, our addition)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from icgrasp_ros import gripper
+from icgrasp_ros.context_store import ContextEntry, ContextStore
+from icgrasp_ros.context_transfer import register, transfer_grasps
+from icgrasp_ros.dataset import file_for, load_object_grasps
+from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
+from icgrasp_ros.objects import load_object
+from icgrasp_ros.planner import GraspPlanner
+from icgrasp_ros.policy import GraspPolicy
+
+DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
+
+
+def motion(seed):
+    rng = np.random.default_rng(seed)
+    return make_pose(random_rotations(1, rng)[0], rng.uniform(-0.3, 0.3, 3))
+
+
+def moved(points, T):
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+@pytest.fixture(scope="module")
+def views():
+    """rand/0810 (no symmetry) sampled twice: the same object, two point samplings."""
+    obj = load_object("rand/0810")
+    rng = np.random.default_rng(0)
+    return obj.sample_surface(2048, rng)[0], obj.sample_surface(2048, rng)[0]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_registration_recovers_the_motion_between_two_samplings(views, seed):
+    a, b = views
+    Q = motion(seed)
+    reg = register(a, moved(b, Q), seed)
+    assert rotation_angle_between(reg.T[None, :3, :3], Q[None, :3, :3])[0] < np.radians(12)
+    # where the object's points land, not just the matrices
+    assert np.linalg.norm(moved(a, reg.T) - moved(a, Q), axis=1).mean() < 0.01
+    assert reg.residual < 0.01
+
+
+def test_transfer_moves_with_the_current_scene(views):
+    a, b = views
+    grasp = make_pose(np.eye(3), a[5] - np.array([0.0, 0.0, gripper.TCP_Z]))
+    cloud = moved(b, motion(4))
+    g = motion(5)
+    poses, widths = transfer_grasps(cloud, [a, a], np.stack([grasp, grasp]), np.array([0.04, 0.05]), seed=0)
+    poses_g, widths_g = transfer_grasps(moved(cloud, g), [a, a], np.stack([grasp, grasp]), np.array([0.04, 0.05]),
+                                        seed=0)
+    assert len(poses) >= 1
+    # float32 ICP ends within a fraction of a degree and millimetre of the moved result; an
+    # implementation tied to world axes would land on other candidates (cm, tens of degrees)
+    np.testing.assert_allclose(g @ poses, poses_g, atol=5e-3)
+    np.testing.assert_array_equal(widths, widths_g)
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return GraspPolicy.load("incontext")
+
+
+@pytest.fixture(scope="module")
+def verified():
+    """A verified grasp of rand/0810 from the dataset (object frame) and its width."""
+    grasps = load_object_grasps(file_for(DATASET, "rand/0810")).grasps
+    return grasps.poses[0], float(grasps.widths[0])
+
+
+def test_plan_starts_on_the_way_to_the_given_grasps(shipped, views, verified):
+    a, _ = views
+    target, width = verified
+    start = (target[None], np.array([width]))
+    plain, _ = shipped.plan(a, 8, seed=3)
+    np.testing.assert_array_equal(shipped.plan(a, 8, seed=3, start=start, start_t=0.0)[0], plain)
+    late, _ = shipped.plan(a, 8, seed=3, start=start, start_t=0.9)
+    near = lambda P: np.linalg.norm(gripper.tcp_positions(P) - gripper.tcp_positions(target[None]), axis=1)
+    assert np.median(near(late)) < 0.02 < np.median(near(plain))
+
+
+def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(shipped, views, verified):
+    a, b = views
+    grasp, width = verified
+    store = ContextStore(None, capacity=8)
+    store.add(ContextEntry(a.astype(np.float32), grasp, width, "world", True))
+    Q = motion(6)
+    expected = gripper.tcp_positions((Q @ grasp)[None])
+    dist = lambda planner: np.linalg.norm(gripper.tcp_positions(planner.plan(moved(b, Q), 16, 10, 0).poses)
+                                          - expected, axis=1)
+    assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.9))) < 0.02
+    assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.0))) > 0.02
