@@ -43,7 +43,8 @@ def plot_curves(result: dict, out_png: str | Path) -> None:
         ax.set_ylim(0, 1.02)
         ax.set_title(title)
         ax.legend(fontsize=7)
-    fig.suptitle(f"in-context steering, seed {result['seed']}")
+    how = f", context transfer from t = {result['transfer_t']:g}" if result.get("transfer_t") else ", learned encoder only"
+    fig.suptitle(f"in-context steering ({result['checkpoint']}{how}), seed {result['seed']}")
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

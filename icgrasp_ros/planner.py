@@ -139,6 +139,9 @@ class GraspPlanner:
         if chosen and self.transfer_t > 0:
             start_grasps = transfer_grasps(pts, [e.cloud for e in chosen], np.stack([e.pose for e in chosen]),
                                            np.array([e.width for e in chosen]), seed)
+            if support_plane is not None:   # a grasp through the table now is no start (none left: plain flow)
+                keep = above_plane(*start_grasps, support_plane)
+                start_grasps = (start_grasps[0][keep], start_grasps[1][keep])
         poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer, encoded=encoded,
                                          start=start_grasps, start_t=self.transfer_t)
         dropped = 0

@@ -96,3 +96,20 @@ def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(shippe
                                           - expected, axis=1)
     assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.9))) < 0.02
     assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.0))) > 0.02
+
+
+def test_transferred_grasps_through_the_support_plane_are_not_started_from(shipped, views, verified):
+    a, b = views
+    grasp, width = verified
+    store = ContextStore(None, capacity=8)
+    store.add(ContextEntry(a.astype(np.float32), grasp, width, "world", True))
+    cloud = moved(b, motion(6))
+    tcp = gripper.tcp_positions((motion(6) @ grasp)[None])[0]
+    approach = (motion(6) @ grasp)[:3, 2]
+    # a plane through the transferred fingertip centre, facing the approach: the palm behind it is cut
+    plane = np.append(approach, -approach @ tcp)
+    with_plane = GraspPlanner(shipped, store, transfer_t=0.9).plan(cloud, 8, 10, 0, support_plane=plane)
+    plain = GraspPlanner(shipped, store, transfer_t=0.0).plan(cloud, 8, 10, 0, support_plane=plane)
+    np.testing.assert_array_equal(with_plane.poses, plain.poses)
+    free = GraspPlanner(shipped, store, transfer_t=0.9).plan(cloud, 8, 10, 0)
+    assert not np.array_equal(free.poses[:len(plain.poses)], plain.poses)

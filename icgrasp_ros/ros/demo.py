@@ -33,6 +33,8 @@ def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
     parser.add_argument("--execute-top-k", type=int, default=4, help="grasps executed per episode")
     parser.add_argument("--num-grasps", type=int, default=32, help="grasps planned per cloud")
+    parser.add_argument("--camera-views", type=int, default=1,
+                        help="sim camera viewpoints merged into each cloud (1: one depth camera, a partial view)")
     parser.add_argument("--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise")
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
 
@@ -45,7 +47,8 @@ def format_row(r: EpisodeRow) -> str:
 def run_demo(args: argparse.Namespace) -> list[dict]:
     planner = {"checkpoint": args.checkpoint, "context_db": args.context_db, "num_grasps": args.num_grasps,
                "seed": args.seed}
-    sim = {"object": args.object, "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task}
+    sim = {"object": args.object, "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task,
+           "camera_views": args.camera_views}
     rows = []
     print(HEADER, flush=True)
     with ClosedLoop(planner, sim, args.timeout) as loop:

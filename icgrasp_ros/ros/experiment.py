@@ -69,7 +69,8 @@ def self_improve(args: argparse.Namespace) -> dict:
     planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
                "context_selection": args.selection, "context_size": args.context_size,
                "context_transfer": args.transfer_t}
-    sim = {"object": names[0], "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task}
+    sim = {"object": names[0], "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task,
+           "camera_views": args.camera_views}
     per_object: list[list[EpisodeRow]] = []
     if not args.quiet:
         print(HEADER, file=sys.stderr, flush=True)
@@ -107,7 +108,7 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
     worst = np.argsort(first, kind="stable")[:max(1, int(round(WORST_FRACTION * len(per_object))))]
     return {"seed": args.seed, "set": args.objects, "objects": [obj[0].object for obj in per_object],
             "task_region": args.task, "demonstrations": args.demonstrations, "selection": args.selection,
-            "context_size": args.context_size,
+            "context_size": args.context_size, "context_transfer": args.transfer_t, "camera_views": args.camera_views,
             "execute_top_k": args.execute_top_k, "rounds": _round_means(per_object, args.rounds),
             "worst": {"objects": [per_object[i][0].object for i in worst],
                       "rounds": _round_means([per_object[i] for i in worst], args.rounds)},
