@@ -38,8 +38,9 @@ ICP = (128, 512, 8)     # source points, target points, iterations
 TRIM = 0.9              # share of nearest-neighbour pairs kept per ICP step (partial overlap)
 CAP = 0.02              # m, the most one source point adds to a candidate's score
 TRANSFER_T = 0.95      # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
-MAX_ENTRIES = 4       # entries transferred per plan (the newest; each costs one registration)
+MAX_ENTRIES = 8       # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
+VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
 
 
 def _proper_signed_permutations() -> torch.Tensor:
@@ -207,7 +208,9 @@ def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np
                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
     ``cloud``: the last MAX_ENTRIES entries registered, those that fit about as well as the best
-    one kept. Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    one kept; of three or more, only those with the most others within VOTE_RADIUS (fingertip
+    centres), since a registration that mistook a symmetric object's side lands alone. Returns
+    poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
     chosen = range(max(0, len(entry_clouds) - MAX_ENTRIES), len(entry_clouds))
     if not len(chosen):
         return np.zeros((0, 4, 4)), np.zeros(0)
@@ -216,4 +219,10 @@ def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np
             for i in chosen]
     best = min(r.residual for r in regs)
     keep = [(r, i) for r, i in zip(regs, chosen) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
-    return np.stack([r.T @ poses[i] for r, i in keep]), np.array([widths[i] for _, i in keep])
+    P, W = np.stack([r.T @ poses[i] for r, i in keep]), np.array([widths[i] for _, i in keep])
+    if len(P) > 2:
+        tcp = gripper.tcp_positions(P)
+        support = (np.linalg.norm(tcp[:, None] - tcp[None], axis=-1) < VOTE_RADIUS).sum(1)
+        agree = support >= support.max()
+        P, W = P[agree], W[agree]
+    return P, W

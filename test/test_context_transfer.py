@@ -113,3 +113,18 @@ def test_transferred_grasps_through_the_support_plane_are_not_started_from(shipp
     np.testing.assert_array_equal(with_plane.poses, plain.poses)
     free = GraspPlanner(shipped, store, transfer_t=0.9).plan(cloud, 8, 10, 0)
     assert not np.array_equal(free.poses[:len(plain.poses)], plain.poses)
+
+
+def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):
+    a, b = views
+    grasp, width = verified
+    near = grasp.copy()
+    near[:3, 3] += [0.01, 0.0, 0.0]
+    far = grasp.copy()
+    far[:3, 3] += [0.0, 0.08, 0.0]
+    cloud = moved(b, motion(7))
+    poses, _ = transfer_grasps(cloud, [a, a, a], np.stack([grasp, near, far]), np.full(3, width), seed=0)
+    tcp = gripper.tcp_positions(poses)
+    assert len(poses) == 2
+    expected = gripper.tcp_positions(motion(7)[None] @ np.stack([grasp, near]))
+    assert np.linalg.norm(tcp - expected, axis=1).max() < 0.01
