@@ -1,18 +1,19 @@
 """Context transfer: a context grasp carried into the current scene by registering its cloud.
 
-Our addition to the paper (README, "How context steers"). A context entry is a grasp that held
-on the same object seen in another pose, so the rigid motion that maps the entry's cloud onto
-the current cloud maps its grasp onto the current object, at the same place. The planner then
-starts part of the flow near those transferred grasps (``GraspPolicy.plan(start=...)``): the
-learned flow (with the context encoder) finishes them on the current cloud, so they stay in
-the region the context implies and still fit what the camera sees now.
+Our addition to the paper (README, "How it works", context transfer). A context entry is a
+grasp that held on the same object seen in another pose, so the rigid motion that maps the
+entry's cloud onto the current cloud maps its grasp onto the current object, at the same place.
+The planner starts the flow late on the paths to those transferred grasps
+(``GraspPolicy.plan(start=...)``): the learned flow (with the context encoder) finishes them on
+the current cloud, so they stay in the region the context implies and fit what is seen now.
 
-Registration: both clouds centred and put in their principal-axis frames, all 24 proper
-signed axis permutations tried (principal axes have no sign, and near-equal spreads have no
-order), each refined by trimmed point-to-point ICP, all candidates at once in torch; the one
-with the smallest trimmed residual wins. Equivariant by construction: moving the current
-cloud moves the transferred grasps with it. Ambiguous for symmetric objects, as any shape
-matching is; the residual says how well an entry fits.
+Registration (``register``): both clouds in their principal frames (which move with the
+clouds, so the result is equivariant), the 24 proper signed axis matches and RANDOM_CANDIDATES
+seeded rotations scored at once on a distance field of the target, the best REFINE_KEEP
+refined by trimmed point-to-point ICP, the best score wins. Points near a focus (the grasp's
+fingertip centre) are never trimmed and count on top, so the part the grasp held must land on
+the same shape. Symmetric objects stay ambiguous, as for any shape matching; with several
+entries, the transferred grasps vote (``transfer_grasps``).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ REFINE_KEEP = 12        # best candidates refined by ICP
 ICP = (128, 512, 8)     # source points, target points, iterations
 TRIM = 0.9              # share of nearest-neighbour pairs kept per ICP step (partial overlap)
 CAP = 0.02              # m, the most one source point adds to a candidate's score
-TRANSFER_T = 0.95      # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
+TRANSFER_T = 0.95     # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
 MAX_ENTRIES = 8       # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
 VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
@@ -89,10 +90,10 @@ def _kabsch(src: torch.Tensor, dst: torch.Tensor, keep: torch.Tensor) -> tuple[t
 
 
 def _subset(points: np.ndarray, size: int, rng: np.random.Generator) -> torch.Tensor:
-    pts = points
-    if len(pts) > size:
-        pts = pts[rng.choice(len(pts), size, replace=False)]
-    return torch.as_tensor(pts, dtype=torch.float32)
+    """A seeded random subset of at most ``size`` points (by index: rigid motions commute with it)."""
+    if len(points) > size:
+        points = points[rng.choice(len(points), size, replace=False)]
+    return torch.as_tensor(points, dtype=torch.float32)
 
 
 class DistanceField:
@@ -155,9 +156,8 @@ class _Target:
 
     centroid: np.ndarray
     axes: np.ndarray        # principal axes as columns
-    local: np.ndarray       # the cloud in its principal frame
-    field: DistanceField
-    icp: torch.Tensor       # ICP's subset of ``local``
+    field: DistanceField    # of the cloud in its principal frame
+    icp: torch.Tensor       # ICP's subset of the cloud, principal frame
 
 
 def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -167,9 +167,10 @@ def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.n
 
 
 def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
-    c, axes = _principal_frame(validate_cloud(target), rng)
+    target = validate_cloud(target)
+    c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
-    return _Target(c, axes, local, DistanceField(local), _subset(local, ICP[1], rng))
+    return _Target(c, axes, DistanceField(local), _subset(local, ICP[1], rng))
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
