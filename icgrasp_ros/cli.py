@@ -20,6 +20,15 @@ def _emit_json(result: dict, path: str | None) -> None:
     print(line)
 
 
+def _report(result: dict, path: str | None, summary: str) -> int:
+    """A benchmark's figures: the human summary, or with ``--json`` the JSON line (and file)."""
+    if path:
+        _emit_json(result, path)
+    else:
+        print(summary)
+    return 0
+
+
 def _cmd_dataset_build(args: argparse.Namespace) -> int:
     from icgrasp_ros import dataset
     from icgrasp_ros.objects import resolve_objects
@@ -51,12 +60,8 @@ def _cmd_bench_sim(args: argparse.Namespace) -> int:
     from icgrasp_ros.objects import resolve_objects
 
     result = bench_sim(resolve_objects(args.objects), args.grasps, args.seed)
-    if not args.json:
-        print(f"{result['grasps_per_s']:.1f} grasps/s on one core over {result['grasps']} grasps, "
-              f"{result['objects']} objects (success rate {result['success_rate']:.3f})")
-    if args.json:
-        _emit_json(result, args.json)
-    return 0
+    return _report(result, args.json, f"{result['grasps_per_s']:.1f} grasps/s on one core over {result['grasps']} "
+                   f"grasps, {result['objects']} objects (success rate {result['success_rate']:.3f})")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -123,13 +128,10 @@ def _cmd_bench_layers(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench_layers import bench_layers
 
     result = bench_layers(edges=args.edges, channels=args.channels, repeats=args.repeats, threads=args.threads)
-    if not args.json:
-        print(f"{result['edges']} edges, {result['irreps']}: forward {result['ours_fwd_ms']:.1f} ms vs e3nn "
-              f"{result['e3nn_fwd_ms']:.1f} ms ({result['fwd_ratio']:.1f}x); forward+backward "
-              f"{result['ours_fwdbwd_ms']:.1f} vs {result['e3nn_fwdbwd_ms']:.1f} ms ({result['fwdbwd_ratio']:.1f}x)")
-    if args.json:
-        _emit_json(result, args.json)
-    return 0
+    return _report(result, args.json,
+                   f"{result['edges']} edges, {result['irreps']}: forward {result['ours_fwd_ms']:.1f} ms vs e3nn "
+                   f"{result['e3nn_fwd_ms']:.1f} ms ({result['fwd_ratio']:.1f}x); forward+backward "
+                   f"{result['ours_fwdbwd_ms']:.1f} vs {result['e3nn_fwdbwd_ms']:.1f} ms ({result['fwdbwd_ratio']:.1f}x)")
 
 
 def _cmd_bench_plan(args: argparse.Namespace) -> int:
@@ -139,14 +141,10 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
     ints = lambda s: tuple(int(x) for x in s.split(","))
     result = bench_plan(policy, ints(args.grasps), ints(args.points), args.steps, args.repeats,
                         context_sizes=ints(args.context), transfer_t=args.transfer_t)
-    if not args.json:
-        for c in result["configs"]:
-            print(f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} "
-                  f"(transfer {c['transfer_t']:g}), {c['steps']} steps: "
-                  f"p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms")
-    if args.json:
-        _emit_json(result, args.json)
-    return 0
+    return _report(result, args.json, "\n".join(
+        f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} (transfer "
+        f"{c['transfer_t']:g}), {c['steps']} steps: p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms"
+        for c in result["configs"]))
 
 
 def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
@@ -155,14 +153,10 @@ def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
 
     policies = {name: _load_policy(name, args.threads) for name in args.checkpoints.split(",")}
     result = context_loss(policies, Path(args.dataset), resolve_objects(args.objects), args.batches, seed=args.seed)
-    if not args.json:
-        print(f"{result['batches']} region batches on {result['objects']} objects, seed {result['seed']}:")
-        for name, r in result["policies"].items():
-            print(f"  {name}: loss with context {r['loss_context']:.3f}, context masked {r['loss_no_context']:.3f}, "
-                  f"ratio {r['ratio']:.3f}")
-    if args.json:
-        _emit_json(result, args.json)
-    return 0
+    lines = [f"{result['batches']} region batches on {result['objects']} objects, seed {result['seed']}:"]
+    lines += [f"  {name}: loss with context {r['loss_context']:.3f}, context masked {r['loss_no_context']:.3f}, "
+              f"ratio {r['ratio']:.3f}" for name, r in result["policies"].items()]
+    return _report(result, args.json, "\n".join(lines))
 
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
@@ -192,14 +186,12 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
     from icgrasp_ros.ros.bench_ros import bench_ros
 
     result = bench_ros(args.checkpoint, args.grasps, args.points, args.repeats, args.rate, args.duration)
-    if not args.json:
-        print(f"end to end p50 {result['e2e_p50_ms']:.0f} ms / p95 {result['e2e_p95_ms']:.0f} ms; in-process plan "
-              f"p50 {result['plan_p50_ms']:.0f} / p95 {result['plan_p95_ms']:.0f} ms; load {result['load_rate_hz']:.0f} Hz "
-              f"for {result['load_duration_s']:.0f} s: {result['plans_completed']} plans, {result['clouds_dropped']} "
-              f"clouds dropped, RSS {result['rss_start_mb']:.0f} -> {result['rss_end_mb']:.0f} MB")
-    if args.json:
-        _emit_json(result, args.json)
-    return 0
+    return _report(result, args.json,
+                   f"end to end p50 {result['e2e_p50_ms']:.0f} ms / p95 {result['e2e_p95_ms']:.0f} ms; in-process "
+                   f"plan p50 {result['plan_p50_ms']:.0f} / p95 {result['plan_p95_ms']:.0f} ms; load "
+                   f"{result['load_rate_hz']:.0f} Hz for {result['load_duration_s']:.0f} s: {result['plans_completed']} "
+                   f"plans, {result['clouds_dropped']} clouds dropped, RSS {result['rss_start_mb']:.0f} -> "
+                   f"{result['rss_end_mb']:.0f} MB")
 
 
 def build_parser() -> argparse.ArgumentParser:

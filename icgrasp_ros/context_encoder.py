@@ -48,6 +48,10 @@ class ContextQueries:
         """(S, B / S, 4, ...): entries grouped by the scene they condition (S * B in order)."""
         return ContextQueries(self.pos.unflatten(0, (num_scenes, -1)), self.feat.unflatten(0, (num_scenes, -1)))
 
+    def expand(self, num_scenes: int) -> "ContextQueries":
+        """(S, B, ...): the same B entries for each of S scenes (a view, no copy)."""
+        return ContextQueries(self.pos.expand(num_scenes, *self.pos.shape), self.feat.expand(num_scenes, *self.feat.shape))
+
     def select(self, index) -> "ContextQueries":
         """The entries at ``index`` (a slice, a list or a long tensor), in that order."""
         return ContextQueries(self.pos[index], self.feat[index])

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from icgrasp_ros.context_encoder import ContextEncoder, ContextQueries, to_gripper_frame
+from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.flow_head import FlowHead
 from icgrasp_ros.flow_matching import FlowState, euler_step, interpolate, nearest_symmetric, sample_prior
 from icgrasp_ros.geometry import make_pose
@@ -107,15 +108,10 @@ class GraspPolicy(nn.Module):
         """Context joint queries of successful grasps (pose 4x4 and width in the frame of its
         cloud), each in its own grasp frame: computed once per entry, then cached by callers."""
         cfg = self.config
-        centred, R, p = [], [], []
-        for cloud, T in zip(clouds, poses):
-            pts, c = self._normalise(cloud, np.random.default_rng(0))  # per entry, not per position in the list
-            centred.append(pts)
-            R.append(T[:3, :3])
-            p.append((T[:3, 3] - c) / cfg.pos_scale)
-        as_t = lambda xs: torch.as_tensor(np.stack(xs), dtype=torch.float32)
-        x = FlowState(as_t(R), as_t(p), torch.as_tensor(np.asarray(widths), dtype=torch.float32))
-        return self.context_queries(build_scene_graph(centred, cfg.num_points, cfg.level_sizes), x)
+        # each entry seeded alike, not by its position in the list
+        centred, centroids = zip(*(self._normalise(cloud, np.random.default_rng(0)) for cloud in clouds))
+        x = self._state(np.asarray(poses), widths, np.stack(centroids))
+        return self.context_queries(build_scene_graph(list(centred), cfg.num_points, cfg.level_sizes), x)
 
     @torch.no_grad()
     def encode_cloud(self, points: np.ndarray, seed: int = 0) -> EncodedCloud:
@@ -127,10 +123,14 @@ class GraspPolicy(nn.Module):
     def grasp_queries(self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
         """ϕ at given grasps (4x4 in the cloud's frame) on one encoded cloud, each in its own grasp
         frame, exactly as a context entry of that grasp would be encoded."""
+        return self._queries_in_grasp_frames(cloud.scene, self._state(poses, widths, cloud.centroid))
+
+    def _state(self, poses: np.ndarray, widths: np.ndarray, centroid: np.ndarray) -> FlowState:
+        """Grasps (4x4 and widths in a cloud's frame) as a flow state about that cloud's centroid
+        (3,), or each about its own cloud's (G, 3)."""
         as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
-        x = FlowState(as_t(poses[:, :3, :3]), as_t((poses[:, :3, 3] - cloud.centroid) / self.config.pos_scale),
-                      as_t(widths))
-        return self._queries_in_grasp_frames(cloud.scene, x)
+        return FlowState(as_t(poses[:, :3, :3]), as_t((poses[:, :3, 3] - centroid) / self.config.pos_scale),
+                         as_t(widths))
 
     def context_queries(self, graph: SceneGraph, x: FlowState) -> ContextQueries:
         """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's frame."""
@@ -154,7 +154,8 @@ class GraspPolicy(nn.Module):
         q = self.joint_queries(scene, x, t)
         if self.context_encoder is not None:
             s = scene.graph.num_scenes
-            ctx = self._per_scene(context if context is not None else self.empty_context(), s)
+            ctx = context if context is not None else self.empty_context()
+            ctx = ctx if ctx.pos.dim() == 4 else ctx.expand(s)
             local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
             by_scene = JointQueries(local.pos.unflatten(0, (s, -1)), local.feat.unflatten(0, (s, -1)))
             w = self.context_encoder.weights(by_scene, ctx, t.unflatten(0, (s, -1)), mask).flatten(0, 1)
@@ -164,13 +165,6 @@ class GraspPolicy(nn.Module):
     def empty_context(self) -> ContextQueries:
         n, c = num_components(self.config.l_max), self.config.channels
         return ContextQueries(torch.zeros(0, 4, 3), torch.zeros(0, 4, n, c))
-
-    @staticmethod
-    def _per_scene(context: ContextQueries, num_scenes: int) -> ContextQueries:
-        if context.pos.dim() == 4:
-            return context
-        return ContextQueries(context.pos.expand(num_scenes, *context.pos.shape),
-                              context.feat.expand(num_scenes, *context.feat.shape))
 
     # -- sampling ---------------------------------------------------------------------
     @torch.no_grad()
@@ -187,7 +181,7 @@ class GraspPolicy(nn.Module):
     def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
              noise: FlowState | None = None, context: ContextQueries | None = None,
              encoded: EncodedCloud | None = None, start: tuple[np.ndarray, np.ndarray] | None = None,
-             start_t: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+             start_t: float = TRANSFER_T) -> tuple[np.ndarray, np.ndarray]:
         """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
         frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
         (network units about the centroid), which the equivariance tests use; ``context``
@@ -204,7 +198,8 @@ class GraspPolicy(nn.Module):
         first = 0
         if start is not None and len(start[1]):
             first = min(int(round(start_t * steps)), steps - 1)
-            x0 = interpolate(x0, self._start_state(start, cloud.centroid, num_grasps, x0), torch.full((num_grasps,), first / steps))
+            x0 = interpolate(x0, self._start_state(start, cloud.centroid, num_grasps, x0),
+                             torch.full((num_grasps,), first / steps))
         x1 = self.sample(cloud.scene, x0, steps, context, first)
         return self.to_poses(x1, cloud.centroid)
 
@@ -214,9 +209,8 @@ class GraspPolicy(nn.Module):
         rotation as the jaw-symmetric twin nearer its noise sample (as in training)."""
         poses, widths = start
         idx = np.arange(num_grasps) % len(widths)
-        as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
-        R = nearest_symmetric(x0.R, as_t(poses[idx, :3, :3]))
-        return FlowState(R, as_t((poses[idx, :3, 3] - centroid) / self.config.pos_scale), as_t(widths[idx]))
+        x = self._state(poses[idx], widths[idx], centroid)
+        return FlowState(nearest_symmetric(x0.R, x.R), x.p, x.w)
 
     def to_poses(self, x: FlowState, centroid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         R = x.R.double().numpy()

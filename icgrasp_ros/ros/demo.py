@@ -39,6 +39,12 @@ def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
 
 
+def sim_parameters(args: argparse.Namespace, object_name: str) -> dict:
+    """The sim node's parameters for a closed loop run with ``add_loop_arguments``' options."""
+    return {"object": object_name, "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task,
+            "camera_views": args.camera_views}
+
+
 def format_row(r: EpisodeRow) -> str:
     return (f"{r.episode:>7} {r.object[-16:]:>16} {r.context:>7} {r.executed:>8} {r.lift_success:>5.2f} "
             f"{r.task_hit:>5.2f} {r.task_success:>5.2f} {r.latency_ms:>10.0f}")
@@ -47,8 +53,7 @@ def format_row(r: EpisodeRow) -> str:
 def run_demo(args: argparse.Namespace) -> list[dict]:
     planner = {"checkpoint": args.checkpoint, "context_db": args.context_db, "num_grasps": args.num_grasps,
                "seed": args.seed}
-    sim = {"object": args.object, "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task,
-           "camera_views": args.camera_views}
+    sim = sim_parameters(args, args.object)
     rows = []
     print(HEADER, flush=True)
     with ClosedLoop(planner, sim, args.timeout) as loop:

@@ -22,7 +22,7 @@ from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.objects import resolve_objects
 from icgrasp_ros.regions import grasp_hits
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
-from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row
+from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
 
 WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
 
@@ -69,8 +69,7 @@ def self_improve(args: argparse.Namespace) -> dict:
     planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
                "context_selection": args.selection, "context_size": args.context_size,
                "context_transfer": args.transfer_t}
-    sim = {"object": names[0], "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task,
-           "camera_views": args.camera_views}
+    sim = sim_parameters(args, names[0])
     per_object: list[list[EpisodeRow]] = []
     if not args.quiet:
         print(HEADER, file=sys.stderr, flush=True)
