@@ -9,10 +9,11 @@ the current cloud, so they stay in the region the context implies and fit what i
 
 Registration (``register``): both clouds in their principal frames (which move with the
 clouds, so the result is equivariant), the 24 proper signed axis matches and RANDOM_CANDIDATES
-seeded rotations scored at once on a distance field of the target, the best REFINE_KEEP
-refined by trimmed point-to-point ICP, the best score wins. Points near a focus (the grasp's
-fingertip centre) are never trimmed and count on top, so the part the grasp held must land on
-the same shape. Symmetric objects stay ambiguous, as for any shape matching; with several
+seeded rotations scored at once on a distance field of the target (first with a few points,
+then the best COARSE[2] with more), the best REFINE_KEEP refined by trimmed point-to-point ICP
+(its first pairs looked up in the same field, the last ones exact), the best score wins.
+Points near a focus (the grasp's fingertip centre) are never trimmed and count on top, so the
+part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any shape matching; with several
 entries, the transferred grasps vote (``transfer_grasps``).
 """
 
@@ -32,10 +33,11 @@ from icgrasp_ros.point_cloud import validate_cloud
 VOXEL = 0.004           # m, the target's distance field
 MARGIN = 0.03           # m of field around the target's bounding box
 RANDOM_CANDIDATES = 3000  # seeded random rotations (in the principal frames) besides the 24 axis matches
-SCORE_POINTS = 64       # source points every candidate is scored with (plus the focus points)
+COARSE = (16, 8, 256)   # source points, focus points and candidates kept by the first, cheap score
+SCORE_POINTS = 64       # source points the kept candidates are scored with (plus the focus points)
 FOCUS_POINTS = 32       # source points nearest the focus, never trimmed, scored on top
 REFINE_KEEP = 12        # best candidates refined by ICP
-ICP = (128, 512, 8)     # source points, target points, iterations
+ICP = (128, 4, 4)       # source points, iterations with pairs from the distance field, then with exact pairs
 TRIM = 0.9              # share of nearest-neighbour pairs kept per ICP step (partial overlap)
 CAP = 0.02              # m, the most one source point adds to a candidate's score
 TRANSFER_T = 0.95     # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
@@ -97,23 +99,43 @@ def _subset(points: np.ndarray, size: int, rng: np.random.Generator) -> torch.Te
 
 
 class DistanceField:
-    """Distance (m) from any point to the nearest target point, on a voxel grid around the
-    target (its margin bounds what a point outside can score): thousands of candidate motions
-    are scored with one lookup per point."""
+    """Distance (m) from any point to the nearest target point, and that point, on a voxel grid
+    around the target (its margin bounds what a point outside can score): thousands of
+    candidate motions are scored, and ICP finds its pairs, with one lookup per point."""
 
     def __init__(self, points: np.ndarray):
         self.lo = torch.as_tensor(points.min(0) - MARGIN, dtype=torch.float32)
         shape = np.ceil((points.max(0) + MARGIN - self.lo.numpy()) / VOXEL).astype(int) + 1
+        voxels = np.ravel_multi_index(tuple(np.round((points - self.lo.numpy()) / VOXEL).astype(int).T), shape)
         occupied = np.zeros(shape, dtype=bool)
-        occupied[tuple(np.round((points - self.lo.numpy()) / VOXEL).astype(int).T)] = True
+        occupied.flat[voxels] = True
+        dist, nearest = distance_transform_edt(~occupied, return_indices=True)
+        owner = np.zeros(occupied.size, dtype=np.int64)
+        owner[voxels] = np.arange(len(points))          # one target point per occupied voxel
         self.top = torch.as_tensor(shape - 1)
         self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1])
-        self.field = torch.as_tensor(distance_transform_edt(~occupied) * VOXEL, dtype=torch.float32).reshape(-1)
+        self.field = torch.as_tensor(dist * VOXEL, dtype=torch.float32).reshape(-1)
+        self.nearest = torch.as_tensor(owner[np.ravel_multi_index(tuple(nearest.reshape(3, -1)), shape)])
+        self.points = torch.as_tensor(points, dtype=torch.float32)
+
+    def _voxel(self, pts: torch.Tensor) -> torch.Tensor:
+        """Flat index of the voxel nearest each point (..., 3), clamped to the grid."""
+        i = ((pts - self.lo) / VOXEL).round().long().clamp(min=0)
+        return (torch.minimum(i, self.top) * self.strides).sum(-1)
 
     def __call__(self, pts: torch.Tensor) -> torch.Tensor:
-        """(..., 3) -> (...), at the nearest voxel (clamped to the grid)."""
-        i = ((pts - self.lo) / VOXEL).round().long().clamp(min=0)
-        return self.field[(torch.minimum(i, self.top) * self.strides).sum(-1)]
+        """(..., 3) -> (...), at the nearest voxel."""
+        return self.field[self._voxel(pts)]
+
+    def pairs(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Distance (...) and the nearest target point (..., 3) of each point (K, N, 3), to the voxel."""
+        v = self._voxel(pts)
+        return self.field[v], self.points[self.nearest[v]]
+
+    def exact_pairs(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """As ``pairs``, by brute force (for a few candidates)."""
+        d, i = torch.cdist(pts, self.points).min(-1)
+        return d, self.points[i]
 
 
 def _moved(pts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -128,17 +150,18 @@ def _score(field: DistanceField, src: torch.Tensor, local: torch.Tensor, R: torc
     return d + (field(_moved(local, R, t)).mean(1) if len(local) else 0.0)
 
 
-def _icp(src: torch.Tensor, dst: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
+def _icp(pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
          local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Trimmed point-to-point ICP of every candidate (R (K, 3, 3), t (K, 3)) at once, the
-    ``local`` points always kept (trimming would drop exactly a misplaced handle)."""
+    """Trimmed point-to-point ICP of every candidate (R (K, 3, 3), t (K, 3)) at once, pairs from
+    ``pairs`` (a ``DistanceField`` method), the ``local`` points always kept (trimming would
+    drop exactly a misplaced handle)."""
     pts = torch.cat([src, local])
     kept = int(TRIM * len(src))
     for _ in range(iterations):
-        d, nn = torch.cdist(_moved(pts, R, t), dst).min(-1)                         # (K, N + L)
+        d, nearest = pairs(_moved(pts, R, t))                                        # (K, N + L), (K, N + L, 3)
         keep = d <= d[:, :len(src)].kthvalue(kept, dim=1, keepdim=True).values
         keep[:, len(src):] = True
-        R, t = _kabsch(pts.expand(len(R), -1, -1), dst[nn], keep)
+        R, t = _kabsch(pts.expand(len(R), -1, -1), nearest, keep)
     return R, t
 
 
@@ -157,7 +180,6 @@ class _Target:
     centroid: np.ndarray
     axes: np.ndarray        # principal axes as columns
     field: DistanceField    # of the cloud in its principal frame
-    icp: torch.Tensor       # ICP's subset of the cloud, principal frame
 
 
 def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -170,7 +192,7 @@ def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
     target = validate_cloud(target)
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
-    return _Target(c, axes, DistanceField(local), _subset(local, ICP[1], rng))
+    return _Target(c, axes, DistanceField(local))
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
@@ -194,8 +216,12 @@ def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, foc
     local = _near(src_l, None if focus is None else (focus - cs) @ Us, FOCUS_POINTS)
     R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
     t = torch.zeros(len(R), 3)
+    coarse = _score(target.field, src[:COARSE[0]], local[:COARSE[1]], R, t).argsort()[:COARSE[2]]
+    R, t = R[coarse], t[coarse]
     best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
-    R, t = _icp(_subset(src_l, ICP[0], rng), target.icp, R[best], t[best], ICP[2], local)
+    icp_src = _subset(src_l, ICP[0], rng)
+    R, t = _icp(target.field.pairs, icp_src, R[best], t[best], ICP[1], local)
+    R, t = _icp(target.field.exact_pairs, icp_src, R, t, ICP[2], local)
     score = _score(target.field, src, local, R, t)
     i = int(score.argmin())
     R_l, t_l = R[i].double().numpy(), t[i].double().numpy()

@@ -6,6 +6,11 @@ this tries, in order of the smallest change, a wider opening and a short retreat
 approach axis, and keeps the first variant whose palm and fingers (opened as the executor
 opens them) contain no cloud point and whose pads still enclose some. Only the input cloud
 is used; what the camera did not see can still collide.
+
+With a support plane (the table), a grasp through it is turned about its jaw axis, through
+the fingertip centre, so the pads close on the same contacts from another side
+(``turn_above_plane``): the flow was trained on floating objects and sends most grasps of an
+object lying on a table through the table.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ OPEN_MARGIN = 0.01                                  # the executor opens to widt
 EXTRA_WIDTHS = (0.0, 0.01, 0.02, 0.03)              # m added to the opening, tried in order
 RETREATS = (0.0, 0.005, 0.01, 0.015)                # m backed off along -approach
 CLEARANCE = 0.002                                   # m the boxes are grown by in the check
+TURNS = np.radians([30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180])   # about the jaw axis, in order
+TURN_CHECK_POINTS = 512                             # cloud points the turned grasps are checked against
 
 
 @dataclass
@@ -53,3 +60,44 @@ def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarra
             out_poses[new, :3, 3] = poses[new, :3, 3] - retreat * poses[new, :3, 2]
             done |= new
     return Refined(out_poses, out_widths, done)
+
+
+def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Mask of grasps whose palm and fingers stay on the positive side of ``plane``
+    (a, b, c, d with a·x + b·y + c·z + d ≥ 0), e.g. a table under the object."""
+    n, d = np.asarray(plane[:3], float), float(plane[3])
+    if np.linalg.norm(n) == 0 or not len(poses):
+        return np.ones(len(poses), dtype=bool)
+    corners = np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(widths)) + poses[:, None, :3, 3]
+    return np.all(corners @ n + d >= 0.0, axis=1)
+
+
+def _turned(poses: np.ndarray, angle: float) -> np.ndarray:
+    """Poses turned by ``angle`` about their jaw (x) axis through the fingertip centre."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = poses.copy()
+    out[:, :3, :3] = poses[:, :3, :3] @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    out[:, :3, 3] = gripper.tcp_positions(poses) - gripper.TCP_Z * out[:, :3, 2]
+    return out
+
+
+def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, plane: np.ndarray,
+                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Each grasp through ``plane`` turned by the first of TURNS that puts its palm and fingers
+    above the plane and clear of (a seeded subset of) ``cloud``; grasps above it stay as they
+    are. Returns the poses and the mask of grasps that are above the plane now."""
+    out, ok = poses.copy(), above_plane(poses, widths, plane)
+    check = cloud[rng.choice(len(cloud), TURN_CHECK_POINTS, replace=False)] if len(cloud) > TURN_CHECK_POINTS else cloud
+    for angle in TURNS:
+        todo = np.flatnonzero(~ok)
+        if not len(todo):
+            break
+        turned = _turned(poses[todo], angle)
+        good = above_plane(turned, widths[todo], plane)
+        if good.any():
+            sub = todo[good]
+            local = np.einsum("gji,gpj->gpi", turned[good, :3, :3], check[None] - turned[good, None, :3, 3])
+            free, _ = _check(local, widths[sub])
+            out[sub[free]] = turned[good][free]
+            ok[sub[free]] = True
+    return out, ok

@@ -6,8 +6,6 @@ along ±x, the fingertip centre (TCP) lies at z = TCP_Z. Width is the finger ope
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 TCP_Z = 0.1034          # fingertip centre along the approach axis (m)
@@ -24,15 +22,6 @@ FINGER_CENTER_Z = (FINGER_BASE_Z + FINGER_TIP_Z) / 2
 # Gripper joints modelled by the policy (DESIGN §1): left and right pad, so D_g = 2.
 NUM_JOINTS = 2
 NUM_QUERIES = NUM_JOINTS + 2
-
-
-@dataclass(frozen=True)
-class Box:
-    """An oriented box in the gripper frame (axis-aligned there)."""
-
-    name: str
-    center: np.ndarray
-    half: np.ndarray
 
 
 def tcp_positions(poses: np.ndarray) -> np.ndarray:
@@ -57,17 +46,6 @@ def query_positions(width: np.ndarray | float) -> np.ndarray:
     pads = pad_positions(width)
     origin = np.zeros(pads.shape[:-2] + (2, 3))
     return np.concatenate([pads, origin], axis=-2)
-
-
-def collision_boxes(width: float) -> list[Box]:
-    """Palm and both fingers, opened to ``width``, as boxes in the gripper frame."""
-    half_w = 0.5 * float(np.clip(width, 0.0, MAX_WIDTH))
-    x_finger = half_w + FINGER_THICK / 2
-    return [
-        Box("palm", PALM_CENTER, PALM_HALF),
-        Box("finger_left", np.array([x_finger, 0.0, FINGER_CENTER_Z]), FINGER_HALF),
-        Box("finger_right", np.array([-x_finger, 0.0, FINGER_CENTER_Z]), FINGER_HALF),
-    ]
 
 
 def points_in_gripper(points_gripper: np.ndarray, width: np.ndarray | float, margin: float = 0.0) -> np.ndarray:
@@ -134,7 +112,13 @@ def skeleton_segments(width: float) -> np.ndarray:
                      ((-h, 0, zb), (-h, 0, zt))], dtype=float)
 
 
-def box_corners(width: float) -> np.ndarray:
-    """Corners (24, 3) of the palm and both fingers opened to ``width``, gripper frame."""
+def box_corners(width: np.ndarray | float) -> np.ndarray:
+    """Corners (..., 24, 3) of the palm and both fingers opened to ``width`` (a scalar or one per
+    leading index), gripper frame."""
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-    return np.vstack([b.center + signs * b.half for b in collision_boxes(width)])
+    half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)
+    finger = np.array([0.0, 0.0, FINGER_CENTER_Z]) + signs * FINGER_HALF                      # (8, 3) at x = 0
+    shift = np.zeros(half_w.shape + (1, 3))
+    shift[..., 0, 0] = half_w + FINGER_THICK / 2
+    palm = np.broadcast_to(PALM_CENTER + signs * PALM_HALF, half_w.shape + (8, 3))
+    return np.concatenate([palm, finger + shift, finger - shift], axis=-2)

@@ -33,7 +33,7 @@ from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_selection import select
 from icgrasp_ros.context_store import ContextEntry, ContextStore
 from icgrasp_ros.context_transfer import TRANSFER_T, transfer_grasps
-from icgrasp_ros.grasp_refinement import refine_against_cloud
+from icgrasp_ros.grasp_refinement import refine_against_cloud, turn_above_plane
 from icgrasp_ros.policy import EncodedCloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
 
@@ -66,18 +66,6 @@ def consensus_scores(poses: np.ndarray) -> np.ndarray:
     jaw = np.abs(poses[:, :3, 0] @ poses[:, :3, 0].T) > cos   # ±x: the jaw is symmetric
     agree = close & approach & jaw
     return (agree.sum(1) - 1) / (n - 1)
-
-
-def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
-    """Mask of grasps whose palm and fingers stay on the positive side of ``plane``
-    (a, b, c, d with a·x + b·y + c·z + d ≥ 0), e.g. a table under the object."""
-    n, d = np.asarray(plane[:3], float), float(plane[3])
-    n_norm = np.linalg.norm(n)
-    keep = np.ones(len(poses), dtype=bool)
-    for i, (T, w) in enumerate(zip(poses, widths)):
-        corners = gripper.box_corners(float(w)) @ T[:3, :3].T + T[:3, 3]
-        keep[i] = np.all(corners @ n + d >= 0.0) if n_norm > 0 else True
-    return keep
 
 
 def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
@@ -139,14 +127,14 @@ class GraspPlanner:
         if chosen and self.transfer_t > 0:
             start_grasps = transfer_grasps(pts, [e.cloud for e in chosen], np.stack([e.pose for e in chosen]),
                                            np.array([e.width for e in chosen]), seed)
-            if support_plane is not None:   # a grasp through the table now is no start (none left: plain flow)
-                keep = above_plane(*start_grasps, support_plane)
-                start_grasps = (start_grasps[0][keep], start_grasps[1][keep])
+            if support_plane is not None:   # turned off the table, or no start (none left: plain flow)
+                turned, keep = turn_above_plane(pts, *start_grasps, support_plane, np.random.default_rng(seed))
+                start_grasps = (turned[keep], start_grasps[1][keep])
         poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer, encoded=encoded,
                                          start=start_grasps, start_t=self.transfer_t)
         dropped = 0
         if support_plane is not None:
-            keep = above_plane(poses, widths, support_plane)
+            poses, keep = turn_above_plane(pts, poses, widths, support_plane, np.random.default_rng(seed))
             dropped = int((~keep).sum())
             poses, widths = poses[keep], widths[keep]
         rank = self.rank_by_context and context is not None and len(context) > 0

@@ -4,8 +4,8 @@ Per object, starting from an empty context: R rounds of plan → execute → fee
 the real nodes (``closed_loop``), each round a new resting pose. Plain mode counts lift
 success; with ``--task`` a grasp succeeds only if it holds and hits the task region, so only
 those enter the context. With ``--demonstrations N``, after round 0 the context is cleared and
-N verified grasps that hit the task region are published on ``grasp_success`` by hand, as a
-user would; later rounds show where the planner goes from there.
+N grasps that hit the task region and hold in the object's current pose are published on
+``grasp_success`` by hand, as a user would; later rounds show where the planner goes from there.
 """
 
 from __future__ import annotations
@@ -21,10 +21,12 @@ from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.objects import resolve_objects
 from icgrasp_ros.regions import grasp_hits
-from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
+from icgrasp_ros.grasp_refinement import above_plane
+from icgrasp_ros.ros.closed_loop import TABLE_PLANE, ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
 
 WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
+DEMONSTRATION_POSES = 5   # resting poses tried for showing the demonstrations
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,15 +55,34 @@ def draw_objects(spec: str, count: int, seed: int) -> list[str]:
 
 
 def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) -> np.ndarray:
-    """World-frame verified grasps of the sim's object that hit its task region."""
+    """Up to ``count`` world-frame grasps a user could show on the sim's object as it lies now:
+    dataset grasps that hit its task region, stay above the table and hold in the sim."""
     sim = loop.sim
     path = file_for(Path(dataset), sim.obj.name)
     if sim.region is None or not path.exists():
         return np.zeros((0, 4, 4))
     grasps = load_object_grasps(path).grasps
     hit = np.flatnonzero(grasp_hits(sim.surface, sim.region, grasps.poses, grasps.widths))
-    pick = np.random.default_rng(seed).permutation(hit)[:count]
-    return sim.object_pose @ grasps.poses[pick]
+    world = sim.object_pose @ grasps.poses[hit]
+    shown = []
+    for i in np.random.default_rng(seed).permutation(np.flatnonzero(above_plane(world, grasps.widths[hit], TABLE_PLANE))):
+        if len(shown) == count:
+            break
+        if sim.executor_.execute(world[i], float(grasps.widths[hit][i])).success:
+            shown.append(world[i])
+    return np.array(shown).reshape(-1, 4, 4)
+
+
+def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
+    """Clear the context and publish ``count`` demonstrations; where the object's pose allows
+    fewer (a handle under the object), it is put down anew, up to DEMONSTRATION_POSES times, as
+    a user would turn it. Returns how many were stored."""
+    loop.clear_context()
+    for attempt in range(DEMONSTRATION_POSES):
+        poses = _demonstration_poses(loop, dataset, count, seed)
+        if len(poses) == count or attempt == DEMONSTRATION_POSES - 1:
+            return loop.demonstrate(poses) if len(poses) else 0
+        loop.sim.reset()
 
 
 def self_improve(args: argparse.Namespace) -> dict:
@@ -80,8 +101,7 @@ def self_improve(args: argparse.Namespace) -> dict:
             for r in range(args.rounds):
                 rows.append(loop.episode(r, object_name=name))
                 if r == 0 and args.demonstrations:
-                    loop.clear_context()
-                    loop.demonstrate(_demonstration_poses(loop, args.dataset, args.demonstrations, args.seed + k))
+                    _demonstrate(loop, args.dataset, args.demonstrations, args.seed + k)
                 if not args.quiet:
                     print(format_row(rows[-1]), file=sys.stderr, flush=True)
             per_object.append(rows)

@@ -1,0 +1,85 @@
+"""Clearance and the support plane (grasp_refinement.py): the plane check, and turning a grasp
+through the table about its jaw axis so it closes on the same contacts from above."""
+
+import numpy as np
+import pytest
+
+from icgrasp_ros import gripper
+from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.grasp_refinement import TURNS, _turned, above_plane, turn_above_plane
+
+TABLE = np.array([0.0, 0.0, 1.0, 0.0])
+FROM_BELOW = np.eye(3)                 # approach +z: the palm under the table
+
+
+def grasp_at(tcp: np.ndarray, R: np.ndarray) -> np.ndarray:
+    return make_pose(R, tcp - gripper.TCP_Z * R[:, 2])
+
+
+def contact_cloud(tcp: np.ndarray) -> np.ndarray:
+    """A few points at the fingertip centre: enclosed by the pads, touching no box."""
+    return tcp + np.random.default_rng(0).normal(0, 0.002, (20, 3))
+
+
+def test_above_plane_matches_every_box_corner():
+    rng = np.random.default_rng(0)
+    poses = np.stack([make_pose(R, rng.uniform(-0.1, 0.2, 3)) for R in random_rotations(64, rng)])
+    widths = rng.uniform(0, gripper.MAX_WIDTH, 64)
+    expected = [np.all((gripper.box_corners(w) @ T[:3, :3].T + T[:3, 3])[:, 2] >= 0) for T, w in zip(poses, widths)]
+    np.testing.assert_array_equal(above_plane(poses, widths, TABLE), expected)
+    assert 0 < np.sum(expected) < 64   # both kinds were drawn
+
+
+def test_a_grasp_from_under_the_table_is_turned_to_close_on_the_same_contacts():
+    tcp = np.array([0.0, 0.0, 0.04])
+    up = grasp_at(tcp, FROM_BELOW)
+    assert not above_plane(up[None], np.array([0.04]), TABLE)[0]
+    poses, ok = turn_above_plane(contact_cloud(tcp), up[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    assert ok[0] and above_plane(poses, np.array([0.04]), TABLE)[0]
+    np.testing.assert_allclose(gripper.tcp_positions(poses)[0], tcp, atol=1e-9)    # same contacts:
+    assert abs(poses[0, :3, 0] @ up[:3, 0]) > 1 - 1e-9                              # same jaw axis
+    assert poses[0, 2, 2] < 1e-9                                                    # not from below
+
+
+def test_the_smallest_turn_that_clears_the_plane_is_taken():
+    tcp = np.array([0.0, 0.0, 0.06])
+    # approaching sideways and 30° upward: palm below; a turn of some TURNS brings it up
+    c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
+    R = np.column_stack([[0, 1.0, 0], np.cross([c, 0, s], [0, 1.0, 0]), [c, 0, s]])
+    T = grasp_at(tcp, R)
+    w = np.array([0.03])
+    assert not above_plane(T[None], w, TABLE)[0]
+    poses, ok = turn_above_plane(contact_cloud(tcp), T[None], w, TABLE, np.random.default_rng(0))
+    first = next(a for a in TURNS if above_plane(_turned(T[None], a), w, TABLE)[0])
+    assert ok[0]
+    np.testing.assert_allclose(poses[0], _turned(T[None], first)[0], atol=1e-12)
+
+
+def test_a_grasp_no_turn_can_save_is_flagged_and_left_as_it_was():
+    tcp = np.array([0.0, 0.0, -0.01])     # fingertip centre under the table
+    T = grasp_at(tcp, np.diag([1.0, -1.0, -1.0]))
+    poses, ok = turn_above_plane(contact_cloud(tcp), T[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    assert not ok[0]
+    np.testing.assert_array_equal(poses[0], T)
+
+
+def test_a_turn_into_the_cloud_is_not_taken():
+    tcp = np.array([0.0, 0.0, 0.04])
+    up = grasp_at(tcp, FROM_BELOW)
+    # a tube about the jaw axis through the palm of every turn
+    ring = [[x, 0.07 * np.cos(a), tcp[2] + 0.07 * np.sin(a)] for x in np.linspace(-0.1, 0.1, 21)
+            for a in np.linspace(0, 2 * np.pi, 72, endpoint=False)]
+    cloud = np.vstack([contact_cloud(tcp), ring])
+    _, ok = turn_above_plane(cloud, up[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    assert not ok[0]
+    _, ok = turn_above_plane(contact_cloud(tcp), up[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    assert ok[0]
+
+
+@pytest.mark.parametrize("width", [0.0, 0.05, gripper.MAX_WIDTH])
+def test_box_corners_span_the_palm_and_fingers(width):
+    c = gripper.box_corners(width)
+    assert c.shape == (24, 3)
+    assert np.isclose(c[:, 0].max(), gripper.PALM_HALF[0])            # the palm is the widest part
+    assert np.isclose(c[8:, 0].max(), width / 2 + gripper.FINGER_THICK)  # fingers just outside the opening
+    np.testing.assert_allclose(gripper.box_corners(np.array([width, width])), np.stack([c, c]))
