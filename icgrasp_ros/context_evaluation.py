@@ -159,13 +159,14 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
                      transfer_t: float = 0.0) -> dict:
     """Table I (hit rate mean/std over scenes) and Table II (success over all grasps) for one
     object set, with the ``wo`` column from ``baseline`` (no context encoder) when given; also
-    hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs).
+    hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs), and
+    each scene's object and hit rate by context size (``per_scene``).
     ``transfer_t`` > 0 plans with context transfer from that flow time, as the planner does."""
     from tqdm import tqdm
 
     tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
     hit, ok, top_hit, top_ok = ({b: [] for b in sizes} for _ in range(4))
-    wo_ok, wo_hit = [], []
+    wo_ok, wo_hit, per_scene = [], [], []
     for task in tqdm(tasks, desc="context eval", unit="scene", disable=not progress):
         encoded = encode_task_context(policy, task, max(sizes))
         for b in sizes:
@@ -174,6 +175,8 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
             ok[b] += list(s)
             top_hit[b] += list(h[:top_k])
             top_ok[b] += list(s[:top_k])
+        per_scene.append({"object": task.scene.obj.name, "seed": task.scene.seed,
+                          "hit": {str(b): round(float(hit[b][-1]), 4) for b in sizes}})
         if baseline is not None:
             _, _, h, s = run_task(baseline, task, 0, num_grasps)
             wo_hit.append(h.mean() if len(h) else 0.0)
@@ -185,6 +188,7 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
                                       f"top{top_k}_success": mean(top_ok[b])} for b in sizes}}
     if baseline is not None:
         out["wo_success"], out["wo_hit_mean"] = mean(wo_ok), mean(wo_hit)
+    out["per_scene"] = per_scene
     return out
 
 

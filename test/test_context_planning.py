@@ -166,3 +166,13 @@ def test_run_task_and_tables(policy):
         "0": {"hit_mean": 0.25, "hit_std": 0.1, "success": 0.5}, "4": {"hit_mean": 0.75, "hit_std": 0.2, "success": 0.6}}}}}
     md = tables_markdown(result)
     assert "| id | 1 | 0.25 (0.10) | 0.75 (0.20) |" in md and "| id | 1 | 0.50 | 0.60 | 0.50 |" in md
+
+
+def test_evaluate_context_reports_each_scene(policy):
+    from icgrasp_ros.context_evaluation import evaluate_context
+    out = evaluate_context(policy, None, ["proc/mug_001", "proc/box_000"], (0, 2), 2, 4, seed=0,
+                           dataset_dir=DATASET, progress=False)
+    rows = out["per_scene"]
+    assert len(rows) == out["scenes"] == 2 and {r["object"] for r in rows} <= {"proc/mug_001", "proc/box_000"}
+    for b in ("0", "2"):
+        assert np.isclose(np.mean([r["hit"][b] for r in rows]), out["context_sizes"][b]["hit_mean"], atol=1e-4)

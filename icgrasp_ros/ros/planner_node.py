@@ -64,7 +64,7 @@ PARAMETERS = {
         read_only=True)),
     "support_plane": ([0.0, 0.0, 0.0, 0.0], ParameterDescriptor(
         description="a,b,c,d of a plane in the cloud frame the gripper must stay above (a·x+b·y+c·z+d ≥ 0); "
-                    "all zero = no plane")),
+                    "a grasp crossing it is turned about its jaw axis until it clears, or dropped; all zero = no plane")),
 }
 
 
