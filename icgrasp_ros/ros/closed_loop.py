@@ -75,12 +75,16 @@ class ClosedLoop:
     def episode(self, number: int, object_name: str | None = None, new_pose: bool = True) -> EpisodeRow:
         """One plan → execute (the best ``execute_top_k`` of one PoseArray) → feed back; a new
         resting pose (and object, if named) first."""
+        seen = self.planner.planner.latest
         if new_pose:
             self.sim.reset(object_name)
         deadline = time.monotonic() + self.timeout
         batches, outcomes = self.sim.batches, self.planner.outcomes
         while self.sim.batches == batches and time.monotonic() < deadline:
-            self.sim.publish_cloud()   # again after 2 s: discovery may drop the first
+            # (again) only while the planner has no cloud of this episode: discovery may drop one, but
+            # a second cloud during a slow plan would be planned too and shift every later flow seed
+            if self.planner.planner.latest == seen:
+                self.sim.publish_cloud()
             self._spin_until(lambda: self.sim.batches > batches, min(time.monotonic() + 2.0, deadline))
         executed = len(self.sim.episode.executed)
         self._spin_until(lambda: self.planner.outcomes - outcomes >= executed, deadline)
