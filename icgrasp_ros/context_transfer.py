@@ -13,14 +13,15 @@ seeded rotations scored at once on a distance field of the target (first with a 
 then the best COARSE[2] with more), the best REFINE_KEEP refined by trimmed point-to-point ICP
 (its first pairs looked up in the same field, the last ones exact), the best score wins.
 Points near a focus (the grasp's fingertip centre) are never trimmed and count on top, so the
-part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any shape matching; with several
-entries, the transferred grasps vote (``transfer_grasps``).
+part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any
+shape matching; with several entries, the transferred grasps vote (``transfer_grasps``).
 """
 
 from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import torch
@@ -38,6 +39,7 @@ SCORE_POINTS = 64       # source points the kept candidates are scored with (plu
 FOCUS_POINTS = 32       # source points nearest the focus, never trimmed, scored on top
 REFINE_KEEP = 12        # best candidates refined by ICP
 ICP = (128, 4, 4)       # source points, iterations with pairs from the distance field, then with exact pairs
+EXACT_POINTS = 2048     # target points the exact pairs are searched among (a seeded subset of larger clouds)
 TRIM = 0.9              # share of nearest-neighbour pairs kept per ICP step (partial overlap)
 CAP = 0.02              # m, the most one source point adds to a candidate's score
 TRANSFER_T = 0.95     # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
@@ -63,7 +65,7 @@ CANDIDATES = _proper_signed_permutations()
 @dataclass
 class Registration:
     T: np.ndarray       # (4, 4): T applied to the source cloud lands it on the target
-    residual: float     # trimmed mean nearest-neighbour distance after alignment (m)
+    residual: float     # the alignment's score (m): capped mean distance plus the focus points' mean
 
 
 def _principal_axes(x: torch.Tensor) -> torch.Tensor:
@@ -128,14 +130,11 @@ class DistanceField:
         return self.field[self._voxel(pts)]
 
     def pairs(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Distance (...) and the nearest target point (..., 3) of each point (K, N, 3), to the voxel."""
+        """Distance (...) and the nearest target point (..., 3) of each point (K, N, 3), to the voxel
+        (a point outside the grid gets its border voxel's: at least MARGIN, so trimmed first)."""
         v = self._voxel(pts)
         return self.field[v], self.points[self.nearest[v]]
 
-    def exact_pairs(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """As ``pairs``, by brute force (for a few candidates)."""
-        d, i = torch.cdist(pts, self.points).min(-1)
-        return d, self.points[i]
 
 
 def _moved(pts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -150,11 +149,22 @@ def _score(field: DistanceField, src: torch.Tensor, local: torch.Tensor, R: torc
     return d + (field(_moved(local, R, t)).mean(1) if len(local) else 0.0)
 
 
-def _icp(pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
+Pairs = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+
+def _exact_pairs(target: torch.Tensor) -> Pairs:
+    """As ``DistanceField.pairs``, by brute force over ``target`` (M, 3) (for a few candidates)."""
+    def pairs(pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        d, i = torch.cdist(pts, target).min(-1)
+        return d, target[i]
+    return pairs
+
+
+def _icp(pairs: Pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
          local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Trimmed point-to-point ICP of every candidate (R (K, 3, 3), t (K, 3)) at once, pairs from
-    ``pairs`` (a ``DistanceField`` method), the ``local`` points always kept (trimming would
-    drop exactly a misplaced handle)."""
+    """Trimmed point-to-point ICP of every candidate (R (K, 3, 3), t (K, 3)) at once, with the
+    nearest target points from ``pairs``, the ``local`` points always kept (trimming would drop
+    exactly a misplaced handle)."""
     pts = torch.cat([src, local])
     kept = int(TRIM * len(src))
     for _ in range(iterations):
@@ -180,6 +190,7 @@ class _Target:
     centroid: np.ndarray
     axes: np.ndarray        # principal axes as columns
     field: DistanceField    # of the cloud in its principal frame
+    exact: torch.Tensor     # EXACT_POINTS of the cloud, principal frame, for the last ICP pairs
 
 
 def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -192,7 +203,7 @@ def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
     target = validate_cloud(target)
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
-    return _Target(c, axes, DistanceField(local))
+    return _Target(c, axes, DistanceField(local), _subset(local, EXACT_POINTS, rng))
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
@@ -221,7 +232,7 @@ def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, foc
     best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
     icp_src = _subset(src_l, ICP[0], rng)
     R, t = _icp(target.field.pairs, icp_src, R[best], t[best], ICP[1], local)
-    R, t = _icp(target.field.exact_pairs, icp_src, R, t, ICP[2], local)
+    R, t = _icp(_exact_pairs(target.exact), icp_src, R, t, ICP[2], local)
     score = _score(target.field, src, local, R, t)
     i = int(score.argmin())
     R_l, t_l = R[i].double().numpy(), t[i].double().numpy()

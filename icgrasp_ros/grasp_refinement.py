@@ -44,9 +44,11 @@ def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return free, grips
 
 
-def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray) -> Refined:
-    """Smallest opening/retreat change per grasp that clears the cloud (see module docstring);
-    grasps with no clear variant are returned unchanged with ``clear`` False."""
+def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray,
+                         plane: np.ndarray | None = None) -> Refined:
+    """Smallest opening/retreat change per grasp that clears the cloud (see module docstring)
+    and, with a ``plane``, stays above it; grasps with no clear variant are returned unchanged
+    with ``clear`` False."""
     local = np.einsum("gji,gpj->gpi", poses[:, :3, :3], cloud[None] - poses[:, None, :3, 3])   # (G, P, 3)
     out_poses, out_widths = poses.copy(), widths.copy()
     done = np.zeros(len(poses), dtype=bool)
@@ -56,6 +58,10 @@ def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarra
             w = np.minimum(widths + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
             free, grips = _check(shifted, w)
             new = free & grips & ~done
+            if plane is not None and new.any():
+                moved = poses.copy()
+                moved[:, :3, 3] = poses[:, :3, 3] - retreat * poses[:, :3, 2]
+                new &= above_plane(moved, w, plane)
             out_widths[new] = w[new]
             out_poses[new, :3, 3] = poses[new, :3, 3] - retreat * poses[new, :3, 2]
             done |= new
@@ -63,13 +69,16 @@ def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarra
 
 
 def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
-    """Mask of grasps whose palm and fingers stay on the positive side of ``plane``
-    (a, b, c, d with a·x + b·y + c·z + d ≥ 0), e.g. a table under the object."""
+    """Mask of grasps whose palm and fingers, opened as the executor opens them, stay on the
+    positive side of ``plane`` (a, b, c, d with a·x + b·y + c·z + d ≥ 0, (a, b, c) of any
+    length), e.g. a table under the object."""
     n, d = np.asarray(plane[:3], float), float(plane[3])
-    if np.linalg.norm(n) == 0 or not len(poses):
+    norm = np.linalg.norm(n)
+    if norm == 0 or not len(poses):
         return np.ones(len(poses), dtype=bool)
-    corners = np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(widths)) + poses[:, None, :3, 3]
-    return np.all(corners @ n + d >= 0.0, axis=1)
+    opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
+    corners = np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(opening)) + poses[:, None, :3, 3]
+    return np.all((corners @ n + d) / norm >= 0.0, axis=1)
 
 
 def _turned(poses: np.ndarray, angle: float) -> np.ndarray:
@@ -84,8 +93,9 @@ def _turned(poses: np.ndarray, angle: float) -> np.ndarray:
 def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, plane: np.ndarray,
                      rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Each grasp through ``plane`` turned by the first of TURNS that puts its palm and fingers
-    above the plane and clear of (a seeded subset of) ``cloud``; grasps above it stay as they
-    are. Returns the poses and the mask of grasps that are above the plane now."""
+    above the plane and clear of (a seeded subset of) ``cloud`` at its width (the clearance step
+    may still widen or retreat it, above the plane); grasps above it stay as they are. Returns
+    the poses and the mask of grasps that are above the plane now."""
     out, ok = poses.copy(), above_plane(poses, widths, plane)
     check = cloud[rng.choice(len(cloud), TURN_CHECK_POINTS, replace=False)] if len(cloud) > TURN_CHECK_POINTS else cloud
     for angle in TURNS:

@@ -8,7 +8,7 @@ cloud (``grasp_refinement``) and ranks grasps by their score:
 
     score = consensus                                  without context,
     score = (consensus + (1 + affinity) / 2) / 2       with context (``context_affinity``),
-    minus 1 for grasps that still collide with the cloud (so their score < 0),
+    minus 1 for grasps that still collide with the cloud, or cross the support plane (score < 0),
 
 where consensus is the share of the other planned grasps that agree with it (fingertip
 centre within 2 cm, approach and jaw axes within 20°, fingers swapped or not): a flow that
@@ -52,7 +52,7 @@ class PlanResult:
     scores: np.ndarray     # (N,) descending; consensus in [0, 1], minus 1 if not clear of the cloud
     latency_ms: float
     context_size: int
-    dropped_by_plane: int = 0
+    dropped_by_plane: int = 0    # grasps through the support plane that no turn cleared
 
 
 def consensus_scores(poses: np.ndarray) -> np.ndarray:
@@ -69,13 +69,13 @@ def consensus_scores(poses: np.ndarray) -> np.ndarray:
 
 
 def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
-                       affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Clear grasps against (a seeded subset of) the cloud and sort them best first by score
-    (module docstring; with ``affinity_of(poses, widths)`` of the cleared grasps if given).
-    Returns poses, widths, scores and the clear mask, all in that order."""
+                       affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                       plane: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
+    them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
+    cleared grasps if given). Returns poses, widths, scores and the clear mask, in that order."""
     check = downsample(points, CLEARANCE_POINTS, np.random.default_rng(seed))
-    refined = refine_against_cloud(check, poses, widths)
+    refined = refine_against_cloud(check, poses, widths, plane)
     scores = consensus_scores(refined.poses)
     if affinity_of is not None and len(refined.poses):
         scores = 0.5 * (scores + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
@@ -116,8 +116,9 @@ class GraspPlanner:
 
     def plan(self, points: np.ndarray, num_grasps: int, steps: int, seed: int,
              support_plane: np.ndarray | None = None) -> PlanResult:
-        """Plan (steered by the stored successes if the policy has a context encoder), drop grasps
-        through the support plane (if given), rank by consensus."""
+        """Plan (steered by the stored successes if the policy has a context encoder), turn grasps
+        through the support plane (if given) about their jaw axis or drop those no turn clears,
+        rank by consensus (and affinity to the context)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()
@@ -140,7 +141,7 @@ class GraspPlanner:
         rank = self.rank_by_context and context is not None and len(context) > 0
         poses, widths, scores, _ = rank_against_cloud(
             pts, poses, widths, seed,
-            (lambda P, W: self._affinity(pts, encoded, P, W, seed, chosen, context)) if rank else None)
+            (lambda P, W: self._affinity(pts, encoded, P, W, seed, chosen, context)) if rank else None, support_plane)
         size = len(context) if context is not None else 0
         return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped)
 

@@ -106,7 +106,8 @@ def test_transferred_grasps_through_the_support_plane_are_not_started_from(shipp
     cloud = moved(b, motion(6))
     tcp = gripper.tcp_positions((motion(6) @ grasp)[None])[0]
     approach = (motion(6) @ grasp)[:3, 2]
-    # a plane through the transferred fingertip centre, facing the approach: the palm behind it is cut
+    # a plane through the transferred fingertip centre, facing the approach: the palm behind it is cut,
+    # and no turn about the jaw axis clears it (the fingertips reach past the centre), so it is dropped
     plane = np.append(approach, -approach @ tcp)
     with_plane = GraspPlanner(shipped, store, transfer_t=0.9).plan(cloud, 8, 10, 0, support_plane=plane)
     plain = GraspPlanner(shipped, store, transfer_t=0.0).plan(cloud, 8, 10, 0, support_plane=plane)
@@ -128,3 +129,17 @@ def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):
     assert len(poses) == 2
     expected = gripper.tcp_positions(motion(7)[None] @ np.stack([grasp, near]))
     assert np.linalg.norm(tcp - expected, axis=1).max() < 0.01
+
+
+def test_distance_field_pairs_are_the_nearest_points_to_the_voxel(views):
+    from icgrasp_ros.context_transfer import VOXEL, DistanceField, _exact_pairs
+    import torch
+    a, _ = views
+    field = DistanceField(a)
+    queries = torch.as_tensor(a[::7] + np.random.default_rng(0).normal(0, 0.01, (len(a[::7]), 3)),
+                              dtype=torch.float32)[None]
+    d_field, p_field = field.pairs(queries)
+    d_exact, p_exact = _exact_pairs(torch.as_tensor(a, dtype=torch.float32))(queries)
+    slack = np.sqrt(3) * VOXEL   # the query rounds to its voxel, the pair is one point of the nearest voxel
+    assert torch.all((d_field - d_exact).abs() <= slack)
+    assert torch.all(torch.linalg.norm(queries - p_field, dim=-1) <= d_exact + 2 * slack)

@@ -6,7 +6,7 @@ import pytest
 
 from icgrasp_ros import gripper
 from icgrasp_ros.geometry import make_pose, random_rotations
-from icgrasp_ros.grasp_refinement import TURNS, _turned, above_plane, turn_above_plane
+from icgrasp_ros.grasp_refinement import OPEN_MARGIN, TURNS, _turned, above_plane, refine_against_cloud, turn_above_plane
 
 TABLE = np.array([0.0, 0.0, 1.0, 0.0])
 FROM_BELOW = np.eye(3)                 # approach +z: the palm under the table
@@ -21,13 +21,16 @@ def contact_cloud(tcp: np.ndarray) -> np.ndarray:
     return tcp + np.random.default_rng(0).normal(0, 0.002, (20, 3))
 
 
-def test_above_plane_matches_every_box_corner():
+def test_above_plane_checks_every_box_corner_at_the_executors_opening():
     rng = np.random.default_rng(0)
-    poses = np.stack([make_pose(R, rng.uniform(-0.1, 0.2, 3)) for R in random_rotations(64, rng)])
-    widths = rng.uniform(0, gripper.MAX_WIDTH, 64)
-    expected = [np.all((gripper.box_corners(w) @ T[:3, :3].T + T[:3, 3])[:, 2] >= 0) for T, w in zip(poses, widths)]
+    poses = np.stack([make_pose(R, rng.uniform(-0.1, 0.2, 3)) for R in random_rotations(2000, rng)])
+    widths = rng.uniform(0, gripper.MAX_WIDTH, 2000)
+    corners_above = lambda T, w: np.all((gripper.box_corners(w) @ T[:3, :3].T + T[:3, 3])[:, 2] >= 0)
+    expected = [corners_above(T, min(w + OPEN_MARGIN, gripper.MAX_WIDTH)) for T, w in zip(poses, widths)]
+    at_width = [corners_above(T, w) for T, w in zip(poses, widths)]
     np.testing.assert_array_equal(above_plane(poses, widths, TABLE), expected)
-    assert 0 < np.sum(expected) < 64   # both kinds were drawn
+    np.testing.assert_array_equal(above_plane(poses, widths, 3 * TABLE), expected)   # any normal length
+    assert 0 < np.sum(expected) < 2000 and expected != at_width   # both kinds, and the opening matters
 
 
 def test_a_grasp_from_under_the_table_is_turned_to_close_on_the_same_contacts():
@@ -83,3 +86,16 @@ def test_box_corners_span_the_palm_and_fingers(width):
     assert np.isclose(c[:, 0].max(), gripper.PALM_HALF[0])            # the palm is the widest part
     assert np.isclose(c[8:, 0].max(), width / 2 + gripper.FINGER_THICK)  # fingers just outside the opening
     np.testing.assert_allclose(gripper.box_corners(np.array([width, width])), np.stack([c, c]))
+
+
+def test_refinement_with_a_plane_keeps_only_variants_above_it():
+    rng = np.random.default_rng(1)
+    box = rng.uniform([-0.02, -0.03, 0.0], [0.02, 0.03, 0.05], (400, 3))          # an object on the table
+    tcps = box[rng.integers(len(box), size=600)] + rng.normal(0, 0.005, (600, 3))
+    poses = np.stack([grasp_at(p, R) for p, R in zip(tcps, random_rotations(600, rng))])
+    widths = rng.uniform(0.02, 0.06, 600)
+    free = refine_against_cloud(box, poses, widths)
+    held = refine_against_cloud(box, poses, widths, TABLE)
+    assert np.all(above_plane(held.poses[held.clear], held.widths[held.clear], TABLE))
+    assert not np.all(above_plane(free.poses[free.clear], free.widths[free.clear], TABLE))   # it mattered
+    assert held.clear.sum() > 0

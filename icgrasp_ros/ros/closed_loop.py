@@ -25,6 +25,7 @@ from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import FRAME, SimNode
 
 TABLE_PLANE = [0.0, 0.0, 1.0, 0.0]   # the sim's table top, z = 0 in frame world
+REPUBLISH_AFTER = 15.0               # s without grasps after which a received cloud is published again
 
 
 @dataclass
@@ -80,11 +81,15 @@ class ClosedLoop:
             self.sim.reset(object_name)
         deadline = time.monotonic() + self.timeout
         batches, outcomes = self.sim.batches, self.planner.outcomes
+        published = -np.inf
         while self.sim.batches == batches and time.monotonic() < deadline:
-            # (again) only while the planner has no cloud of this episode: discovery may drop one, but
-            # a second cloud during a slow plan would be planned too and shift every later flow seed
-            if self.planner.planner.latest == seen:
+            # again while the planner has no cloud of this episode (discovery may drop one), or
+            # long after (its grasps were lost): a second cloud during a slow plan would be
+            # planned too and shift every later flow seed
+            now = time.monotonic()
+            if self.planner.planner.latest == seen or now - published > REPUBLISH_AFTER:
                 self.sim.publish_cloud()
+                published = now
             self._spin_until(lambda: self.sim.batches > batches, min(time.monotonic() + 2.0, deadline))
         executed = len(self.sim.episode.executed)
         self._spin_until(lambda: self.planner.outcomes - outcomes >= executed, deadline)

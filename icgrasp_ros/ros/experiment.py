@@ -19,9 +19,9 @@ import numpy as np
 
 from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.dataset import file_for, load_object_grasps
+from icgrasp_ros.grasp_refinement import above_plane
 from icgrasp_ros.objects import resolve_objects
 from icgrasp_ros.regions import grasp_hits
-from icgrasp_ros.grasp_refinement import above_plane
 from icgrasp_ros.ros.closed_loop import TABLE_PLANE, ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
 
@@ -75,14 +75,19 @@ def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) 
 
 def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
     """Clear the context and publish ``count`` demonstrations; where the object's pose allows
-    fewer (a handle under the object), it is put down anew, up to DEMONSTRATION_POSES times, as
-    a user would turn it. Returns how many were stored."""
+    fewer (a handle under the object), it is put down anew, up to DEMONSTRATION_POSES - 1 times,
+    as a user would turn it, and the last pose shows what it allows. Returns how many were
+    stored."""
     loop.clear_context()
+    if loop.sim.region is None or not file_for(Path(dataset), loop.sim.obj.name).exists():
+        return 0
     for attempt in range(DEMONSTRATION_POSES):
         poses = _demonstration_poses(loop, dataset, count, seed)
-        if len(poses) == count or attempt == DEMONSTRATION_POSES - 1:
-            return loop.demonstrate(poses) if len(poses) else 0
-        loop.sim.reset()
+        if len(poses) == count:
+            break
+        if attempt < DEMONSTRATION_POSES - 1:
+            loop.sim.reset()
+    return loop.demonstrate(poses) if len(poses) else 0
 
 
 def self_improve(args: argparse.Namespace) -> dict:
