@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from icgrasp_ros.geometry import make_pose
+from icgrasp_ros.gripper import TCP_Z
 from icgrasp_ros.ros.closed_loop import ClosedLoop
 from icgrasp_ros.ros.experiment import add_arguments, self_improve
 
@@ -66,6 +68,29 @@ def test_demonstrations_reach_the_context():
         assert loop.sim.batches == 1   # the demonstration's cloud was not planned on
         row = loop.episode(1)
         assert row.context == 3
+
+
+def test_demonstrations_put_the_object_down_anew_until_the_pose_allows_them(monkeypatch):
+    from icgrasp_ros.ros import experiment
+    with ClosedLoop(PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 2, "task_region": "handle"}) as loop:
+        calls = []
+
+        def fewer_at_first(loop_, dataset, count, seed):
+            """None in the first two poses, then ``count`` top-down grasps on the cloud."""
+            calls.append(loop_.sim.object_pose.copy())
+            if len(calls) < 3:
+                return np.zeros((0, 4, 4))
+            tops = loop_.sim.cloud[np.argsort(-loop_.sim.cloud[:, 2])[:count]]
+            return np.stack([make_pose(np.diag([1.0, -1.0, -1.0]), p + [0.0, 0.0, TCP_Z]) for p in tops])
+
+        monkeypatch.setattr(experiment, "_demonstration_poses", fewer_at_first)
+        assert experiment._demonstrate(loop, DATASET, 2, seed=0) == 2
+        assert len(calls) == 3 and not np.allclose(calls[0], calls[1])   # put down anew each time
+        assert loop.planner.planner.store.count(success=True) == 2
+        from rclpy.parameter import Parameter
+        loop.sim.set_parameters([Parameter("task_region", value="")])
+        loop.sim.reset()   # plain mode: no region, so nothing to demonstrate and no pose is tried
+        assert experiment._demonstrate(loop, DATASET, 2, seed=0) == 0 and len(calls) == 3
 
 
 def test_self_improve_reports_each_round():
