@@ -29,7 +29,7 @@ from scipy.ndimage import distance_transform_edt
 
 from icgrasp_ros import gripper
 from icgrasp_ros.geometry import random_rotations
-from icgrasp_ros.point_cloud import validate_cloud
+from icgrasp_ros.point_cloud import downsample, validate_cloud
 
 VOXEL = 0.004           # m, the target's distance field
 MARGIN = 0.03           # m of field around the target's bounding box
@@ -95,9 +95,7 @@ def _kabsch(src: torch.Tensor, dst: torch.Tensor, keep: torch.Tensor) -> tuple[t
 
 def _subset(points: np.ndarray, size: int, rng: np.random.Generator) -> torch.Tensor:
     """A seeded random subset of at most ``size`` points (by index: rigid motions commute with it)."""
-    if len(points) > size:
-        points = points[rng.choice(len(points), size, replace=False)]
-    return torch.as_tensor(points, dtype=torch.float32)
+    return torch.as_tensor(downsample(points, size, rng), dtype=torch.float32)
 
 
 class DistanceField:
@@ -134,7 +132,6 @@ class DistanceField:
         (a point outside the grid gets its border voxel's: at least MARGIN, so trimmed first)."""
         v = self._voxel(pts)
         return self.field[v], self.points[self.nearest[v]]
-
 
 
 def _moved(pts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from icgrasp_ros import gripper
+from icgrasp_ros.point_cloud import downsample
 
 OPEN_MARGIN = 0.01                                  # the executor opens to width + this
 EXTRA_WIDTHS = (0.0, 0.01, 0.02, 0.03)              # m added to the opening, tried in order
@@ -44,26 +45,31 @@ def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return free, grips
 
 
+def _in_gripper_frames(cloud: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """The cloud (P, 3) in each grasp's gripper frame, (G, P, 3)."""
+    return np.einsum("gji,gpj->gpi", poses[:, :3, :3], cloud[None] - poses[:, None, :3, 3])
+
+
 def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray,
                          plane: np.ndarray | None = None) -> Refined:
     """Smallest opening/retreat change per grasp that clears the cloud (see module docstring)
     and, with a ``plane``, stays above it; grasps with no clear variant are returned unchanged
     with ``clear`` False."""
-    local = np.einsum("gji,gpj->gpi", poses[:, :3, :3], cloud[None] - poses[:, None, :3, 3])   # (G, P, 3)
+    local = _in_gripper_frames(cloud, poses)
     out_poses, out_widths = poses.copy(), widths.copy()
     done = np.zeros(len(poses), dtype=bool)
     for retreat in RETREATS:
         shifted = local + np.array([0.0, 0.0, retreat])   # the hand moved back by ``retreat``
+        backed = poses.copy()
+        backed[:, :3, 3] -= retreat * poses[:, :3, 2]
         for extra in EXTRA_WIDTHS:
             w = np.minimum(widths + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
             free, grips = _check(shifted, w)
             new = free & grips & ~done
             if plane is not None and new.any():
-                moved = poses.copy()
-                moved[:, :3, 3] = poses[:, :3, 3] - retreat * poses[:, :3, 2]
-                new &= above_plane(moved, w, plane)
+                new &= above_plane(backed, w, plane)
             out_widths[new] = w[new]
-            out_poses[new, :3, 3] = poses[new, :3, 3] - retreat * poses[new, :3, 2]
+            out_poses[new] = backed[new]
             done |= new
     return Refined(out_poses, out_widths, done)
 
@@ -97,7 +103,7 @@ def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, p
     may still widen or retreat it, above the plane); grasps above it stay as they are. Returns
     the poses and the mask of grasps that are above the plane now."""
     out, ok = poses.copy(), above_plane(poses, widths, plane)
-    check = cloud[rng.choice(len(cloud), TURN_CHECK_POINTS, replace=False)] if len(cloud) > TURN_CHECK_POINTS else cloud
+    check = downsample(cloud, TURN_CHECK_POINTS, rng)
     for angle in TURNS:
         todo = np.flatnonzero(~ok)
         if not len(todo):
@@ -106,8 +112,7 @@ def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, p
         good = above_plane(turned, widths[todo], plane)
         if good.any():
             sub = todo[good]
-            local = np.einsum("gji,gpj->gpi", turned[good, :3, :3], check[None] - turned[good, None, :3, 3])
-            free, _ = _check(local, widths[sub])
+            free, _ = _check(_in_gripper_frames(check, turned[good]), widths[sub])
             out[sub[free]] = turned[good][free]
             ok[sub[free]] = True
     return out, ok

@@ -54,21 +54,27 @@ def draw_objects(spec: str, count: int, seed: int) -> list[str]:
     return sorted(rng.choice(names, min(count, len(names)), replace=False).tolist())
 
 
+def _dataset_file(loop: ClosedLoop, dataset: str) -> Path | None:
+    """The sim object's verified grasps to demonstrate from; None in plain mode or without a file."""
+    path = file_for(Path(dataset), loop.sim.obj.name)
+    return path if loop.sim.region is not None and path.exists() else None
+
+
 def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) -> np.ndarray:
     """Up to ``count`` world-frame grasps a user could show on the sim's object as it lies now:
     dataset grasps that hit its task region, stay above the table and hold in the sim."""
     sim = loop.sim
-    path = file_for(Path(dataset), sim.obj.name)
-    if sim.region is None or not path.exists():
+    path = _dataset_file(loop, dataset)
+    if path is None:
         return np.zeros((0, 4, 4))
     grasps = load_object_grasps(path).grasps
     hit = np.flatnonzero(grasp_hits(sim.surface, sim.region, grasps.poses, grasps.widths))
-    world = sim.object_pose @ grasps.poses[hit]
+    world, widths = sim.object_pose @ grasps.poses[hit], grasps.widths[hit]
     shown = []
-    for i in np.random.default_rng(seed).permutation(np.flatnonzero(above_plane(world, grasps.widths[hit], TABLE_PLANE))):
+    for i in np.random.default_rng(seed).permutation(np.flatnonzero(above_plane(world, widths, TABLE_PLANE))):
         if len(shown) == count:
             break
-        if sim.executor_.execute(world[i], float(grasps.widths[hit][i])).success:
+        if sim.executor_.execute(world[i], float(widths[i])).success:
             shown.append(world[i])
     return np.array(shown).reshape(-1, 4, 4)
 
@@ -79,7 +85,7 @@ def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
     as a user would turn it, and the last pose shows what it allows. Returns how many were
     stored."""
     loop.clear_context()
-    if loop.sim.region is None or not file_for(Path(dataset), loop.sim.obj.name).exists():
+    if _dataset_file(loop, dataset) is None:
         return 0
     for attempt in range(DEMONSTRATION_POSES):
         poses = _demonstration_poses(loop, dataset, count, seed)
