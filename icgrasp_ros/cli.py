@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from icgrasp_ros.allocator import keep_freed_memory
+
 DEFAULT_DATASET = "data/grasps"
 JSON_HELP = "print the result as one JSON line last (and write it to the file if one is given)"
 
@@ -315,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_memory()
     return args.func(args)
 
 

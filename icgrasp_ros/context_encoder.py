@@ -105,6 +105,9 @@ class ContextEncoder(nn.Module):
         sc, g, b = current.pos.shape[0], current.pos.shape[1], context.pos.shape[1]
         k = b * NUM_QUERIES
         cur = current.feat                                                    # (S, g, 4, n, C)
+        if k == 0:   # nothing to aggregate: every query gets agg = 0, hence one constant w
+            zero = cur.new_zeros(1, NUM_QUERIES, cur.shape[-1])
+            return self._from_aggregate(zero)[None].expand(sc, g, -1, -1, -1)
         ctx = context.feat.reshape(sc, k, *context.feat.shape[3:])            # (S, K, n, C)
         # eq. 1: Σ_l W_c^l Σ_m φ_cm(q_i) φ_cm(q̂_j), the per-degree weights folded into one product
         v = torch.einsum("sgimc,skmc->sgikc", cur * expand_per_degree(self.w_similarity, self.l_max), ctx)
@@ -131,10 +134,12 @@ class ContextEncoder(nn.Module):
         last = self.message[2]
         w_last = last.weight.view(self.heads, -1, last.weight.shape[1])      # (heads, C/heads, hidden)
         agg = torch.einsum("sgihd,hcd->sgihc", z, w_last) + alpha.sum(3)[..., None] * last.bias.view(self.heads, -1)
-        agg = agg.flatten(-2).flatten(0, 1)                                   # (S*g, 4, C)
+        return self._from_aggregate(agg.flatten(-2).flatten(0, 1)).unflatten(0, (sc, g))
+
+    def _from_aggregate(self, agg: torch.Tensor) -> torch.Tensor:
+        """Gated sums (N, 4, C) -> w (N, 4, l_max+1, C): attention over the four queries, then eq. 5's weights."""
         agg = agg + self.refine(agg, agg, agg, need_weights=False)[0]
-        w = 1.0 + self.out(agg).unflatten(-1, (self.l_max + 1, -1))
-        return w.unflatten(0, (sc, g))
+        return 1.0 + self.out(agg).unflatten(-1, (self.l_max + 1, -1))
 
     @staticmethod
     def modulate(feat: torch.Tensor, w: torch.Tensor, l_max: int) -> torch.Tensor:

@@ -7,8 +7,11 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
+from icgrasp_ros.allocator import keep_freed_memory
+
 
 def spin_node(node_class, args: list[str] | None = None) -> int:
+    keep_freed_memory()
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:
