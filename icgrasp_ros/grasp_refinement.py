@@ -35,14 +35,15 @@ class Refined:
     poses: np.ndarray
     widths: np.ndarray
     clear: np.ndarray       # (N,) a collision-free variant was found
+    enclosed: np.ndarray    # (N,) cloud points between the pads of the kept variant (0 if not clear)
 
 
 def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per grasp (local points (G, P, 3)): collision-free and something enclosed."""
+    """Per grasp (local points (G, P, 3)): collision-free, and how many points lie between the pads."""
     opening = np.minimum(widths + OPEN_MARGIN, gripper.MAX_WIDTH)
     free = ~gripper.points_in_gripper(local, opening, CLEARANCE).any(-1)
-    grips = gripper.points_between_fingers(local, opening).any(-1)
-    return free, grips
+    enclosed = gripper.points_between_fingers(local, opening).sum(-1)
+    return free, enclosed
 
 
 def _in_gripper_frames(cloud: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -58,20 +59,22 @@ def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarra
     local = _in_gripper_frames(cloud, poses)
     out_poses, out_widths = poses.copy(), widths.copy()
     done = np.zeros(len(poses), dtype=bool)
+    enclosed = np.zeros(len(poses), dtype=int)
     for retreat in RETREATS:
         shifted = local + np.array([0.0, 0.0, retreat])   # the hand moved back by ``retreat``
         backed = poses.copy()
         backed[:, :3, 3] -= retreat * poses[:, :3, 2]
         for extra in EXTRA_WIDTHS:
             w = np.minimum(widths + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
-            free, grips = _check(shifted, w)
-            new = free & grips & ~done
+            free, inside = _check(shifted, w)
+            new = free & (inside > 0) & ~done
             if plane is not None and new.any():
                 new &= above_plane(backed, w, plane)
             out_widths[new] = w[new]
             out_poses[new] = backed[new]
+            enclosed[new] = inside[new]
             done |= new
-    return Refined(out_poses, out_widths, done)
+    return Refined(out_poses, out_widths, done, enclosed)
 
 
 def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:

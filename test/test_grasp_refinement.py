@@ -99,3 +99,29 @@ def test_refinement_with_a_plane_keeps_only_variants_above_it():
     assert np.all(above_plane(held.poses[held.clear], held.widths[held.clear], TABLE))
     assert not np.all(above_plane(free.poses[free.clear], free.widths[free.clear], TABLE))   # it mattered
     assert held.clear.sum() > 0
+
+
+def test_clearance_counts_the_points_between_the_pads_of_the_kept_variant():
+    tcp = np.array([0.0, 0.0, 0.3])
+    down = np.diag([1.0, -1.0, -1.0])           # approach -z, from above
+    poses = np.stack([grasp_at(tcp, down), grasp_at(tcp + [0.5, 0.0, 0.0], down)])   # the second holds air
+    refined = refine_against_cloud(contact_cloud(tcp), poses, np.full(2, 0.04))
+    assert list(refined.clear) == [True, False]
+    assert list(refined.enclosed) == [20, 0]
+
+
+@pytest.mark.parametrize("bigger", [0, 1])
+def test_ranking_puts_the_grasp_with_more_surface_between_the_pads_first(bigger):
+    """Two grasps far apart (no consensus between them) on blobs of 60 and 15 points: the one on
+    the larger blob ranks first, whichever it is."""
+    from icgrasp_ros.planner import rank_against_cloud
+
+    down = np.diag([1.0, -1.0, -1.0])
+    tcps = [np.array([0.0, 0.0, 0.3]), np.array([0.3, 0.0, 0.3])]
+    rng = np.random.default_rng(1)
+    sizes = [60, 15] if bigger == 0 else [15, 60]
+    cloud = np.concatenate([t + rng.normal(0, 0.002, (n, 3)) for t, n in zip(tcps, sizes)])
+    poses = np.stack([grasp_at(t, down) for t in tcps])
+    ranked, _, scores, clear = rank_against_cloud(cloud, poses, np.full(2, 0.04), seed=0)
+    assert clear.all() and scores[0] > scores[1]
+    np.testing.assert_allclose(gripper.tcp_positions(ranked[0]), tcps[bigger], atol=0.02)
