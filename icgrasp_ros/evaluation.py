@@ -106,13 +106,16 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
     """Issue 3's protocol on the same scenes and grasp counts, per cloud kind: the policy's raw
     grasps; the same after clearance against the cloud (``grasp_refinement``, what the planner
     node publishes) with the share found clear and the success among the top ``top_k`` by the
-    planner's score; coverage of the refined successes; the antipodal baseline beside them."""
+    planner's score, beside the best ``top_k`` by outcome (``oracle``: what a perfect
+    ranking would reach) and ``score_auroc``; coverage of the refined successes; the antipodal
+    baseline beside them."""
     from tqdm import tqdm
 
     from icgrasp_ros.planner import rank_against_cloud
 
     scenes = make_scenes(names, num_scenes, seed)
-    keys = ("raw", "refined", "clear", "clear_success", "top_k", "antipodal", "cov", "cov_antipodal")
+    keys = ("raw", "refined", "clear", "clear_success", "top_k", "oracle", "scored", "antipodal", "cov",
+            "cov_antipodal")
     acc = {k: {key: [] for key in keys} for k in cloud_kinds}
     for scene in tqdm(scenes, desc="eval", unit="scene", disable=not progress):
         ex = scene.executor()
@@ -123,7 +126,7 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
             cloud = scene.cloud(kind, ex)
             poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed)
             raw_ok = np.array([r.success for r in ex.execute_many(poses, widths)], bool)
-            ranked, ranked_widths, _, clear = rank_against_cloud(cloud, poses, widths, scene.seed)
+            ranked, ranked_widths, scores, clear = rank_against_cloud(cloud, poses, widths, scene.seed)
             ok = np.array([r.success for r in ex.execute_many(ranked, ranked_widths)], bool)
             a = acc[kind]
             a["raw"] += list(raw_ok)
@@ -131,6 +134,8 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
             a["clear"] += list(clear)
             a["clear_success"] += list(ok[clear])
             a["top_k"] += list(ok[:top_k])
+            a["oracle"].append(min(top_k, int(ok.sum())) / top_k)
+            a["scored"].append((scores[clear], ok[clear]))
             a["antipodal"] += list(base_ok)
             a["cov"].append(coverage(tcp_positions(ranked[ok]), ref_tcp))
             a["cov_antipodal"].append(coverage(tcp_positions(base_poses[base_ok]), ref_tcp))
@@ -139,10 +144,23 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
         mean = lambda xs: float(np.mean(xs)) if len(xs) else None
         out[kind] = {"success": mean(a["refined"]), "raw_success": mean(a["raw"]), "clear_fraction": mean(a["clear"]),
                      "clear_success": mean(a["clear_success"]), f"top{top_k}_success": mean(a["top_k"]),
+                     f"top{top_k}_oracle": mean(a["oracle"]), "score_auroc": score_auroc(a["scored"]),
                      "antipodal_success": mean(a["antipodal"]), "coverage": _nanmean(a["cov"]),
                      "antipodal_coverage": _nanmean(a["cov_antipodal"])}
     return {"scenes": len(scenes), "grasps_per_scene": num_grasps, "clouds": out,
             "context_sizes": {"0": {"success": out[cloud_kinds[0]]["success"]}}}
+
+
+def score_auroc(scored: list[tuple[np.ndarray, np.ndarray]]) -> float | None:
+    """How well the planner's score tells holding from failing clear grasps of the same plan: the
+    share of (success, failure) pairs within a plan that it orders right (ties count half); None
+    without such a pair. Within plans, because the score is only ever compared there."""
+    right = pairs = 0.0
+    for scores, ok in scored:
+        diff = scores[ok][:, None] - scores[~ok][None]
+        right += (diff > 0).sum() + 0.5 * (diff == 0).sum()
+        pairs += diff.size
+    return float(right / pairs) if pairs else None
 
 
 def _nanmean(x: list[float]) -> float | None:
