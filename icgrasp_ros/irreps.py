@@ -18,7 +18,8 @@ A rotation R acts as ``D(R) @ feature`` with the block-diagonal Wigner matrix of
 
 from __future__ import annotations
 
-from functools import lru_cache
+from collections.abc import Callable
+from functools import lru_cache, wraps
 
 import torch
 
@@ -47,7 +48,20 @@ def component_index(l: int, m: int) -> int:
     return l * l + l + m
 
 
-@lru_cache(maxsize=None)
+def constant_cache(build: Callable[..., torch.Tensor]) -> Callable[..., torch.Tensor]:
+    """``lru_cache`` for functions building constant tensors, built outside inference mode: the
+    policy plans under ``torch.inference_mode`` (less overhead per op), and a constant first
+    needed there must still serve training in the same process (inference tensors cannot be
+    saved for backward)."""
+    @lru_cache(maxsize=None)
+    @wraps(build)
+    def cached(*args):
+        with torch.inference_mode(False):
+            return build(*args)
+    return cached
+
+
+@constant_cache
 def degree_of_components(l_max: int, device: torch.device | None = None) -> torch.Tensor:
     """Long tensor of length (l_max+1)**2 giving the degree l of each component row.
 

@@ -103,7 +103,7 @@ class GraspPolicy(nn.Module):
     def encode_scene(self, graph: SceneGraph) -> EncodedScene:
         return self.scene_encoder(graph)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def encode_context(self, clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
         """Context joint queries of successful grasps (pose 4x4 and width in the frame of its
         cloud), each in its own grasp frame: computed once per entry, then cached by callers."""
@@ -113,13 +113,13 @@ class GraspPolicy(nn.Module):
         x = self._state(np.asarray(poses), widths, np.stack(centroids))
         return self.context_queries(build_scene_graph(list(centred), cfg.num_points, cfg.level_sizes), x)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def encode_cloud(self, points: np.ndarray, seed: int = 0) -> EncodedCloud:
         """Validate, subsample (seeded), centre and encode one cloud."""
         prepared = self.prepare(points, np.random.default_rng(seed))
         return EncodedCloud(self.encode_scene(prepared.graph), prepared.centroid)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def grasp_queries(self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
         """ϕ at given grasps (4x4 in the cloud's frame) on one encoded cloud, each in its own grasp
         frame, exactly as a context entry of that grasp would be encoded."""
@@ -167,7 +167,7 @@ class GraspPolicy(nn.Module):
         return ContextQueries(torch.zeros(0, 4, 3), torch.zeros(0, 4, n, c))
 
     # -- sampling ---------------------------------------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def sample(self, scene: EncodedScene, x0: FlowState, steps: int, context: ContextQueries | None = None,
                first_step: int = 0) -> FlowState:
         """Euler integration from x0 at t = first_step / steps (grasps grouped by scene) to t = 1."""
@@ -177,7 +177,7 @@ class GraspPolicy(nn.Module):
             x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt)
         return x
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
              noise: FlowState | None = None, context: ContextQueries | None = None,
              encoded: EncodedCloud | None = None, start: tuple[np.ndarray, np.ndarray] | None = None,

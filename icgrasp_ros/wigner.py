@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from functools import lru_cache
 
 import torch
 
-from icgrasp_ros.irreps import check_l_max, num_components
+from icgrasp_ros.irreps import check_l_max, constant_cache, num_components
 
 EDGE_EPS = 1e-9
 """Edges shorter than this have no direction: identity frame, only l = 0 messages in the conv."""
@@ -31,7 +30,7 @@ EDGE_EPS = 1e-9
 _L2_NORM_SQ = 7.5  # |B_i|_F^2 of every l = 2 basis matrix below (15/4 * 2)
 
 
-@lru_cache(maxsize=None)
+@constant_cache
 def _l2_basis(dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     """(5, 9) flattened B_i with Y^2_i(x) = x^T B_i x (e3nn's l = 2 order, component norm)."""
     h15 = math.sqrt(15.0) / 2.0
@@ -76,7 +75,7 @@ def _monomials(rot: torch.Tensor, l_max: int) -> torch.Tensor:
     return v if l_max < 2 else (v[..., :, None] * v[..., None, :]).flatten(-2)
 
 
-@lru_cache(maxsize=None)
+@constant_cache
 def _wigner_coefficients(l_max: int, rows: tuple[int, ...], dtype: torch.dtype,
                          device: torch.device) -> torch.Tensor:
     """Constant T with D(R)[rows].flatten() = monomials(R) @ T.

@@ -130,12 +130,14 @@ def test_empty_context_weights_equal_a_fully_masked_context(policy, scene):
     pts, grasp = scene
     ctx = policy.encode_context([pts], grasp[None], np.array([0.05]))
     x = sample_prior(6, torch.Generator().manual_seed(3), 1.0)
-    q = policy.joint_queries(policy.encode_cloud(pts).scene, x, torch.full((6,), 0.4))
-    current = type(q)(q.pos.unflatten(0, (2, 3)), q.feat.unflatten(0, (2, 3)))
     t = torch.full((2, 3), 0.4)
     enc = policy.context_encoder
-    masked = enc.weights(current, ctx.expand(2), t, torch.zeros(2, 1, dtype=torch.bool))
-    empty = enc.weights(current, policy.empty_context().expand(2), t)
+    with torch.no_grad():
+        q = policy.joint_queries(policy.encode_cloud(pts).scene, x, torch.full((6,), 0.4))
+        current = type(q)(q.pos.unflatten(0, (2, 3)), q.feat.unflatten(0, (2, 3)))
+        masked = enc.weights(current, ctx.expand(2), t, torch.zeros(2, 1, dtype=torch.bool))
+        empty = enc.weights(current, policy.empty_context().expand(2), t)
+        used = enc.weights(current, ctx.expand(2), t)
     assert empty.shape == masked.shape == (2, 3, 4, 3, TINY.channels)
     torch.testing.assert_close(empty, masked, atol=1e-6, rtol=0)
-    assert (enc.weights(current, ctx.expand(2), t) - empty).abs().max() > 1e-3   # a used slot does differ
+    assert (used - empty).abs().max() > 1e-3   # a used slot does differ

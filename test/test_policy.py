@@ -99,3 +99,20 @@ def test_nan_points_are_dropped_not_fatal(cloud):
     pts[::3] = np.nan
     poses, widths = GraspPolicy(TINY).eval().plan(pts, 4, seed=0)
     assert np.all(np.isfinite(poses)) and np.all(np.isfinite(widths))
+
+
+def test_training_works_after_planning_built_the_cached_constants(cloud):
+    """plan() runs under inference mode; the constants it caches first (Wigner coefficients,
+    degree indices) must still be usable by a training step in the same process."""
+    from icgrasp_ros import irreps, wigner
+
+    for cache in (irreps.degree_of_components, wigner._wigner_coefficients, wigner._l2_basis):
+        cache.cache_clear()
+    torch.manual_seed(0)
+    policy = GraspPolicy(TINY)
+    policy.plan(cloud, 2, seed=0)
+    encoded = policy.encode_scene(policy.prepare(cloud, np.random.default_rng(0)).graph)
+    x = sample_prior(2, torch.Generator().manual_seed(1), 1.0)
+    loss = sum(part.square().sum() for part in policy.displacement(encoded, x, torch.full((2,), 0.5)))
+    loss.backward()
+    assert policy.gripper_encoder.embedding.grad is not None
