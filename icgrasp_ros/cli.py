@@ -198,6 +198,9 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icgrasp", description="icgrasp_ros: equivariant in-context grasp planning.")
+    parser.add_argument("--default-allocator", action="store_true",
+                        help="leave glibc's allocator as it is (by default freed memory is kept in the heap, which "
+                             "made planning about 1.3-1.5x faster here; this flag is for comparing)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     ds = sub.add_parser("dataset", help="build or summarise the verified grasp dataset")
@@ -317,7 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    keep_freed_memory()
+    if not args.default_allocator:
+        keep_freed_memory()
     return args.func(args)
 
 
