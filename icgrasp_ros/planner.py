@@ -53,7 +53,7 @@ MIN_POOL_FOR_CENTRE = 8             # stored grasps whose mean may centre descri
 class PlanResult:
     poses: np.ndarray      # (N, 4, 4) best first, the cloud's frame
     widths: np.ndarray     # (N,)
-    scores: np.ndarray     # (N,) descending; consensus in [0, 1], minus 1 if not clear of the cloud
+    scores: np.ndarray     # (N,) descending; in [0, 1] (module docstring), minus 1 if not clear of the cloud
     latency_ms: float
     context_size: int
     dropped_by_plane: int = 0    # grasps through the support plane that no turn cleared
@@ -124,7 +124,7 @@ class GraspPlanner:
              support_plane: np.ndarray | None = None) -> PlanResult:
         """Plan (steered by the stored successes if the policy has a context encoder), turn grasps
         through the support plane (if given) about their jaw axis or drop those no turn clears,
-        rank by consensus (and affinity to the context)."""
+        rank by consensus and contact (with a context: consensus and affinity to it)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()

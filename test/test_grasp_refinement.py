@@ -125,3 +125,7 @@ def test_ranking_puts_the_grasp_with_more_surface_between_the_pads_first(bigger)
     ranked, _, scores, clear = rank_against_cloud(cloud, poses, np.full(2, 0.04), seed=0)
     assert clear.all() and scores[0] > scores[1]
     np.testing.assert_allclose(gripper.tcp_positions(ranked[0]), tcps[bigger], atol=0.02)
+    # with a context the affinity takes contact's place: equal affinity, equal scores
+    _, _, scores, _ = rank_against_cloud(cloud, poses, np.full(2, 0.04), seed=0,
+                                         affinity_of=lambda P, W: np.zeros(len(P)))
+    assert scores[0] == scores[1]
