@@ -132,8 +132,9 @@ def encode_task_context(policy, task: RegionTask, size: int) -> EncodedContext:
 
 def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None,
              transfer_t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Published grasps (poses, widths; ranked by consensus and, with context, by affinity to
-    it as the planner does, centred on this plan's grasps), their hit mask and their success.
+    """Published grasps (poses, widths; ranked by consensus and contact or, with context, by
+    consensus and affinity to it as the planner does, centred on this plan's grasps), their hit
+    mask and their success.
     ``encoded`` (at least ``size`` entries of this task, same policy) skips re-encoding."""
     cloud = task.world_cloud()
     ctx = (encoded or encode_task_context(policy, task, size)).first(size) if size else None
@@ -212,7 +213,7 @@ def tables_markdown(result: dict) -> str:
     if top:
         k = top[0][:-len("_hit")]
         t3 = (f"\nHit rate / success of the best {k[3:]} by the planner's ranking (consensus, plus affinity to the "
-              f"context):\n\n" + head)
+              f"context, or contact at context 0):\n\n" + head)
         for name, r in sets.items():
             cs = r["context_sizes"]
             t3 += f"| {name} | {r['scenes']} | " + " | ".join(f"{fmt(cs[b][k + '_hit'])} / {fmt(cs[b][k + '_success'])}"
