@@ -23,7 +23,8 @@ import numpy as np
 
 from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.geometry import make_pose
-from icgrasp_ros.gripper import TCP_Z
+from icgrasp_ros.gripper import TCP_Z, in_gripper_frames
+from icgrasp_ros.point_cloud import downsample
 from icgrasp_ros.policy import EncodedCloud
 
 HALF_TURN = make_pose(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))   # Rz(π): the jaw's symmetry
@@ -96,9 +97,8 @@ def shape_descriptors(cloud: np.ndarray, poses: np.ndarray, seed: int = 0) -> np
     """(2, N, D) unit-length histograms of the cloud in each grasp's frame about its fingertip
     centre, as given and half-turned: where the rest of the object lies as seen from the
     grasp, which ϕ's local features do not reach. Invariant to moving cloud and grasp together."""
-    rng = np.random.default_rng(seed)
-    pts = cloud[rng.choice(len(cloud), SHAPE_POINTS, replace=False)] if len(cloud) > SHAPE_POINTS else cloud
-    local = np.einsum("gji,gpj->gpi", poses[:, :3, :3], pts[None] - poses[:, None, :3, 3])
+    pts = downsample(cloud, SHAPE_POINTS, np.random.default_rng(seed))
+    local = in_gripper_frames(pts, poses)
     local[..., 2] -= TCP_Z
     idx = np.clip(((local / SHAPE_HALF + 1) * SHAPE_BINS / 2).astype(int), -1, SHAPE_BINS)
     inside = np.all((idx >= 0) & (idx < SHAPE_BINS), axis=-1)

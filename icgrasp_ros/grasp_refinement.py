@@ -46,17 +46,12 @@ def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return free, enclosed
 
 
-def _in_gripper_frames(cloud: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """The cloud (P, 3) in each grasp's gripper frame, (G, P, 3)."""
-    return np.einsum("gji,gpj->gpi", poses[:, :3, :3], cloud[None] - poses[:, None, :3, 3])
-
-
 def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray,
                          plane: np.ndarray | None = None) -> Refined:
     """Smallest opening/retreat change per grasp that clears the cloud (see module docstring)
     and, with a ``plane``, stays above it; grasps with no clear variant are returned unchanged
     with ``clear`` False."""
-    local = _in_gripper_frames(cloud, poses)
+    local = gripper.in_gripper_frames(cloud, poses)
     out_poses, out_widths = poses.copy(), widths.copy()
     done = np.zeros(len(poses), dtype=bool)
     enclosed = np.zeros(len(poses), dtype=int)
@@ -115,7 +110,7 @@ def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, p
         good = above_plane(turned, widths[todo], plane)
         if good.any():
             sub = todo[good]
-            free, _ = _check(_in_gripper_frames(check, turned[good]), widths[sub])
+            free, _ = _check(gripper.in_gripper_frames(check, turned[good]), widths[sub])
             out[sub[free]] = turned[good][free]
             ok[sub[free]] = True
     return out, ok

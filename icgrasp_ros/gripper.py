@@ -29,6 +29,11 @@ def tcp_positions(poses: np.ndarray) -> np.ndarray:
     return poses[..., :3, 3] + TCP_Z * poses[..., :3, 2]
 
 
+def in_gripper_frames(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Points (P, 3) in each gripper-base pose's frame (G, 4, 4) -> (G, P, 3)."""
+    return np.einsum("gji,gpj->gpi", poses[:, :3, :3], points[None] - poses[:, None, :3, 3])
+
+
 def pad_positions(width: np.ndarray | float) -> np.ndarray:
     """Centres of the left (+x) and right (-x) finger pads in the gripper frame, (..., 2, 3).
 
