@@ -3,8 +3,8 @@
 By default glibc serves every allocation above 128 KiB (a threshold that adapts upwards only
 after such blocks are freed) with its own ``mmap`` and returns it to the kernel on ``free``,
 so each flow step's temporaries fault their pages in anew. Keeping freed memory in the heap
-instead made ``policy.plan`` about 1.3x faster on the 2-core CPU (``icgrasp bench plan``,
-README). The price: the process keeps its peak heap instead of shrinking after a plan.
+instead made ``policy.plan`` 1.3-1.6x faster on the 2-core CPU (``icgrasp [--default-allocator]
+bench plan``, README). The price: the process keeps its peak heap instead of shrinking after a plan.
 """
 
 from __future__ import annotations

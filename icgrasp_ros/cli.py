@@ -200,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="icgrasp", description="icgrasp_ros: equivariant in-context grasp planning.")
     parser.add_argument("--default-allocator", action="store_true",
                         help="leave glibc's allocator as it is (by default freed memory is kept in the heap, which "
-                             "made planning about 1.3-1.5x faster here; this flag is for comparing)")
+                             "made planning 1.3-1.6x faster here; this flag is for comparing)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     ds = sub.add_parser("dataset", help="build or summarise the verified grasp dataset")
