@@ -72,6 +72,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return train.run(args)
 
 
+def _cmd_train_scorer(args: argparse.Namespace) -> int:
+    from icgrasp_ros.scorer_training import run
+
+    result = run(args)
+    print(f"success scorer fitted on {result['grasps']} grasps of {result['plans']} plans (success rate "
+          f"{result['success_rate']:.3f}): within-plan AUROC {result['fit_auroc']:.3f}, best 4 by score "
+          f"{result['fit_top4_success']:.3f}; wrote {result['out']}", file=sys.stderr)
+    _emit_json(result, args.json)
+    return 0
+
+
 def _load_policy(name: str, threads: int):
     import torch
 
@@ -206,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     ds = sub.add_parser("dataset", help="build or summarise the verified grasp dataset")
     ds_sub = ds.add_subparsers(dest="action", required=True, metavar="ACTION")
     b = ds_sub.add_parser("build", help="sample antipodal grasps, verify them in MuJoCo, store per object (resumable)")
-    b.add_argument("--objects", default="id,ood", help="selection: id, ood, proc, rand, proc:N, rand/A-B, names or mesh paths (comma-separated)")
+    b.add_argument("--objects", default="id,ood", help="selection: id, ood, proc, rand, proc:N, proc:A-B, rand/A-B, names or mesh paths (comma-separated)")
     b.add_argument("--out", default=DEFAULT_DATASET, help="dataset folder (objects already there are skipped)")
     b.add_argument("--workers", type=int, default=2, help="parallel worker processes")
     b.add_argument("--shard", default=None, help="i/n: build only every n-th object starting at i (for batch schedulers)")
@@ -224,6 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
     from icgrasp_ros.train import add_arguments
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
+
+    ts = sub.add_parser("train-scorer", help="fit the success scorer that ranks grasps, on outcomes the executor "
+                        "reports (resumable collection), and save it with the policy")
+    from icgrasp_ros.scorer_training import add_arguments as scorer_arguments
+    scorer_arguments(ts)
+    ts.set_defaults(func=_cmd_train_scorer)
 
     from icgrasp_ros.context_transfer import TRANSFER_T
     ev = sub.add_parser("eval", help="success and coverage beside the antipodal baseline; with a context encoder, "

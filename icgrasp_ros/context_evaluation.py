@@ -29,7 +29,7 @@ from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.evaluation import EvalScene, make_scenes
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.context_transfer import transfer_grasps
-from icgrasp_ros.planner import rank_against_cloud
+from icgrasp_ros.planner import rank_against_cloud, scorer_of
 from icgrasp_ros.regions import grasp_hits, sample_region
 
 SURFACE_POINTS = 2048
@@ -132,8 +132,9 @@ def encode_task_context(policy, task: RegionTask, size: int) -> EncodedContext:
 
 def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None,
              transfer_t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Published grasps (poses, widths; ranked by consensus and contact or, with context, by
-    consensus and affinity to it as the planner does, centred on this plan's grasps), their hit
+    """Published grasps (poses, widths; ranked as the planner does: by the success scorer or by
+    consensus and contact or, with context, by consensus and affinity to it, centred on this
+    plan's grasps), their hit
     mask and their success.
     ``encoded`` (at least ``size`` entries of this task, same policy) skips re-encoding."""
     cloud = task.world_cloud()
@@ -150,7 +151,8 @@ def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: Enco
     if ctx is not None:
         affinity_of = lambda P, W: grasp_affinity(policy, cloud, encoded, P, W, seed, ctx.queries, ctx.shapes,
                                                   None)[0]
-    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, seed, affinity_of)
+    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, seed, affinity_of,
+                                             success_of=scorer_of(policy, encoded))
     ok = np.array([r.success for r in task.scene.executor().execute_many(poses, widths)], bool)
     return poses, widths, task.hits(poses, widths), ok
 

@@ -108,14 +108,15 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
     node publishes) with the share found clear and the success among the top ``top_k`` by the
     planner's score, beside the best ``top_k`` by outcome (``oracle``: what a perfect
     ranking would reach) and ``score_auroc``; coverage of the refined successes; the antipodal
-    baseline beside them."""
+    baseline beside them. A cloud the policy cannot use (too few points) skips that scene's
+    kind with a warning (``skipped`` counts them)."""
     from tqdm import tqdm
 
-    from icgrasp_ros.planner import rank_against_cloud
+    from icgrasp_ros.planner import rank_against_cloud, scorer_of
 
     scenes = make_scenes(names, num_scenes, seed)
     keys = ("raw", "refined", "clear", "clear_success", "top_k", "oracle", "scored", "antipodal", "cov",
-            "cov_antipodal")
+            "cov_antipodal", "skipped")
     acc = {k: {key: [] for key in keys} for k in cloud_kinds}
     for scene in tqdm(scenes, desc="eval", unit="scene", disable=not progress):
         ex = scene.executor()
@@ -124,9 +125,16 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
         base_ok = np.array([r.success for r in ex.execute_many(base_poses, base_widths)], bool)
         for kind in cloud_kinds:
             cloud = scene.cloud(kind, ex)
-            poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed)
+            try:
+                encoded = policy.encode_cloud(cloud, scene.seed)
+            except ValueError as err:   # e.g. a view that sees the object edge-on
+                tqdm.write(f"scene {scene.obj.name} ({kind}) skipped: {err}")
+                acc[kind]["skipped"].append(1)
+                continue
+            poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed, encoded=encoded)
             raw_ok = np.array([r.success for r in ex.execute_many(poses, widths)], bool)
-            ranked, ranked_widths, scores, clear = rank_against_cloud(cloud, poses, widths, scene.seed)
+            ranked, ranked_widths, scores, clear = rank_against_cloud(cloud, poses, widths, scene.seed,
+                                                                      success_of=scorer_of(policy, encoded))
             ok = np.array([r.success for r in ex.execute_many(ranked, ranked_widths)], bool)
             a = acc[kind]
             a["raw"] += list(raw_ok)
@@ -146,7 +154,7 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
                      "clear_success": mean(a["clear_success"]), f"top{top_k}_success": mean(a["top_k"]),
                      f"top{top_k}_oracle": mean(a["oracle"]), "score_auroc": score_auroc(a["scored"]),
                      "antipodal_success": mean(a["antipodal"]), "coverage": _nanmean(a["cov"]),
-                     "antipodal_coverage": _nanmean(a["cov_antipodal"])}
+                     "antipodal_coverage": _nanmean(a["cov_antipodal"]), "skipped": len(a["skipped"])}
     return {"scenes": len(scenes), "grasps_per_scene": num_grasps, "clouds": out,
             "context_sizes": {"0": {"success": out[cloud_kinds[0]]["success"]}}}
 

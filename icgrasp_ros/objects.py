@@ -214,7 +214,8 @@ def resolve_objects(spec: str) -> list[str]:
     """Object names from a comma-separated selection.
 
     Tokens: ``id`` (procedural + random_urdfs 0000–0799), ``ood`` (0800–0899), ``proc``,
-    ``rand``, ``rand/A-B`` (inclusive range), ``proc:N`` (N per family), or names and paths."""
+    ``rand``, ``rand/A-B`` (inclusive range), ``proc:N`` (N per family), ``proc:A-B`` (indices A to B
+    of each family), or names and paths."""
     names: list[str] = []
     for tok in filter(None, (t.strip() for t in spec.split(","))):
         names.extend(_resolve_token(tok))
@@ -231,9 +232,10 @@ def _resolve_token(tok: str) -> list[str]:
         return proc_all
     if tok == "rand":
         return [random_urdf_name(i) for i in (*ID_RANGE, *OOD_RANGE)]
-    if tok.startswith("proc:"):
-        n = int(tok.split(":", 1)[1])
-        return [procedural.procedural_name(f, i) for f in procedural.FAMILIES for i in range(n)]
+    if tok.startswith("proc:"):   # proc:N (indices 0..N-1) or proc:A-B (A..B) of every family
+        lo, _, hi = tok.split(":", 1)[1].partition("-")
+        indices = range(int(lo), int(hi) + 1) if hi else range(int(lo))
+        return [procedural.procedural_name(f, i) for f in procedural.FAMILIES for i in indices]
     match = re.fullmatch(r"rand/(\d+)-(\d+)", tok)
     if match:
         return [random_urdf_name(i) for i in range(int(match.group(1)), int(match.group(2)) + 1)]

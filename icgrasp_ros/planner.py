@@ -6,18 +6,20 @@ planned on, validates outcomes before they reach the persistent context store, p
 context from the stored successes (``context_selection``), clears each grasp against the
 cloud (``grasp_refinement``) and ranks grasps by their score:
 
-    score = (consensus + contact) / 2                  without context,
+    score = P(success)                                 without context, with a success scorer,
+    score = (consensus + contact) / 2                  without context or scorer,
     score = (consensus + (1 + affinity) / 2) / 2       with context (``context_affinity``),
     minus 1 for grasps that still collide with the cloud, or cross the support plane (score < 0),
 
-where consensus is the share of the other planned grasps that agree with it (fingertip
-centre within 2 cm, approach and jaw axes within 20°, fingers swapped or not): a flow that
-lands many samples on one grasp marks a well-supported mode; contact is the number of cloud
-points between the pads relative to the plan's largest (more surface under the pads holds
-better: on the issue-3 scenes it lifted the best 4's success most on single-view clouds,
-README); affinity is the grasp's best feature similarity to the context's successes. Contact
-is left out with a context: it favours the bulky parts of an object (a mug's body, a hammer's
-head), and there the context says where to grasp (with it, handle hits fell by 7–10 points).
+where P(success) is the checkpoint's fitted success scorer (``success_scorer``: ϕ's joint
+queries at the cleared grasp and the clearance cues); consensus is the share of the other
+planned grasps that agree with it (fingertip centre within 2 cm, approach and jaw axes within
+20°, fingers swapped or not): a flow that lands many samples on one grasp marks a
+well-supported mode; contact is the number of cloud points between the pads relative to the
+plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
+similarity to the context's successes. With a context the context says where to grasp, and
+cues of holding well favour the bulky parts of an object (a mug's body, a hammer's head): with
+contact in that score, handle hits fell by 7–10 points (README).
 """
 
 from __future__ import annotations
@@ -37,9 +39,10 @@ from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_selection import select
 from icgrasp_ros.context_store import ContextEntry, ContextStore
 from icgrasp_ros.context_transfer import TRANSFER_T, transfer_grasps
-from icgrasp_ros.grasp_refinement import refine_against_cloud, turn_above_plane
+from icgrasp_ros.grasp_refinement import Refined, refine_against_cloud, turn_above_plane
 from icgrasp_ros.policy import EncodedCloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
+from icgrasp_ros.success_scorer import clearance_cues
 
 CONSENSUS_RADIUS = 0.02             # m between fingertip centres
 CONSENSUS_ANGLE = np.radians(20.0)  # between approach axes and between jaw axes
@@ -72,19 +75,41 @@ def consensus_scores(poses: np.ndarray) -> np.ndarray:
     return (agree.sum(1) - 1) / (n - 1)
 
 
-def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
-                       affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                       plane: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
-    them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
-    cleared grasps if given). Returns poses, widths, scores and the clear mask, in that order."""
+SuccessOf = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]   # (poses, widths, cues) -> P(success)
+
+
+def clear_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
+                        plane: np.ndarray | None = None) -> tuple[Refined, np.ndarray]:
+    """The clearance step on a seeded subset of the cloud (above ``plane`` if given), and the
+    clearance cues of the cleared grasps (``success_scorer.CUES``)."""
     check = downsample(points, CLEARANCE_POINTS, np.random.default_rng(seed))
     refined = refine_against_cloud(check, poses, widths, plane)
-    consensus = consensus_scores(refined.poses)
+    return refined, clearance_cues(poses, widths, refined, consensus_scores(refined.poses))
+
+
+def scorer_of(policy, encoded: EncodedCloud) -> SuccessOf | None:
+    """The policy's success scorer on one encoded cloud, or None if its checkpoint has none."""
+    if policy.success_scorer is None:
+        return None
+    return lambda poses, widths, cues: policy.success_probability(encoded, poses, widths, cues)
+
+
+def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
+                       affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                       plane: np.ndarray | None = None, success_of: SuccessOf | None = None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
+    them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
+    cleared grasps if given, else ``success_of`` if given). Returns poses, widths, scores and
+    the clear mask, in that order."""
+    refined, cues = clear_against_cloud(points, poses, widths, seed, plane)
+    contact, consensus = cues[:, 0], cues[:, 2]
     if affinity_of is not None and len(refined.poses):
         scores = 0.5 * (consensus + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
+    elif success_of is not None and len(refined.poses):
+        scores = success_of(refined.poses, refined.widths, cues)
     else:
-        scores = 0.5 * (consensus + refined.enclosed / max(refined.enclosed.max(initial=0), 1))
+        scores = 0.5 * (consensus + contact)
     scores = scores - (~refined.clear)
     order = np.argsort(-scores, kind="stable")
     return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
@@ -124,7 +149,7 @@ class GraspPlanner:
              support_plane: np.ndarray | None = None) -> PlanResult:
         """Plan (steered by the stored successes if the policy has a context encoder), turn grasps
         through the support plane (if given) about their jaw axis or drop those no turn clears,
-        rank by consensus and contact (with a context: consensus and affinity to it)."""
+        rank by the success scorer, or consensus and contact (with a context: consensus and affinity)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()
@@ -147,7 +172,8 @@ class GraspPlanner:
         rank = self.rank_by_context and context is not None and len(context) > 0
         poses, widths, scores, _ = rank_against_cloud(
             pts, poses, widths, seed,
-            (lambda P, W: self._affinity(pts, encoded, P, W, seed, chosen, context)) if rank else None, support_plane)
+            (lambda P, W: self._affinity(pts, encoded, P, W, seed, chosen, context)) if rank else None, support_plane,
+            scorer_of(self.policy, encoded))
         size = len(context) if context is not None else 0
         return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped)
 

@@ -24,6 +24,7 @@ from icgrasp_ros.gripper_encoder import GripperSceneEncoder, JointQueries
 from icgrasp_ros.irreps import num_components
 from icgrasp_ros.point_cloud import validate_cloud
 from icgrasp_ros.scene_encoder import EncodedScene, SceneEncoder, SceneGraph, build_scene_graph
+from icgrasp_ros.success_scorer import SuccessScorer, feature_dim, grasp_features
 
 FORMAT_VERSION = 1
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
@@ -47,6 +48,7 @@ class PolicyConfig:
     noise_std: float = 1.0          # prior position std, network units
     flow_steps: int = 20
     context: bool = False           # with the context encoder (paper §III-A)
+    success_scorer: bool = False    # with a fitted success scorer for the ranking (success_scorer)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
@@ -84,6 +86,7 @@ class GraspPolicy(nn.Module):
                                                    cfg.k_query, cfg.k_query_coarse, cfg.pos_scale)
         self.flow_head = FlowHead(cfg.channels, cfg.l_max)
         self.context_encoder = ContextEncoder(cfg.channels, cfg.l_max, cfg.heads) if cfg.context else None
+        self.success_scorer = SuccessScorer(feature_dim(cfg.channels, cfg.l_max)) if cfg.success_scorer else None
 
     # -- scenes -----------------------------------------------------------------------
     def prepare(self, points: np.ndarray, rng: np.random.Generator) -> PreparedScene:
@@ -124,6 +127,19 @@ class GraspPolicy(nn.Module):
         """ϕ at given grasps (4x4 in the cloud's frame) on one encoded cloud, each in its own grasp
         frame, exactly as a context entry of that grasp would be encoded."""
         return self._queries_in_grasp_frames(cloud.scene, self._state(poses, widths, cloud.centroid))
+
+    def success_probability(self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray,
+                            cues: np.ndarray) -> np.ndarray:
+        """(N,) the fitted success scorer's chance that cleared grasps (4x4 in the cloud's frame)
+        hold, given their clearance cues (``success_scorer``); ValueError without a scorer."""
+        if self.success_scorer is None:
+            raise ValueError("this checkpoint has no success scorer (icgrasp train-scorer fits one)")
+        return self.success_scorer.probability(grasp_features(self, cloud, poses, widths, cues))
+
+    def attach_scorer(self, scorer: SuccessScorer) -> None:
+        """Use (and save with the weights) a scorer fitted on this policy's ϕ."""
+        self.config = dataclasses.replace(self.config, success_scorer=True)
+        self.success_scorer = scorer
 
     def _state(self, poses: np.ndarray, widths: np.ndarray, centroid: np.ndarray) -> FlowState:
         """Grasps (4x4 and widths in a cloud's frame) as a flow state about that cloud's centroid
