@@ -8,24 +8,20 @@ import torch
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import load_object, resolve_objects
 from icgrasp_ros.planner import clear_against_cloud, rank_against_cloud
-from icgrasp_ros.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.policy import GraspPolicy
 from icgrasp_ros.scorer_training import collect_outcomes, fit_outcomes
 from icgrasp_ros.success_scorer import CUES, feature_dim, fit_scorer, grasp_features
-
-TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
-                    k_query_coarse=4, query_layers=1, heads=2, flow_steps=4)
+from ros_helpers import TINY
 
 
 @pytest.fixture(scope="module")
-def policy():
+def planned():
+    """An untrained tiny policy, a mug's cloud, and 8 grasps planned and cleared on it with their cues."""
     torch.manual_seed(0)
-    return GraspPolicy(TINY).eval()
-
-
-@pytest.fixture(scope="module")
-def cloud():
-    pts, _ = load_object("proc/mug_001").sample_surface(400, np.random.default_rng(0))
-    return pts
+    policy = GraspPolicy(TINY).eval()
+    cloud, _ = load_object("proc/mug_001").sample_surface(400, np.random.default_rng(0))
+    poses, widths = policy.plan(cloud, 8, seed=0)
+    return (policy, cloud, *clear_against_cloud(cloud, poses, widths, seed=0))
 
 
 def test_the_fit_orders_grasps_by_the_feature_that_decides_them():
@@ -39,22 +35,20 @@ def test_the_fit_orders_grasps_by_the_feature_that_decides_them():
         fit_scorer(x, np.ones(400, bool))
 
 
-def test_scorer_features_are_invariant_to_moving_cloud_and_grasps_together(policy, cloud):
-    poses, widths = policy.plan(cloud, 6, seed=0)
-    refined, cues = clear_against_cloud(cloud, poses, widths, seed=0)
+def test_scorer_features_are_invariant_to_moving_cloud_and_grasps_together(planned):
+    policy, cloud, refined, cues = planned
     rng = np.random.default_rng(1)
     g = make_pose(random_rotations(1, rng)[0], rng.uniform(-0.5, 0.5, 3))
     moved = cloud @ g[:3, :3].T + g[:3, 3]
     before = grasp_features(policy, policy.encode_cloud(cloud, 0), refined.poses, refined.widths, cues)
     after = grasp_features(policy, policy.encode_cloud(moved, 0), g @ refined.poses, refined.widths, cues)
-    assert before.shape == (6, feature_dim(TINY.channels, TINY.l_max))
+    assert before.shape == (8, feature_dim(TINY.channels, TINY.l_max))
     np.testing.assert_allclose(after, before, atol=1e-4)
     assert np.abs(before[:, len(CUES):]).max() > 1e-3   # not trivially zero
 
 
-def test_a_checkpoint_keeps_its_scorer_and_one_without_says_so(policy, cloud, tmp_path):
-    poses, widths = policy.plan(cloud, 8, seed=0)
-    refined, cues = clear_against_cloud(cloud, poses, widths, seed=0)
+def test_a_checkpoint_keeps_its_scorer_and_one_without_says_so(planned, tmp_path):
+    policy, cloud, refined, cues = planned
     encoded = policy.encode_cloud(cloud, 0)
     with pytest.raises(ValueError, match="no success scorer"):
         policy.success_probability(encoded, refined.poses, refined.widths, cues)
