@@ -7,9 +7,11 @@ import time
 import numpy as np
 import torch
 
+from icgrasp_ros.context_store import ContextStore
 from icgrasp_ros.context_transfer import transfer_grasps
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import load_object
+from icgrasp_ros.planner import GraspPlanner
 
 
 def bench_context(policy, obj, size: int, seed: int):
@@ -32,23 +34,28 @@ def bench_context(policy, obj, size: int, seed: int):
 
 def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple[int, ...] = (512, 1024, 4096),
                steps: int = 20, repeats: int = 10, obj: str = "proc/mug_000", seed: int = 0,
-               context_sizes: tuple[int, ...] = (0,), transfer_t: float = 0.0) -> dict:
+               context_sizes: tuple[int, ...] = (0,), transfer_t: float = 0.0, ranked: bool = False) -> dict:
     """p50/p95 wall time of ``policy.plan`` per (context size, grasps, cloud size), after one
     warm-up call. The cloud is a seeded surface sample of ``obj``; each repeat uses another
     flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped);
     with ``transfer_t`` > 0 the time includes the context transfer onto the cloud, as the
-    planner runs it."""
+    planner runs it. ``ranked`` times the planner's whole ``plan`` instead (flow, clearance,
+    ranking with the success scorer if the checkpoint has one), at context 0 only."""
     o = load_object(obj)
+    planner = GraspPlanner(policy, ContextStore(None), context_size=0) if ranked else None
     configs = []
     for size in context_sizes:
         context = bench_context(policy, o, size, seed)
-        if size and context is None:
+        if size and (context is None or ranked):
             continue
         queries, entries = context if context else (None, None)
         for n_pts in points:
             cloud, _ = o.sample_surface(n_pts, np.random.default_rng(seed))
             for n in num_grasps:
                 def plan(s: int, n: int = n) -> None:
+                    if planner is not None:
+                        planner.plan(cloud, n, steps, s)
+                        return
                     start = transfer_grasps(cloud, *entries, s) if entries and transfer_t else None
                     policy.plan(cloud, n, seed=s, steps=steps, context=queries, start=start, start_t=transfer_t)
 
@@ -59,6 +66,6 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
                     plan(seed + r)
                     times.append(1000 * (time.perf_counter() - start))
                 configs.append({"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
-                                "transfer_t": transfer_t if size else 0.0,
+                                "transfer_t": transfer_t if size else 0.0, "ranked": ranked,
                                 "p50_ms": float(np.percentile(times, 50)), "p95_ms": float(np.percentile(times, 95))})
     return {"threads": torch.get_num_threads(), "device": "cpu", "configs": configs}

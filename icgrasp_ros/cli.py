@@ -153,7 +153,7 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
     policy = _load_policy(args.checkpoint, args.threads)
     ints = lambda s: tuple(int(x) for x in s.split(","))
     result = bench_plan(policy, ints(args.grasps), ints(args.points), args.steps, args.repeats,
-                        context_sizes=ints(args.context), transfer_t=args.transfer_t)
+                        context_sizes=ints(args.context), transfer_t=args.transfer_t, ranked=args.ranked)
     return _report(result, args.json, "\n".join(
         f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} (transfer "
         f"{c['transfer_t']:g}), {c['steps']} steps: p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms"
@@ -309,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--transfer-t", type=float, default=TRANSFER_T,
                     help="with context: include context transfer from this flow time, as the planner node does "
                          "(0: the learned context encoder alone)")
+    bp.add_argument("--ranked", action="store_true",
+                    help="time the planner's whole plan (flow, clearance, ranking with the success scorer if the "
+                         "checkpoint has one) instead of the flow alone; context 0 only")
     bp.add_argument("--repeats", type=int, default=10)
     bp.add_argument("--threads", type=int, default=2, help="torch threads")
     bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
