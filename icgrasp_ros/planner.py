@@ -6,9 +6,10 @@ planned on, validates outcomes before they reach the persistent context store, p
 context from the stored successes (``context_selection``), clears each grasp against the
 cloud (``grasp_refinement``) and ranks grasps by their score:
 
-    score = P(success)                                 without context, with a success scorer,
-    score = (consensus + contact) / 2                  without context or scorer,
-    score = (consensus + (1 + affinity) / 2) / 2       with context (``context_affinity``),
+    score = P(success)                                 with a success scorer,
+    score = (P(success) + (1 + affinity) / 2) / 2      and with context (``context_affinity``);
+    score = (consensus + contact) / 2                  without a scorer,
+    score = (consensus + (1 + affinity) / 2) / 2       and with context,
     minus 1 for grasps that still collide with the cloud, or cross the support plane (score < 0),
 
 where P(success) is the checkpoint's fitted success scorer (``success_scorer``: ϕ's joint
@@ -18,8 +19,9 @@ planned grasps that agree with it (fingertip centre within 2 cm, approach and ja
 well-supported mode; contact is the number of cloud points between the pads relative to the
 plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
 similarity to the context's successes. With a context the context says where to grasp, and
-cues of holding well favour the bulky parts of an object (a mug's body, a hammer's head): with
-contact in that score, handle hits fell by 7–10 points (README).
+contact favours the bulky parts of an object (a mug's body, a hammer's head): with it in that
+score, handle hits fell by 7–10 points; the scorer in consensus' place kept them and lifted
+success (README).
 """
 
 from __future__ import annotations
@@ -104,12 +106,12 @@ def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray
     the clear mask, in that order."""
     refined, cues = clear_against_cloud(points, poses, widths, seed, plane)
     contact, consensus = cues[:, 0], cues[:, 2]
+    success = success_of(refined.poses, refined.widths, cues) if success_of is not None and len(cues) else None
     if affinity_of is not None and len(refined.poses):
-        scores = 0.5 * (consensus + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
-    elif success_of is not None and len(refined.poses):
-        scores = success_of(refined.poses, refined.widths, cues)
+        support = success if success is not None else consensus
+        scores = 0.5 * (support + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
     else:
-        scores = 0.5 * (consensus + contact)
+        scores = success if success is not None else 0.5 * (consensus + contact)
     scores = scores - (~refined.clear)
     order = np.argsort(-scores, kind="stable")
     return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
@@ -149,7 +151,7 @@ class GraspPlanner:
              support_plane: np.ndarray | None = None) -> PlanResult:
         """Plan (steered by the stored successes if the policy has a context encoder), turn grasps
         through the support plane (if given) about their jaw axis or drop those no turn clears,
-        rank by the success scorer, or consensus and contact (with a context: consensus and affinity)."""
+        rank by the success scorer, or consensus and contact (with a context: and affinity to it)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()

@@ -81,6 +81,12 @@ def test_ranking_follows_the_scorer_and_puts_colliding_grasps_last(favoured):
     assert list(clear) == [True, True, False]
     assert scores[0] == pytest.approx(0.9) and scores[-1] < 0
     np.testing.assert_allclose(ranked[0, :3, 3], poses[favoured, :3, 3], atol=0.02)
+    # with a context of equal affinity to both, the scorer still decides
+    ranked, _, scores, _ = rank_against_cloud(cloud, poses, np.full(3, 0.04), seed=0,
+                                              success_of=lambda P, W, C: prob.copy(),
+                                              affinity_of=lambda P, W: np.zeros(len(P)))
+    assert scores[0] == pytest.approx(0.5 * (0.9 + 0.5))
+    np.testing.assert_allclose(ranked[0, :3, 3], poses[favoured, :3, 3], atol=0.02)
 
 
 def test_outcome_collection_resumes_where_it_stopped_and_refuses_other_settings(tmp_path):
