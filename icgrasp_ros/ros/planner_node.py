@@ -47,7 +47,8 @@ PARAMETERS = {
         description="how the context is chosen from the stored successes: fifo (newest), clean (leave out "
                     "successes among failures) or diverse (spread over feature space)")),
     "context_ranking": (True, ParameterDescriptor(
-        description="rank grasps by their feature similarity to the context as well as by consensus")),
+        description="rank grasps by their feature similarity to the context as well as by the success "
+                    "scorer (or consensus, for a checkpoint without one)")),
     "context_transfer": (TRANSFER_T, ParameterDescriptor(
         description="flow time (0..0.95) at which planning starts on the paths to the context's grasps carried onto "
                     "the cloud by registration; 0: from pure noise (the learned context encoder alone)",
@@ -103,7 +104,8 @@ class PlannerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/plan", self._srv_plan)
         self.create_service(Trigger, "~/clear_context", self._srv_clear)
-        self.get_logger().info(f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT}, "
+        ranking = "success scorer" if self.planner.policy.success_scorer is not None else "consensus and contact"
+        self.get_logger().info(f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by {ranking}), "
                                f"context {self.planner.store.count()} entries in {self._p('context_db') or 'memory'}")
 
     # -- parameters ------------------------------------------------------------------
