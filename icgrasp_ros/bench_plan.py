@@ -40,7 +40,8 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
     flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped);
     with ``transfer_t`` > 0 the time includes the context transfer onto the cloud, as the
     planner runs it. ``ranked`` times the planner's whole ``plan`` instead (flow, clearance,
-    ranking with the success scorer if the checkpoint has one), at context 0 only."""
+    ranking), at context 0 only; with a success scorer, plans with it and without it (the
+    scorer detached) alternate, so ``p50_ms_without_scorer`` compares in the same run."""
     o = load_object(obj)
     planner = GraspPlanner(policy, ContextStore(None), context_size=0) if ranked else None
     configs = []
@@ -60,12 +61,20 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
                     policy.plan(cloud, n, seed=s, steps=steps, context=queries, start=start, start_t=transfer_t)
 
                 plan(seed)
-                times = []
+                scorers = [policy.success_scorer] + ([None] if ranked and policy.success_scorer is not None else [])
+                times = {id(sc): [] for sc in scorers}
                 for r in range(repeats):
-                    start = time.perf_counter()
-                    plan(seed + r)
-                    times.append(1000 * (time.perf_counter() - start))
-                configs.append({"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
-                                "transfer_t": transfer_t if size else 0.0, "ranked": ranked,
-                                "p50_ms": float(np.percentile(times, 50)), "p95_ms": float(np.percentile(times, 95))})
+                    for sc in scorers:
+                        policy.success_scorer = sc
+                        start = time.perf_counter()
+                        plan(seed + r)
+                        times[id(sc)].append(1000 * (time.perf_counter() - start))
+                policy.success_scorer = scorers[0]
+                with_scorer = times[id(scorers[0])]
+                row = {"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
+                       "transfer_t": transfer_t if size else 0.0, "ranked": ranked,
+                       "p50_ms": float(np.percentile(with_scorer, 50)), "p95_ms": float(np.percentile(with_scorer, 95))}
+                if len(scorers) > 1:
+                    row["p50_ms_without_scorer"] = float(np.percentile(times[id(None)], 50))
+                configs.append(row)
     return {"threads": torch.get_num_threads(), "device": "cpu", "configs": configs}

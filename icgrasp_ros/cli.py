@@ -157,6 +157,7 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
     return _report(result, args.json, "\n".join(
         f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} (transfer "
         f"{c['transfer_t']:g}), {c['steps']} steps: p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms"
+        + (f" (without the scorer p50 {c['p50_ms_without_scorer']:.0f} ms)" if "p50_ms_without_scorer" in c else "")
         for c in result["configs"]))
 
 

@@ -56,19 +56,20 @@ def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarra
     done = np.zeros(len(poses), dtype=bool)
     enclosed = np.zeros(len(poses), dtype=int)
     for retreat in RETREATS:
-        shifted = local + np.array([0.0, 0.0, retreat])   # the hand moved back by ``retreat``
-        backed = poses.copy()
-        backed[:, :3, 3] -= retreat * poses[:, :3, 2]
         for extra in EXTRA_WIDTHS:
-            w = np.minimum(widths + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
-            free, inside = _check(shifted, w)
-            new = free & (inside > 0) & ~done
+            todo = np.flatnonzero(~done)   # only grasps without a clear variant yet: most clear at once
+            if not len(todo):
+                break
+            backed = poses[todo].copy()
+            backed[:, :3, 3] -= retreat * backed[:, :3, 2]
+            w = np.minimum(widths[todo] + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
+            free, inside = _check(local[todo] + np.array([0.0, 0.0, retreat]), w)   # the hand moved back
+            new = free & (inside > 0)
             if plane is not None and new.any():
                 new &= above_plane(backed, w, plane)
-            out_widths[new] = w[new]
-            out_poses[new] = backed[new]
-            enclosed[new] = inside[new]
-            done |= new
+            idx = todo[new]
+            out_widths[idx], out_poses[idx], enclosed[idx] = w[new], backed[new], inside[new]
+            done[idx] = True
     return Refined(out_poses, out_widths, done, enclosed)
 
 
