@@ -214,8 +214,8 @@ def tables_markdown(result: dict) -> str:
     top = [k for k in next(iter(sets.values()))["context_sizes"][sizes[0]] if k.endswith("_hit")]
     if top:
         k = top[0][:-len("_hit")]
-        t3 = (f"\nHit rate / success of the best {k[3:]} by the planner's ranking (consensus, plus affinity to the "
-              f"context, or contact at context 0):\n\n" + head)
+        t3 = (f"\nHit rate / success of the best {k[3:]} by the planner's ranking (the success scorer or "
+              f"consensus, with the affinity to the context):\n\n" + head)
         for name, r in sets.items():
             cs = r["context_sizes"]
             t3 += f"| {name} | {r['scenes']} | " + " | ".join(f"{fmt(cs[b][k + '_hit'])} / {fmt(cs[b][k + '_success'])}"
