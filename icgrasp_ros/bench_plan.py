@@ -62,19 +62,18 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
 
                 plan(seed)
                 scorers = [policy.success_scorer] + ([None] if ranked and policy.success_scorer is not None else [])
-                times = {id(sc): [] for sc in scorers}
+                times = [[] for _ in scorers]   # as given, then (ranked, with a scorer) without it
                 for r in range(repeats):
-                    for sc in scorers:
+                    for sc, samples in zip(scorers, times):
                         policy.success_scorer = sc
                         start = time.perf_counter()
                         plan(seed + r)
-                        times[id(sc)].append(1000 * (time.perf_counter() - start))
+                        samples.append(1000 * (time.perf_counter() - start))
                 policy.success_scorer = scorers[0]
-                with_scorer = times[id(scorers[0])]
                 row = {"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
                        "transfer_t": transfer_t if size else 0.0, "ranked": ranked,
-                       "p50_ms": float(np.percentile(with_scorer, 50)), "p95_ms": float(np.percentile(with_scorer, 95))}
-                if len(scorers) > 1:
-                    row["p50_ms_without_scorer"] = float(np.percentile(times[id(None)], 50))
+                       "p50_ms": float(np.percentile(times[0], 50)), "p95_ms": float(np.percentile(times[0], 95))}
+                if len(times) > 1:
+                    row["p50_ms_without_scorer"] = float(np.percentile(times[1], 50))
                 configs.append(row)
     return {"threads": torch.get_num_threads(), "device": "cpu", "configs": configs}

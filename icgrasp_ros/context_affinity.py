@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from icgrasp_ros.context_encoder import ContextQueries
+from icgrasp_ros.context_encoder import ContextQueries, raw_descriptors
 from icgrasp_ros.geometry import make_pose
 from icgrasp_ros.gripper import TCP_Z, in_gripper_frames
 from icgrasp_ros.point_cloud import downsample
@@ -31,11 +31,6 @@ HALF_TURN = make_pose(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))   # Rz(π): the j
 SHAPE_BINS = 6          # per axis of the shape histogram
 SHAPE_HALF = 0.15       # m: the histogram spans ±SHAPE_HALF about the fingertip centre
 SHAPE_POINTS = 1024     # cloud points the histogram is built from
-
-
-def raw_descriptors(q: ContextQueries) -> np.ndarray:
-    """(B, D) flattened features of B encoded grasps."""
-    return q.feat.reshape(len(q), -1).double().numpy()
 
 
 def unit(raw: np.ndarray, centre: np.ndarray | None) -> np.ndarray:

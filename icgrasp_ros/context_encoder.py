@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -77,6 +78,11 @@ def _first_layer(weight: torch.Tensor, bias: torch.Tensor, edge: torch.Tensor, p
     e, q = edge.shape[-1], per_query.shape[-1]
     return (edge @ weight[:, :e].T + (per_query @ weight[:, e:e + q].T)[:, :, :, None]
             + (per_context @ weight[:, e + q:].T)[:, None, None] + bias)
+
+
+def raw_descriptors(q: ContextQueries) -> np.ndarray:
+    """(B, D) flattened features of B encoded grasps (the context affinity's and the success scorer's input)."""
+    return q.feat.reshape(len(q), -1).double().numpy()
 
 
 class ContextEncoder(nn.Module):

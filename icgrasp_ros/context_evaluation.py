@@ -132,10 +132,9 @@ def encode_task_context(policy, task: RegionTask, size: int) -> EncodedContext:
 
 def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None,
              transfer_t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Published grasps (poses, widths; ranked as the planner does: by the success scorer or by
-    consensus and contact or, with context, by consensus and affinity to it, centred on this
-    plan's grasps), their hit
-    mask and their success.
+    """Published grasps (poses, widths; ranked as the planner does, ``planner.rank_against_cloud``:
+    by the success scorer, or consensus, with the affinity to the context centred on this
+    plan's grasps), their hit mask and their success.
     ``encoded`` (at least ``size`` entries of this task, same policy) skips re-encoding."""
     cloud = task.world_cloud()
     ctx = (encoded or encode_task_context(policy, task, size)).first(size) if size else None

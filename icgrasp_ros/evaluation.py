@@ -10,6 +10,7 @@ same scene.
 from __future__ import annotations
 
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,7 @@ from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import BrokenMeshError, GraspObject, load_object
 from icgrasp_ros.gripper import tcp_positions
+from icgrasp_ros.policy import EncodedCloud
 
 COVERAGE_RADIUS = 0.02   # m between fingertip centres for a reference grasp to count as covered
 CLOUD_KINDS = ("full", "partial")
@@ -43,6 +45,17 @@ class EvalScene:
         if kind == "partial":
             return capture_cloud(executor, 1, rng, DepthCamera(noise_std=0.001))
         raise ValueError(f"cloud kind must be one of {CLOUD_KINDS}, got {kind!r}")
+
+
+def encode_or_skip(policy, cloud: np.ndarray, scene: EvalScene, kind: str,
+                   warn: Callable[[str], object]) -> EncodedCloud | None:
+    """``policy.encode_cloud`` of a scene's cloud, or None after ``warn(message)`` if the policy
+    cannot use it (e.g. a view that sees the object edge-on, too few points)."""
+    try:
+        return policy.encode_cloud(cloud, scene.seed)
+    except ValueError as err:
+        warn(f"scene {scene.obj.name} ({kind}) skipped: {err}")
+        return None
 
 
 def make_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]:
@@ -125,10 +138,8 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
         base_ok = np.array([r.success for r in ex.execute_many(base_poses, base_widths)], bool)
         for kind in cloud_kinds:
             cloud = scene.cloud(kind, ex)
-            try:
-                encoded = policy.encode_cloud(cloud, scene.seed)
-            except ValueError as err:   # e.g. a view that sees the object edge-on
-                tqdm.write(f"scene {scene.obj.name} ({kind}) skipped: {err}")
+            encoded = encode_or_skip(policy, cloud, scene, kind, tqdm.write)
+            if encoded is None:
                 acc[kind]["skipped"].append(1)
                 continue
             poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed, encoded=encoded)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from icgrasp_ros.evaluation import CLOUD_KINDS, make_scenes, score_auroc
+from icgrasp_ros.evaluation import CLOUD_KINDS, encode_or_skip, make_scenes, score_auroc
 from icgrasp_ros.planner import clear_against_cloud
 from icgrasp_ros.success_scorer import SuccessScorer, feature_dim, fit_scorer, grasp_features
 
@@ -91,10 +91,8 @@ def _collect_scene(policy, scene, index: int, num_grasps: int, data: dict, bar) 
     ex = scene.executor()
     for kind_index, kind in enumerate(CLOUD_KINDS):
         cloud = scene.cloud(kind, ex)
-        try:
-            encoded = policy.encode_cloud(cloud, scene.seed)
-        except ValueError as err:   # a view that barely sees the object
-            bar.write(f"scene {index} ({scene.obj.name}, {kind}) skipped: {err}")
+        encoded = encode_or_skip(policy, cloud, scene, kind, bar.write)
+        if encoded is None:
             continue
         poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed, encoded=encoded)
         refined, cues = clear_against_cloud(cloud, poses, widths, scene.seed)

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from icgrasp_ros.context_encoder import raw_descriptors
 from icgrasp_ros.gripper import NUM_QUERIES
 from icgrasp_ros.grasp_refinement import Refined
 from icgrasp_ros.irreps import num_components
@@ -44,8 +45,7 @@ def clearance_cues(planned: np.ndarray, planned_widths: np.ndarray, refined: Ref
 def grasp_features(policy, encoded, poses: np.ndarray, widths: np.ndarray, cues: np.ndarray) -> np.ndarray:
     """(N, feature_dim) scorer inputs of N grasps (4x4 and widths in the frame of the cloud that
     ``policy.encode_cloud`` gave ``encoded``): their cues, then ϕ's joint queries in each grasp's frame."""
-    q = policy.grasp_queries(encoded, poses, widths)
-    return np.concatenate([cues, q.feat.reshape(len(poses), -1).double().numpy()], axis=1)
+    return np.concatenate([cues, raw_descriptors(policy.grasp_queries(encoded, poses, widths))], axis=1)
 
 
 class SuccessScorer(nn.Module):

@@ -3,8 +3,11 @@
 import numpy as np
 import torch
 
-from icgrasp_ros.evaluation import evaluate_base, score_auroc
+from icgrasp_ros.evaluation import encode_or_skip, evaluate_base, make_scenes, score_auroc
 from icgrasp_ros.policy import GraspPolicy, PolicyConfig
+
+TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
+                    k_query_coarse=4, heads=2, flow_steps=4)
 
 
 def test_score_auroc_counts_pairs_within_each_plan_only():
@@ -19,11 +22,20 @@ def test_score_auroc_counts_pairs_within_each_plan_only():
 
 def test_evaluate_base_reports_the_ranking_beside_the_success():
     torch.manual_seed(0)
-    policy = GraspPolicy(PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4,
-                                      k_query=8, k_query_coarse=4, heads=2, flow_steps=4)).eval()
+    policy = GraspPolicy(TINY).eval()
     out = evaluate_base(policy, ["proc/box_000"], 2, 8, seed=0, cloud_kinds=("full",), dataset_dir=None,
                         progress=False)
     r = out["clouds"]["full"]
     assert out["scenes"] == 2 and out["grasps_per_scene"] == 8
     assert 0.0 <= r["top4_success"] <= r["top4_oracle"] <= 1.0
     assert r["score_auroc"] is None or 0.0 <= r["score_auroc"] <= 1.0
+
+
+def test_a_cloud_the_policy_cannot_use_is_skipped_with_a_warning():
+    policy = GraspPolicy(TINY).eval()
+    scene = make_scenes(["proc/box_000"], 1, seed=0)[0]
+    warnings = []
+    assert encode_or_skip(policy, np.zeros((10, 3)), scene, "partial", warnings.append) is None
+    assert len(warnings) == 1 and "proc/box_000 (partial) skipped" in warnings[0]
+    cloud = scene.cloud("full", scene.executor())
+    assert encode_or_skip(policy, cloud, scene, "full", warnings.append) is not None and len(warnings) == 1
