@@ -9,6 +9,10 @@ Protocol, per grasp (numbers in ``Protocol``):
 4. lift by ``lift_height`` (object under gravity); not lifted or not held is ``dropped_lift``;
 5. shake along x and z; not held afterwards, or slipped more than ``max_drift`` in the
    hand, is ``dropped_shake``; otherwise ``ok``.
+"Touching" at the end of a phase means touching at some control step of its last
+``touch_window`` seconds: a pinched object chatters against the pads, and a single step often
+shows one pad a fraction of a millimetre off an object that rises with the hand and stays in
+it (a check at one instant called a quarter of the held grasps dropped).
 Every grasp starts from ``mj_resetData``, so the same input gives the same output.
 """
 
@@ -44,6 +48,11 @@ class Protocol:
     max_drift: float = 0.02        # m the object may slip in the hand
     friction: float = 1.0
     control_every: int = 5         # physics steps per control update
+    touch_window: float = 0.05     # s at a phase's end in which each pad must have touched
+
+    def window_steps(self) -> int:
+        """Control steps in ``touch_window``."""
+        return max(1, int(round(self.touch_window / self.timestep / self.control_every)))
 
 
 @dataclass
@@ -111,6 +120,7 @@ class GraspExecutor:
         self.protocol = protocol or Protocol()
         self.model = mujoco.MjModel.from_xml_string(scene_mjcf(scene.obj, scene.table, self.protocol))
         self.data = mujoco.MjData(self.model)
+        self._touches: list[tuple[bool, bool]] = []   # pad contacts at the last phase's final steps
         self._ids()
 
     def _ids(self) -> None:
@@ -151,6 +161,11 @@ class GraspExecutor:
                 return True
         return False
 
+    def _fingers_touched(self) -> tuple[bool, bool]:
+        """Whether each pad touched the object at some control step of the last phase's final
+        ``touch_window`` (a single step misses pads that chatter on a held object)."""
+        return any(left for left, _ in self._touches), any(right for _, right in self._touches)
+
     def _fingers_touching(self) -> tuple[bool, bool]:
         d = self.data
         touching = [False, False]
@@ -164,9 +179,12 @@ class GraspExecutor:
         """Step for ``duration`` s, setting the x/y/z position targets from ``target(t)``."""
         p = self.protocol
         n = max(1, int(round(duration / p.timestep / p.control_every)))
+        self._touches = []
         for k in range(n):
             self.data.ctrl[:3] = target((k + 1) / n)
             mujoco.mj_step(self.model, self.data, nstep=p.control_every)
+            if k >= n - p.window_steps():
+                self._touches.append(self._fingers_touching())
 
     def _object_in_hand(self, grasp_pose: np.ndarray) -> np.ndarray:
         d = self.data
@@ -188,20 +206,20 @@ class GraspExecutor:
         d.ctrl[3:5] = -p.finger_force
         self._run(p.close_time, lambda s: (0.0, 0.0, 0.0))
         self.model.opt.gravity[:] = self.gravity
-        if not any(self._fingers_touching()):
+        if not any(self._fingers_touched()):
             return GraspResult(False, "no_contact", 0.0, 0.0)
         z0 = d.xpos[self.obj_body][2]
         held0 = self._object_in_hand(grasp_pose)
         self._run(p.lift_time, lambda s: (0.0, 0.0, p.lift_height * s))
         lifted = d.xpos[self.obj_body][2] - z0
-        if lifted < 0.5 * p.lift_height or not all(self._fingers_touching()):
+        if lifted < 0.5 * p.lift_height or not all(self._fingers_touched()):
             return GraspResult(False, "dropped_lift", float(lifted), _dist(self._object_in_hand(grasp_pose), held0))
         a, w = p.shake_amplitude, 2 * np.pi
         self._run(1.0 / p.shake_freq, lambda s: (a * np.sin(w * s), 0.0, p.lift_height + a * np.sin(2 * w * s)))
         self._run(0.05, lambda s: (0.0, 0.0, p.lift_height))
         lifted = d.xpos[self.obj_body][2] - z0
         drift = _dist(self._object_in_hand(grasp_pose), held0)
-        held = all(self._fingers_touching()) and lifted > 0.5 * p.lift_height and drift < p.max_drift
+        held = all(self._fingers_touched()) and lifted > 0.5 * p.lift_height and drift < p.max_drift
         return GraspResult(held, "ok" if held else "dropped_shake", float(lifted), drift)
 
     def execute_many(self, poses: np.ndarray, widths: np.ndarray) -> list[GraspResult]:

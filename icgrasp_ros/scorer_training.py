@@ -4,7 +4,8 @@
 pose, a full-surface cloud and a single camera view), clears every grasp against its cloud
 as the planner does, executes it, and stores the scorer features and the outcome of each
 clear grasp. The file is written every ``SAVE_EVERY`` scenes and resumed from where it
-stopped; it records which policy weights and settings made it, and refuses to mix others.
+stopped; it records which policy weights, settings and executor protocol made it, and refuses
+to mix others.
 ``fit_outcomes`` fits the scorer and reports how it orders the grasps it was fitted on.
 """
 
@@ -12,12 +13,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from icgrasp_ros.evaluation import CLOUD_KINDS, encode_or_skip, make_scenes, score_auroc
+from icgrasp_ros.executor import Protocol
 from icgrasp_ros.planner import clear_against_cloud
 from icgrasp_ros.success_scorer import SuccessScorer, feature_dim, fit_scorer, grasp_features
 
@@ -72,7 +75,7 @@ def collect_outcomes(policy, names: list[str], num_scenes: int, seed: int, path:
     path = Path(path)
     order = [str(n) for n in np.random.default_rng(seed).permutation(names)]
     settings = {"weights": weights_fingerprint(policy), "objects": hashlib.sha1("\n".join(order).encode()).hexdigest(),
-                "seed": seed, "grasps": num_grasps}
+                "seed": seed, "grasps": num_grasps, "executor": asdict(Protocol())}
     data = _load_outcomes(path, settings, feature_dim(policy.config.channels, policy.config.l_max))
     scenes = make_scenes(order, num_scenes, seed)
     bar = tqdm(total=num_scenes, initial=min(data["scenes_done"], num_scenes), desc="outcomes", unit="scene",

@@ -133,3 +133,29 @@ def test_settled_pose_rests_on_table(box):
     assert abs(corners[:, 2].min()) < 0.003
     # a box at rest lies on a face: one of its axes is vertical
     assert np.abs(pose[:3, :3][2]).max() > 0.99
+
+
+def test_pads_chatter_on_a_held_object_and_the_window_sees_through_it():
+    """A centred top-down pinch of a procedural box: the box rises with the hand and stays in it,
+    while single control steps of the final phase show a pad off it (the chatter a one-step
+    check mistook for drops); the executor calls it held."""
+    from icgrasp_ros.objects import load_object
+
+    obj = load_object("proc/box_004")
+    ex = GraspExecutor(Scene(obj, np.eye(4), table=False))
+    steps = []
+    touching = ex._fingers_touching
+    ex._fingers_touching = lambda: steps.append(touching()) or steps[-1]
+    top = np.vstack(obj.parts)[:, 2].max()
+    r = ex.execute(top_down([0, 0, top - 0.015]), gripper.MAX_WIDTH)
+    final = steps[-ex.protocol.window_steps():]
+    assert r.success and r.drift < 0.005 and r.lift_height > 0.09
+    assert not all(left and right for left, right in final), "no chatter: the window is not exercised"
+
+
+def test_touch_window_counts_a_pad_that_touched_at_any_step(box):
+    ex = GraspExecutor(Scene(box, np.eye(4), table=False))
+    ex._touches = [(False, True), (True, False), (False, True)]
+    assert ex._fingers_touched() == (True, True)
+    ex._touches = [(False, True)] * ex.protocol.window_steps()
+    assert ex._fingers_touched() == (False, True)
