@@ -61,9 +61,11 @@ def _cmd_bench_sim(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench_sim import bench_sim
     from icgrasp_ros.objects import resolve_objects
 
-    result = bench_sim(resolve_objects(args.objects), args.grasps, args.seed)
+    result = bench_sim(resolve_objects(args.objects), args.grasps, args.seed, args.protocol_variants)
+    variants = "".join(f", {k[len('success_rate_'):]} {v:.3f}" for k, v in result.items()
+                       if k.startswith("success_rate_"))
     return _report(result, args.json, f"{result['grasps_per_s']:.1f} grasps/s on one core over {result['grasps']} "
-                   f"grasps, {result['objects']} objects (success rate {result['success_rate']:.3f})")
+                   f"grasps, {result['objects']} objects (success rate {result['success_rate']:.3f}{variants})")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -290,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
     bs.add_argument("--objects", default="rand/0000-0019", help="object selection (see dataset build)")
     bs.add_argument("--grasps", type=int, default=100, help="grasps executed per object")
     bs.add_argument("--seed", type=int, default=0)
+    bs.add_argument("--protocol-variants", action="store_true",
+                    help="also run the same candidates with the touch checked at one control step and with 0.5 s "
+                         "more holding still, and report their success rates")
     bs.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bs.set_defaults(func=_cmd_bench_sim)
     bl = bench_sub.add_parser("layers", help="one SO(2) message-passing layer against e3nn's tensor-product convolution")

@@ -7,8 +7,8 @@ Protocol, per grasp (numbers in ``Protocol``):
 3. close with a bounded force per finger (object weightless while closing if it floats, so
    only the fingers move it); no finger touching the object afterwards is ``no_contact``;
 4. lift by ``lift_height`` (object under gravity); not lifted or not held is ``dropped_lift``;
-5. shake along x and z; not held afterwards, or slipped more than ``max_drift`` in the
-   hand, is ``dropped_shake``; otherwise ``ok``.
+5. shake along x and z, come to rest (``hold_time`` longer if set); not held afterwards, or
+   slipped more than ``max_drift`` in the hand, is ``dropped_shake``; otherwise ``ok``.
 "Touching" at the end of a phase means touching at some control step of its last
 ``touch_window`` seconds: a pinched object chatters against the pads, and a single step often
 shows one pad a fraction of a millimetre off an object that rises with the hand and stays in
@@ -49,6 +49,7 @@ class Protocol:
     friction: float = 1.0
     control_every: int = 5         # physics steps per control update
     touch_window: float = 0.05     # s at a phase's end in which each pad must have touched
+    hold_time: float = 0.0         # s of holding still after the shake before the last check
 
     def window_steps(self) -> int:
         """Control steps in ``touch_window``."""
@@ -216,7 +217,7 @@ class GraspExecutor:
             return GraspResult(False, "dropped_lift", float(lifted), _dist(self._object_in_hand(grasp_pose), held0))
         a, w = p.shake_amplitude, 2 * np.pi
         self._run(1.0 / p.shake_freq, lambda s: (a * np.sin(w * s), 0.0, p.lift_height + a * np.sin(2 * w * s)))
-        self._run(0.05, lambda s: (0.0, 0.0, p.lift_height))
+        self._run(0.05 + p.hold_time, lambda s: (0.0, 0.0, p.lift_height))
         lifted = d.xpos[self.obj_body][2] - z0
         drift = _dist(self._object_in_hand(grasp_pose), held0)
         held = all(self._fingers_touched()) and lifted > 0.5 * p.lift_height and drift < p.max_drift

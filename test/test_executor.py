@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from icgrasp_ros import gripper
+from icgrasp_ros.bench_sim import PROTOCOL_VARIANTS
 from icgrasp_ros.camera import DepthCamera, capture_cloud
 from icgrasp_ros.executor import GraspExecutor, Scene, settle_on_table
 from icgrasp_ros.geometry import make_pose, random_rotations
@@ -151,6 +152,8 @@ def test_pads_chatter_on_a_held_object_and_the_window_sees_through_it():
     final = steps[-ex.protocol.window_steps():]
     assert r.success and r.drift < 0.005 and r.lift_height > 0.09
     assert not all(left and right for left, right in final), "no chatter: the window is not exercised"
+    one_step = GraspExecutor(Scene(obj, np.eye(4), table=False), PROTOCOL_VARIANTS["one_step_touch"])
+    assert one_step.execute(top_down([0, 0, top - 0.015]), gripper.MAX_WIDTH).success == all(final[-1])
 
 
 def test_touch_window_counts_a_pad_that_touched_at_any_step(box):
