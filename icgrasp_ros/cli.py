@@ -101,14 +101,19 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     result = {"checkpoint": args.checkpoint, "seed": args.seed, "sets": {}}
     if policy.context_encoder is None:
         from icgrasp_ros.evaluation import evaluate_base
+        from icgrasp_ros.executor import Protocol
 
         kinds = tuple(args.clouds.split(","))
+        result["hold_time"] = args.hold_time
         for spec in args.objects.split(";"):
             result["sets"][spec] = evaluate_base(policy, resolve_objects(spec), args.scenes, args.grasps, args.seed,
-                                                 kinds, args.dataset, progress=not args.no_progress)
+                                                 kinds, args.dataset, progress=not args.no_progress,
+                                                 protocol=Protocol(hold_time=args.hold_time))
             for kind, r in result["sets"][spec]["clouds"].items():
                 print(f"{spec:>8s} {kind:>7s}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
                       file=sys.stderr)
+    elif args.hold_time:
+        raise SystemExit("--hold-time applies to a checkpoint without a context encoder (the issue-3 evaluation)")
     else:
         _eval_context(policy, args, result)
     _emit_json(result, args.json)
@@ -267,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--dataset", default=DEFAULT_DATASET,
                     help="dataset folder: coverage reference, and the verified grasps the context is drawn from")
     ev.add_argument("--threads", type=int, default=2, help="torch threads")
+    ev.add_argument("--hold-time", type=float, default=0.0,
+                    help="s the executor holds still after the shake before its last check: a stricter protocol "
+                         "than the documented one (0), for checkpoints without a context encoder")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--json", default=None, help="write the JSON result to this file too")
     ev.add_argument("--no-progress", action="store_true")

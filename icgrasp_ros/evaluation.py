@@ -17,7 +17,7 @@ import numpy as np
 
 from icgrasp_ros.antipodal import sample_antipodal
 from icgrasp_ros.camera import DepthCamera, capture_cloud
-from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene
+from icgrasp_ros.executor import GraspExecutor, GraspResult, Protocol, Scene
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import BrokenMeshError, GraspObject, load_object
 from icgrasp_ros.gripper import tcp_positions
@@ -32,9 +32,10 @@ class EvalScene:
     obj: GraspObject
     pose: np.ndarray         # 4x4 object-to-world
     seed: int
+    protocol: Protocol | None = None   # the executor's; None = the documented default
 
     def executor(self) -> GraspExecutor:
-        return GraspExecutor(Scene(self.obj, self.pose, table=False))
+        return GraspExecutor(Scene(self.obj, self.pose, table=False), self.protocol)
 
     def cloud(self, kind: str, executor: GraspExecutor, num_points: int = 2048) -> np.ndarray:
         """World-frame cloud: ``full`` surface samples or a ``partial`` single camera view."""
@@ -58,8 +59,9 @@ def encode_or_skip(policy, cloud: np.ndarray, scene: EvalScene, kind: str,
         return None
 
 
-def make_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]:
-    """``num_scenes`` scenes cycling over the loadable objects, each in a seeded random pose."""
+def make_scenes(names: list[str], num_scenes: int, seed: int, protocol: Protocol | None = None) -> list[EvalScene]:
+    """``num_scenes`` scenes cycling over the loadable objects, each in a seeded random pose,
+    executed with ``protocol`` (None: the executor's default)."""
     objs = []
     for name in names:
         try:
@@ -73,7 +75,7 @@ def make_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]
         s = zlib.crc32(f"{seed}:{k}".encode())
         rng = np.random.default_rng(s)
         R = random_rotations(1, rng)[0]
-        scenes.append(EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s))
+        scenes.append(EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s, protocol))
     return scenes
 
 
@@ -115,19 +117,19 @@ def reference_tcp(dataset_dir: str | None, scene: EvalScene) -> np.ndarray:
 
 def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, seed: int,
                   cloud_kinds: tuple[str, ...] = CLOUD_KINDS, dataset_dir: str | None = "data/grasps",
-                  progress: bool = True, top_k: int = 4) -> dict:
+                  progress: bool = True, top_k: int = 4, protocol: Protocol | None = None) -> dict:
     """Issue 3's protocol on the same scenes and grasp counts, per cloud kind: the policy's raw
     grasps; the same after clearance against the cloud (``grasp_refinement``, what the planner
     node publishes) with the share found clear and the success among the top ``top_k`` by the
     planner's score, beside the best ``top_k`` by outcome (``oracle``: what a perfect
     ranking would reach) and ``score_auroc``; coverage of the refined successes; the antipodal
     baseline beside them. A cloud the policy cannot use (too few points) skips that scene's
-    kind with a warning (``skipped`` counts them)."""
+    kind with a warning (``skipped`` counts them). ``protocol``: the executor's (None: default)."""
     from tqdm import tqdm
 
     from icgrasp_ros.planner import rank_against_cloud, scorer_of
 
-    scenes = make_scenes(names, num_scenes, seed)
+    scenes = make_scenes(names, num_scenes, seed, protocol)
     keys = ("raw", "refined", "clear", "clear_success", "top_k", "oracle", "scored", "antipodal", "cov",
             "cov_antipodal", "skipped")
     acc = {k: {key: [] for key in keys} for k in cloud_kinds}

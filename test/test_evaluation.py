@@ -39,3 +39,11 @@ def test_a_cloud_the_policy_cannot_use_is_skipped_with_a_warning():
     assert len(warnings) == 1 and "proc/box_000 (partial) skipped" in warnings[0]
     cloud = scene.cloud("full", scene.executor())
     assert encode_or_skip(policy, cloud, scene, "full", warnings.append) is not None and len(warnings) == 1
+
+
+def test_scenes_execute_with_the_protocol_they_are_given():
+    from icgrasp_ros.executor import Protocol
+
+    strict = Protocol(hold_time=0.5)
+    assert make_scenes(["proc/box_000"], 1, seed=0, protocol=strict)[0].executor().protocol == strict
+    assert make_scenes(["proc/box_000"], 1, seed=0)[0].executor().protocol == Protocol()
