@@ -125,7 +125,7 @@ class GraspPlanner:
     (``context_transfer``; 0: from pure noise)."""
 
     def __init__(self, policy, store: ContextStore, history: int = 16, context_size: int = 16,
-                 selection: str = "fifo", rank_by_context: bool = True, transfer_t: float = TRANSFER_T):
+                 selection: str = "diverse", rank_by_context: bool = True, transfer_t: float = TRANSFER_T):
         self.policy = policy
         self.transfer_t = transfer_t
         self.store = store

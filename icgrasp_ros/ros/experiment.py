@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=6, help="rounds per object (round 0 has no context)")
     parser.add_argument("--demonstrations", type=int, default=0,
                         help="after round 0, clear the context and publish this many verified in-region grasps")
-    parser.add_argument("--selection", default="fifo", help="planner context_selection: fifo (the default), clean or diverse")
+    parser.add_argument("--selection", default="diverse", help="planner context_selection: diverse (the default), fifo or clean")
     parser.add_argument("--context-size", type=int, default=16,
                         help="planner context_size; 0 is the control run (outcomes stored, never used)")
     parser.add_argument("--transfer-t", type=float, default=TRANSFER_T,

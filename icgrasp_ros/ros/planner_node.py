@@ -43,7 +43,7 @@ PARAMETERS = {
     "flow_steps": (20, _int("Euler steps of the flow (more: slower, finer)", 1, 200)),
     "context_size": (16, _int("stored successes chosen as context for each plan (0: no context)", 0, 64)),
     "context_pool": (64, _int("successes and failures kept in the context store (each a rolling buffer)", 1, 4096)),
-    "context_selection": ("fifo", ParameterDescriptor(
+    "context_selection": ("diverse", ParameterDescriptor(
         description="how the context is chosen from the stored successes: fifo (newest), clean (leave out "
                     "successes among failures) or diverse (spread over feature space)")),
     "context_ranking": (True, ParameterDescriptor(
