@@ -26,6 +26,7 @@ from typing import Callable
 import numpy as np
 import torch
 from scipy.ndimage import distance_transform_edt
+from scipy.spatial import cKDTree
 
 from icgrasp_ros import gripper
 from icgrasp_ros.geometry import random_rotations
@@ -150,10 +151,14 @@ Pairs = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
 def _exact_pairs(target: torch.Tensor) -> Pairs:
-    """As ``DistanceField.pairs``, by brute force over ``target`` (M, 3) (for a few candidates)."""
+    """As ``DistanceField.pairs``, exact: a k-d tree over ``target`` (M, 3), built once per
+    target (brute force over all pairs took most of a registration)."""
+    tree = cKDTree(target.numpy())
+
     def pairs(pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        d, i = torch.cdist(pts, target).min(-1)
-        return d, target[i]
+        d, i = tree.query(pts.reshape(-1, 3).numpy())
+        i = torch.as_tensor(i).reshape(pts.shape[:-1])
+        return torch.as_tensor(d, dtype=torch.float32).reshape(pts.shape[:-1]), target[i]
     return pairs
 
 
@@ -187,7 +192,7 @@ class _Target:
     centroid: np.ndarray
     axes: np.ndarray        # principal axes as columns
     field: DistanceField    # of the cloud in its principal frame
-    exact: torch.Tensor     # EXACT_POINTS of the cloud, principal frame, for the last ICP pairs
+    exact: Pairs            # nearest of EXACT_POINTS of the cloud (principal frame), for the last ICP pairs
 
 
 def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +205,7 @@ def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
     target = validate_cloud(target)
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
-    return _Target(c, axes, DistanceField(local), _subset(local, EXACT_POINTS, rng))
+    return _Target(c, axes, DistanceField(local), _exact_pairs(_subset(local, EXACT_POINTS, rng)))
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
@@ -229,7 +234,7 @@ def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, foc
     best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
     icp_src = _subset(src_l, ICP[0], rng)
     R, t = _icp(target.field.pairs, icp_src, R[best], t[best], ICP[1], local)
-    R, t = _icp(_exact_pairs(target.exact), icp_src, R, t, ICP[2], local)
+    R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
     score = _score(target.field, src, local, R, t)
     i = int(score.argmin())
     R_l, t_l = R[i].double().numpy(), t[i].double().numpy()

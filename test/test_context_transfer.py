@@ -143,3 +143,15 @@ def test_distance_field_pairs_are_the_nearest_points_to_the_voxel(views):
     slack = np.sqrt(3) * VOXEL   # the query rounds to its voxel, the pair is one point of the nearest voxel
     assert torch.all((d_field - d_exact).abs() <= slack)
     assert torch.all(torch.linalg.norm(queries - p_field, dim=-1) <= d_exact + 2 * slack)
+
+
+def test_exact_pairs_are_the_brute_force_nearest_points():
+    from icgrasp_ros.context_transfer import _exact_pairs
+    import torch
+    rng = np.random.default_rng(4)
+    target = torch.as_tensor(rng.normal(0, 0.05, (500, 3)), dtype=torch.float32)
+    queries = torch.as_tensor(rng.normal(0, 0.06, (3, 40, 3)), dtype=torch.float32)
+    d, p = _exact_pairs(target)(queries)
+    brute_d, brute_i = torch.cdist(queries, target.expand(3, -1, -1)).min(-1)
+    assert d.shape == (3, 40) and p.shape == (3, 40, 3)
+    assert torch.allclose(d, brute_d, atol=1e-6) and torch.equal(p, target[brute_i])
