@@ -132,6 +132,7 @@ class GraspExecutor:
         self.gripper_geoms = {m.geom(n).id for n in ("gripper_palm", "gripper_finger_left", "gripper_finger_right")}
         self.finger_geoms = (m.geom("gripper_finger_left").id, m.geom("gripper_finger_right").id)
         self.object_geoms = {g for g in range(m.ngeom) if gbody[g] == self.obj_body}
+        self.object_geom_ids = np.array(sorted(self.object_geoms))
         self.table_geoms = {m.geom("table").id} if self.scene.table else set()
         self.q_obj = m.jnt_qposadr[m.joint("object").id]
         self.q_fingers = [m.jnt_qposadr[m.joint(n).id] for n in ("gripper_left", "gripper_right")]
@@ -168,13 +169,13 @@ class GraspExecutor:
         return any(left for left, _ in self._touches), any(right for _, right in self._touches)
 
     def _fingers_touching(self) -> tuple[bool, bool]:
-        d = self.data
-        touching = [False, False]
-        for c in d.contact[: d.ncon]:
-            for k, fg in enumerate(self.finger_geoms):
-                if (c.geom1 == fg and c.geom2 in self.object_geoms) or (c.geom2 == fg and c.geom1 in self.object_geoms):
-                    touching[k] = True
-        return touching[0], touching[1]
+        """Whether each pad touches the object now (array ops: this runs at every step of a window)."""
+        pairs = self.data.contact.geom                  # (ncon, 2) geom ids
+        on_object = np.isin(pairs, self.object_geom_ids)
+
+        def touches(finger: int) -> bool:
+            return bool(np.any(((pairs[:, 0] == finger) & on_object[:, 1]) | ((pairs[:, 1] == finger) & on_object[:, 0])))
+        return touches(self.finger_geoms[0]), touches(self.finger_geoms[1])
 
     def _run(self, duration: float, target: Callable[[float], tuple[float, float, float]]) -> None:
         """Step for ``duration`` s, setting the x/y/z position targets from ``target(t)``."""
