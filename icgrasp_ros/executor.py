@@ -12,7 +12,7 @@ Protocol, per grasp (numbers in ``Protocol``):
 "Touching" at the end of a phase means touching at some control step of its last
 ``touch_window`` seconds: a pinched object chatters against the pads, and a single step often
 shows one pad a fraction of a millimetre off an object that rises with the hand and stays in
-it (a check at one instant called a quarter of the held grasps dropped).
+it (a check at one control step called a fifth of the held antipodal candidates dropped).
 Every grasp starts from ``mj_resetData``, so the same input gives the same output.
 """
 
