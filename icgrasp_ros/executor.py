@@ -132,7 +132,7 @@ class GraspExecutor:
         self.gripper_geoms = {m.geom(n).id for n in ("gripper_palm", "gripper_finger_left", "gripper_finger_right")}
         self.finger_geoms = (m.geom("gripper_finger_left").id, m.geom("gripper_finger_right").id)
         self.object_geoms = {g for g in range(m.ngeom) if gbody[g] == self.obj_body}
-        self.object_geom_ids = np.array(sorted(self.object_geoms))
+        self.is_object_geom = np.isin(np.arange(m.ngeom), sorted(self.object_geoms))   # lookup by geom id
         self.table_geoms = {m.geom("table").id} if self.scene.table else set()
         self.q_obj = m.jnt_qposadr[m.joint("object").id]
         self.q_fingers = [m.jnt_qposadr[m.joint(n).id] for n in ("gripper_left", "gripper_right")]
@@ -171,7 +171,7 @@ class GraspExecutor:
     def _fingers_touching(self) -> tuple[bool, bool]:
         """Whether each pad touches the object now (array ops: this runs at every step of a window)."""
         pairs = self.data.contact.geom                  # (ncon, 2) geom ids
-        on_object = np.isin(pairs, self.object_geom_ids)
+        on_object = self.is_object_geom[pairs]
 
         def touches(finger: int) -> bool:
             return bool(np.any(((pairs[:, 0] == finger) & on_object[:, 1]) | ((pairs[:, 1] == finger) & on_object[:, 0])))
