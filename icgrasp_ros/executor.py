@@ -181,11 +181,12 @@ class GraspExecutor:
         """Step for ``duration`` s, setting the x/y/z position targets from ``target(t)``."""
         p = self.protocol
         n = max(1, int(round(duration / p.timestep / p.control_every)))
+        window_start = n - p.window_steps()
         self._touches = []
         for k in range(n):
             self.data.ctrl[:3] = target((k + 1) / n)
             mujoco.mj_step(self.model, self.data, nstep=p.control_every)
-            if k >= n - p.window_steps():
+            if k >= window_start:
                 self._touches.append(self._fingers_touching())
 
     def _object_in_hand(self, grasp_pose: np.ndarray) -> np.ndarray:
