@@ -11,7 +11,8 @@ Registration (``register``): both clouds in their principal frames (which move w
 clouds, so the result is equivariant), the 24 proper signed axis matches and RANDOM_CANDIDATES
 seeded rotations scored at once on a distance field of the target (first with a few points,
 then the best COARSE[2] with more), the best REFINE_KEEP refined by trimmed point-to-point ICP
-(its first pairs looked up in the same field, the last ones exact), the best score wins.
+with pairs looked up in the same field; the best DECIDE[0] distinct ones of those refined further
+with exact pairs and decided between by an exact two-way distance (``_decide``).
 Points near a focus (the grasp's fingertip centre) are never trimmed and count on top, so the
 part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any
 shape matching; with several entries, the transferred grasps vote (``transfer_grasps``).
@@ -39,11 +40,13 @@ COARSE = (16, 8, 256)   # source points, focus points and candidates kept by the
 SCORE_POINTS = 64       # source points the kept candidates are scored with (plus the focus points)
 FOCUS_POINTS = 32       # source points nearest the focus, never trimmed, scored on top
 REFINE_KEEP = 12        # best candidates refined by ICP
+DECIDE = (4, 256)       # distinct refined candidates decided between, and points per direction they are scored with
+DISTINCT = (np.radians(3.0), 0.003)  # rad, m: refined candidates closer than both are one
 ICP = (128, 4, 4)       # source points, iterations with pairs from the distance field, then with exact pairs
 EXACT_POINTS = 2048     # target points the exact pairs are searched among (a seeded subset of larger clouds)
 TRIM = 0.9              # share of nearest-neighbour pairs kept per ICP step (partial overlap)
 CAP = 0.02              # m, the most one source point adds to a candidate's score
-TRANSFER_T = 0.95     # flow time the transferred grasps start at (README: 0.5-0.95 measured, this was best)
+TRANSFER_T = 0.975    # flow time the transferred grasps start at (README: 0.5-1.0 measured; hit and success best here)
 MAX_ENTRIES = 8       # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
 VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
@@ -66,7 +69,7 @@ CANDIDATES = _proper_signed_permutations()
 @dataclass
 class Registration:
     T: np.ndarray       # (4, 4): T applied to the source cloud lands it on the target
-    residual: float     # the alignment's score (m): capped mean distance plus the focus points' mean
+    residual: float     # the alignment's two-way score (m, ``_decide``)
 
 
 def _principal_axes(x: torch.Tensor) -> torch.Tensor:
@@ -177,6 +180,36 @@ def _icp(pairs: Pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iter
     return R, t
 
 
+def _distinct(R: torch.Tensor, t: torch.Tensor, order: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first DECIDE[0] candidates in ``order`` that differ from every earlier kept one by
+    more than DISTINCT in rotation or shift (ICP brings many candidates to the same motion)."""
+    R, t = R[order], t[order]
+    cos = (((R[:, None] * R[None]).sum((-1, -2)) - 1) / 2).clamp(-1, 1)
+    same = (torch.arccos(cos) < DISTINCT[0]) & (torch.cdist(t, t) < DISTINCT[1])
+    keep: list[int] = []
+    for i in range(len(R)):
+        if not any(same[i, j] for j in keep):
+            keep.append(i)
+        if len(keep) == DECIDE[0]:
+            break
+    return R[keep], t[keep]
+
+
+def _decide(target: _Target, src_l: np.ndarray, src: torch.Tensor, local: torch.Tensor, R: torch.Tensor,
+            t: torch.Tensor) -> torch.Tensor:
+    """Exact two-way score of candidates (K): the capped mean distance of the moved source points
+    to the target and of the target's points to the source, plus the focus points' mean. The
+    voxel score is a few tenths of a millimetre apart between a near-symmetric shape's sides and
+    quantised at 4 mm, and a side that covers the target one way can leave part of it bare the
+    other way (on 80 + 80 seed-0 entries, registrations > 1 cm off: 0.26 -> 0.19 ID, 0.20 -> 0.09 OOD)."""
+    d = target.exact(_moved(src, R, t))[0].clamp(max=CAP).mean(1)
+    if len(local):
+        d = d + target.exact(_moved(local, R, t))[0].mean(1)
+    back = (target.back[None] - t[:, None]) @ R                     # target points in the source frame, per candidate
+    d_back, _ = cKDTree(src_l).query(back.reshape(-1, 3).numpy())
+    return d + torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R), -1).clamp(max=CAP).mean(1)
+
+
 def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
     """The k points nearest ``focus`` (none without a focus)."""
     if focus is None:
@@ -193,6 +226,7 @@ class _Target:
     axes: np.ndarray        # principal axes as columns
     field: DistanceField    # of the cloud in its principal frame
     exact: Pairs            # nearest of EXACT_POINTS of the cloud (principal frame), for the last ICP pairs
+    back: torch.Tensor      # DECIDE[1] of the cloud's points (principal frame), scored against each source
 
 
 def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +239,8 @@ def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
     target = validate_cloud(target)
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
-    return _Target(c, axes, DistanceField(local), _exact_pairs(_subset(local, EXACT_POINTS, rng)))
+    return _Target(c, axes, DistanceField(local), _exact_pairs(_subset(local, EXACT_POINTS, rng)),
+                   _subset(local, DECIDE[1], rng))
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
@@ -234,8 +269,9 @@ def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, foc
     best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
     icp_src = _subset(src_l, ICP[0], rng)
     R, t = _icp(target.field.pairs, icp_src, R[best], t[best], ICP[1], local)
+    R, t = _distinct(R, t, _score(target.field, src, local, R, t).argsort())
     R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
-    score = _score(target.field, src, local, R, t)
+    score = _decide(target, src_l, _subset(src_l, DECIDE[1], rng), local, R, t)
     i = int(score.argmin())
     R_l, t_l = R[i].double().numpy(), t[i].double().numpy()
     T = np.eye(4)

@@ -185,11 +185,11 @@ class GraspPolicy(nn.Module):
     # -- sampling ---------------------------------------------------------------------
     @torch.inference_mode()
     def sample(self, scene: EncodedScene, x0: FlowState, steps: int, context: ContextQueries | None = None,
-               first_step: int = 0) -> FlowState:
-        """Euler integration from x0 at t = first_step / steps (grasps grouped by scene) to t = 1."""
-        x, dt = x0, 1.0 / steps
-        for k in range(first_step, steps):
-            t = k * dt
+               t0: float = 0.0) -> FlowState:
+        """Euler integration in ``steps`` equal steps from x0 at ``t0`` (grasps grouped by scene) to t = 1."""
+        x, dt = x0, (1.0 - t0) / steps
+        for k in range(steps):
+            t = t0 + k * dt
             x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt)
         return x
 
@@ -211,12 +211,13 @@ class GraspPolicy(nn.Module):
         cloud = encoded or self.encode_cloud(points, seed)
         x0 = noise or sample_prior(num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std)
         steps = steps or self.config.flow_steps
-        first = 0
+        t0 = 0.0
         if start is not None and len(start[1]):
-            first = min(int(round(start_t * steps)), steps - 1)
+            t0 = float(np.clip(start_t, 0.0, 1.0))
+            steps = max(1, round((1.0 - t0) * steps))     # the remaining ones, at least the last jump
             x0 = interpolate(x0, self._start_state(start, cloud.centroid, num_grasps, x0),
-                             torch.full((num_grasps,), first / steps))
-        x1 = self.sample(cloud.scene, x0, steps, context, first)
+                             torch.full((num_grasps,), t0))
+        x1 = self.sample(cloud.scene, x0, steps, context, t0)
         return self.to_poses(x1, cloud.centroid)
 
     def _start_state(self, start: tuple[np.ndarray, np.ndarray], centroid: np.ndarray, num_grasps: int,

@@ -85,6 +85,36 @@ def test_plan_starts_on_the_way_to_the_given_grasps(shipped, views, verified):
     assert np.median(near(late)) < 0.02 < np.median(near(plain))
 
 
+def test_plan_from_time_one_returns_the_given_grasps(shipped, views, verified):
+    a, _ = views
+    target, width = verified
+    poses, widths = shipped.plan(a, 3, seed=3, start=(target[None], np.array([width])), start_t=1.0)
+    # the same grasp, as given or as its jaw-swapped twin (the flow's rotation targets are the nearer one)
+    np.testing.assert_allclose(gripper.tcp_positions(poses), np.repeat(gripper.tcp_positions(target[None]), 3, 0),
+                               atol=1e-5)
+    np.testing.assert_allclose(poses[:, :3, 2], np.repeat(target[None, :3, 2], 3, 0), atol=1e-5)
+    np.testing.assert_allclose(np.abs(poses[:, :3, 0] @ target[:3, 0]), 1.0, atol=1e-5)
+    np.testing.assert_allclose(widths, width, atol=1e-6)
+
+
+def test_registration_picks_the_right_side_of_a_near_symmetric_object():
+    """rand/0885's other side fits within a fraction of a millimetre: the exact two-way decision
+    lands a grasp's fingertip centre within 1 cm for 11 of these 12 motions, where the 4 mm voxel
+    score alone chose right for 7 (on harder shapes such as rand/0816 both get 6 of 12)."""
+    name = "rand/0885"
+    obj = load_object(name)
+    rng = np.random.default_rng(0)
+    a, b = obj.sample_surface(2048, rng)[0], obj.sample_surface(2048, rng)[0]
+    grasps = load_object_grasps(file_for(DATASET, name)).grasps
+    right = 0
+    for seed in range(12):
+        Q = motion(seed)
+        focus = gripper.tcp_positions(grasps.poses[seed * 7 % len(grasps.poses)][None])[0]
+        T = register(a, moved(b, Q), seed, focus).T
+        right += np.linalg.norm(moved(focus[None], T) - moved(focus[None], Q)) < 0.01
+    assert right >= 10
+
+
 def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(shipped, views, verified):
     a, b = views
     grasp, width = verified

@@ -50,9 +50,10 @@ PARAMETERS = {
         description="rank grasps by their feature similarity to the context as well as by the success "
                     "scorer (or consensus, for a checkpoint without one)")),
     "context_transfer": (TRANSFER_T, ParameterDescriptor(
-        description="flow time (0..0.95) at which planning starts on the paths to the context's grasps carried onto "
-                    "the cloud by registration; 0: from pure noise (the learned context encoder alone)",
-        floating_point_range=[FloatingPointRange(from_value=0.0, to_value=0.95, step=0.0)])),
+        description="flow time (0..1) at which planning starts on the paths to the context's grasps carried onto "
+                    "the cloud by registration; 0: from pure noise (the learned context encoder alone), 1: the "
+                    "carried grasps as they are (no flow step fits them to the cloud)",
+        floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)])),
     "context_db": (str(default_db_path()), ParameterDescriptor(
         description="SQLite file of the context buffer; empty string keeps it in memory only", read_only=True)),
     "checkpoint": ("", ParameterDescriptor(description="policy checkpoint path or shipped name; empty = shipped default")),
