@@ -11,8 +11,8 @@ Registration (``register``): both clouds in their principal frames (which move w
 clouds, so the result is equivariant), the 24 proper signed axis matches and RANDOM_CANDIDATES
 seeded rotations scored at once on a distance field of the target (first with a few points,
 then the best COARSE[2] with more), the best REFINE_KEEP refined by trimmed point-to-point ICP
-with pairs looked up in the same field; the best DECIDE[0] distinct ones of those refined further
-with exact pairs and decided between by an exact two-way distance (``_decide``).
+(its first pairs looked up in the same field, the last ones exact); of those, the best DECIDE[0]
+distinct ones are decided between by an exact two-way distance (``_decide``).
 Points near a focus (the grasp's fingertip centre) are never trimmed and count on top, so the
 part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any
 shape matching; with several entries, the transferred grasps vote (``transfer_grasps``).
@@ -269,8 +269,8 @@ def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, foc
     best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
     icp_src = _subset(src_l, ICP[0], rng)
     R, t = _icp(target.field.pairs, icp_src, R[best], t[best], ICP[1], local)
-    R, t = _distinct(R, t, _score(target.field, src, local, R, t).argsort())
     R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
+    R, t = _distinct(R, t, _score(target.field, src, local, R, t).argsort())
     score = _decide(target, src_l, _subset(src_l, DECIDE[1], rng), local, R, t)
     i = int(score.argmin())
     R_l, t_l = R[i].double().numpy(), t[i].double().numpy()

@@ -99,8 +99,8 @@ def test_plan_from_time_one_returns_the_given_grasps(shipped, views, verified):
 
 def test_registration_picks_the_right_side_of_a_near_symmetric_object():
     """rand/0885's other side fits within a fraction of a millimetre: the exact two-way decision
-    lands a grasp's fingertip centre within 1 cm for 11 of these 12 motions, where the 4 mm voxel
-    score alone chose right for 7 (on harder shapes such as rand/0816 both get 6 of 12)."""
+    lands a grasp's fingertip centre within 1 cm for all 12 of these motions, where the 4 mm voxel
+    score alone chose right for 7 (on harder shapes it gains less: rand/0816 7 against 6)."""
     name = "rand/0885"
     obj = load_object(name)
     rng = np.random.default_rng(0)
