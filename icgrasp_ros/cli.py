@@ -168,6 +168,24 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
         for c in result["configs"]))
 
 
+def _cmd_bench_transfer(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench_transfer import bench_transfer
+    from icgrasp_ros.objects import resolve_objects
+
+    start_times = tuple(float(t) for t in args.start_times.split(",")) if args.start_times else ()
+    policy = _load_policy(args.checkpoint, args.threads)   # sets the torch threads the registration uses too
+    result = bench_transfer(resolve_objects(args.objects), args.scenes, tuple(int(b) for b in args.context.split(",")),
+                            args.seed, args.dataset, policy, start_times, args.grasps, not args.no_progress)
+    lines = []
+    for b, r in result["sizes"].items():
+        lines.append(f"context {b}: {r['entries']} entries, {r['off_share']:.3f} off by > 1 cm (median "
+                     f"{r['median_error_mm']:.1f} mm), transferred hit {r['transferred_hit']:.3f} (true motions "
+                     f"{r['transferred_hit_true_motion']:.3f}), {r['ms_per_entry']:.1f} ms per entry")
+        lines += [f"  {k}: hit {v['hit']:.3f}, success {v['success']:.3f}, distinct {v['distinct']:.1f} of "
+                  f"{result['grasps']}" for k, v in r.items() if k.startswith("planned_")]
+    return _report(result, args.json, "\n".join(lines))
+
+
 def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench_context_loss import context_loss
     from icgrasp_ros.objects import resolve_objects
@@ -330,6 +348,22 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--threads", type=int, default=2, help="torch threads")
     bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bp.set_defaults(func=_cmd_bench_plan)
+    bt = bench_sub.add_parser("transfer", help="context transfer on the in-context evaluation's region tasks: "
+                              "registration errors against the true motions, hits of the transferred grasps, time")
+    bt.add_argument("--objects", default="ood", help="object selection (see dataset build)")
+    bt.add_argument("--scenes", type=int, default=40, help="region tasks (drawn as icgrasp eval draws them)")
+    bt.add_argument("--context", default="2,10", help="comma-separated context sizes")
+    bt.add_argument("--start-times", default="",
+                    help="comma-separated flow start times: also plan from each and report the published grasps' "
+                         "hit rate, success and distinct count (e.g. 0.95,0.975,1)")
+    bt.add_argument("--checkpoint", default="incontext", help="policy for --start-times")
+    bt.add_argument("--grasps", type=int, default=16, help="grasps planned per scene for --start-times")
+    bt.add_argument("--dataset", default=DEFAULT_DATASET, help="grasp dataset directory")
+    bt.add_argument("--seed", type=int, default=0)
+    bt.add_argument("--threads", type=int, default=1, help="torch threads")
+    bt.add_argument("--no-progress", action="store_true", help="no progress bar")
+    bt.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+    bt.set_defaults(func=_cmd_bench_transfer)
     bc = bench_sub.add_parser("context-loss", help="flow loss with the context against the context masked, "
                               "on the same region batches: does the context inform the velocity?")
     bc.add_argument("--checkpoints", default="incontext", help="comma-separated shipped names or paths")

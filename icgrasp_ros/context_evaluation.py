@@ -64,12 +64,21 @@ class RegionTask:
         order = rng.permutation(h) if h >= size else rng.choice(h, size)
         clouds, poses = [], []
         for k, i in enumerate(order[:size]):
-            r = np.random.default_rng([self.scene.seed, k])
-            Q = make_pose(random_rotations(1, r)[0], r.uniform(-0.3, 0.3, 3))
+            Q, r = self._entry_pose(k)
             pts, _ = self.scene.obj.sample_surface(SURFACE_POINTS, r)
             clouds.append(pts @ Q[:3, :3].T + Q[:3, 3])
             poses.append(Q @ self.grasp_poses[i])
         return clouds, np.array(poses).reshape(-1, 4, 4), self.grasp_widths[order[:size]]
+
+    def _entry_pose(self, k: int) -> tuple[np.ndarray, np.random.Generator]:
+        """Context entry k's object pose, and the generator that then samples its points."""
+        r = np.random.default_rng([self.scene.seed, k])
+        return make_pose(random_rotations(1, r)[0], r.uniform(-0.3, 0.3, 3)), r
+
+    def true_motions(self, size: int) -> np.ndarray:
+        """(size, 4, 4): the rigid motion taking each context entry's cloud onto this scene's
+        (what registration estimates; ``bench transfer`` measures it against them)."""
+        return np.array([self.scene.pose @ np.linalg.inv(self._entry_pose(k)[0]) for k in range(size)]).reshape(-1, 4, 4)
 
 
 def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir: str | Path,

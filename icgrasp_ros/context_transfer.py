@@ -280,6 +280,16 @@ def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, foc
     return Registration(T, float(score[i]))
 
 
+def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, seed: int = 0,
+                     index: list[int] | None = None) -> list[Registration]:
+    """Each entry's cloud registered onto ``cloud`` (prepared once) with its grasp's fingertip
+    centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``)."""
+    target = _prepare_target(cloud, np.random.default_rng(seed))
+    index = list(range(len(entry_clouds))) if index is None else index
+    return [_register(c, target, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
+            for c, P, i in zip(entry_clouds, poses, index)]
+
+
 def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
@@ -290,9 +300,7 @@ def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np
     chosen = range(max(0, len(entry_clouds) - MAX_ENTRIES), len(entry_clouds))
     if not len(chosen):
         return np.zeros((0, 4, 4)), np.zeros(0)
-    target = _prepare_target(cloud, np.random.default_rng(seed))
-    regs = [_register(entry_clouds[i], target, np.random.default_rng([seed, i]), gripper.tcp_positions(poses[i][None])[0])
-            for i in chosen]
+    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[list(chosen)], seed, list(chosen))
     best = min(r.residual for r in regs)
     keep = [(r, i) for r, i in zip(regs, chosen) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
     P, W = np.stack([r.T @ poses[i] for r, i in keep]), np.array([widths[i] for _, i in keep])

@@ -185,3 +185,28 @@ def test_exact_pairs_are_the_brute_force_nearest_points():
     brute_d, brute_i = torch.cdist(queries, target.expand(3, -1, -1)).min(-1)
     assert d.shape == (3, 40) and p.shape == (3, 40, 3)
     assert torch.allclose(d, brute_d, atol=1e-6) and torch.equal(p, target[brute_i])
+
+
+def test_bench_transfer_measures_registrations_against_the_true_motions():
+    from icgrasp_ros.bench_transfer import bench_transfer
+    result = bench_transfer(["rand/0810", "rand/0811"], 2, (2,), 0, DATASET, progress=False)
+    row = result["sizes"]["2"]
+    assert result["scenes"] == 2 and row["entries"] == 4
+    # the context grasps hit the region in the object frame, so carried by the true motions they all hit
+    assert row["transferred_hit_true_motion"] == 1.0
+    assert row["median_error_mm"] < 10 and 0.0 <= row["off_share"] <= 1.0
+
+
+def test_distinct_grasps_merges_near_copies_only():
+    from icgrasp_ros.bench_transfer import distinct_grasps
+
+    def at_tcp(R, tcp):
+        return make_pose(R, np.asarray(tcp) - R @ np.array([0.0, 0.0, gripper.TCP_Z]))
+    c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
+    a = at_tcp(np.eye(3), [0.0, 0.0, 0.0])
+    copy = at_tcp(np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]), [0.002, 0.0, 0.0])  # turned about its approach, 2 mm off
+    tilted = at_tcp(np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]), [0.0, 0.0, 0.0])  # same centre, approach 30° off
+    far = at_tcp(np.eye(3), [0.0, 0.03, 0.0])
+    assert distinct_grasps(np.stack([a, copy])) == 1
+    assert distinct_grasps(np.stack([a, copy, far])) == 2
+    assert distinct_grasps(np.stack([a, tilted])) == 2
