@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from icgrasp_ros import gripper
-from icgrasp_ros.context_evaluation import encode_task_context, make_region_tasks, run_task
+from icgrasp_ros.context_evaluation import DEFAULT_SIZES, encode_task_context, make_region_tasks, run_task
 from icgrasp_ros.context_transfer import MAX_ENTRIES, register_entries, transfer_grasps
 
 OFF = 0.01               # m: a registration that puts the grasp farther off than this is counted wrong
@@ -45,11 +45,13 @@ def _planned(policy, task, encoded, size: int, start_t: float, num_grasps: int) 
 
 def bench_transfer(names: list[str], num_scenes: int, sizes: tuple[int, ...], seed: int, dataset_dir: str | Path,
                    policy=None, start_times: tuple[float, ...] = (), num_grasps: int = 16,
-                   progress: bool = True) -> dict:
-    """Figures per context size (module docstring); ``policy`` is needed for ``start_times``."""
+                   progress: bool = True, min_hits: int = max(DEFAULT_SIZES)) -> dict:
+    """Figures per context size (module docstring); ``policy`` is needed for ``start_times``.
+    ``min_hits`` is what the region draw asks of a region, by default as ``icgrasp eval`` asks
+    with its default sizes, so the tasks are the evaluation's first ones."""
     from tqdm import tqdm
 
-    tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
+    tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(min_hits, max(sizes)))
     rows = {b: {"errors": [], "hit": [], "hit_true": [], "seconds": 0.0, "entries": 0,
                 **{f"t={t:g}": {"hit": [], "ok": [], "distinct": []} for t in start_times}} for b in sizes}
     for task in tqdm(tasks, desc="transfer", unit="scene", disable=not progress):

@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     bt = bench_sub.add_parser("transfer", help="context transfer on the in-context evaluation's region tasks: "
                               "registration errors against the true motions, hits of the transferred grasps, time")
     bt.add_argument("--objects", default="ood", help="object selection (see dataset build)")
-    bt.add_argument("--scenes", type=int, default=40, help="region tasks (drawn as icgrasp eval draws them)")
+    bt.add_argument("--scenes", type=int, default=40, help="region tasks: the first of those icgrasp eval draws with its default sizes")
     bt.add_argument("--context", default="2,10", help="comma-separated context sizes")
     bt.add_argument("--start-times", default="",
                     help="comma-separated flow start times: also plan from each and report the published grasps' "

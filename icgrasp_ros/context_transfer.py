@@ -185,10 +185,10 @@ def _distinct(R: torch.Tensor, t: torch.Tensor, order: torch.Tensor) -> tuple[to
     more than DISTINCT in rotation or shift (ICP brings many candidates to the same motion)."""
     R, t = R[order], t[order]
     cos = (((R[:, None] * R[None]).sum((-1, -2)) - 1) / 2).clamp(-1, 1)
-    same = (torch.arccos(cos) < DISTINCT[0]) & (torch.cdist(t, t) < DISTINCT[1])
+    same = ((torch.arccos(cos) < DISTINCT[0]) & (torch.cdist(t, t) < DISTINCT[1])).numpy()
     keep: list[int] = []
     for i in range(len(R)):
-        if not any(same[i, j] for j in keep):
+        if not same[i, keep].any():
             keep.append(i)
         if len(keep) == DECIDE[0]:
             break
