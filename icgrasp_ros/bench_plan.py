@@ -43,7 +43,7 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
     ranking), at context 0 only; with a success scorer, plans with it and without it (the
     scorer detached) are compared (``p50_ms_without_scorer``). For each cloud and grasp count
     the compared plans alternate repeat by repeat, so their ratio sees the same machine (this
-    machine's speed moves by tens of percent within a minute)."""
+    machine's speed moves by tens of percent between runs minutes apart)."""
     o = load_object(obj)
     planner = GraspPlanner(policy, ContextStore(None), context_size=0) if ranked else None
     contexts = {}
