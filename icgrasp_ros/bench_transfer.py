@@ -18,7 +18,7 @@ import numpy as np
 
 from icgrasp_ros import gripper
 from icgrasp_ros.context_evaluation import DEFAULT_SIZES, encode_task_context, make_region_tasks, run_task
-from icgrasp_ros.context_transfer import MAX_ENTRIES, register_entries, transfer_grasps
+from icgrasp_ros.context_transfer import carry_grasps, register_entries, transferred_entries
 
 OFF = 0.01               # m: a registration that puts the grasp farther off than this is counted wrong
 DISTINCT = (0.005, 10.0)  # m, degrees: grasps closer than both in fingertip centre and approach are one
@@ -59,18 +59,17 @@ def bench_transfer(names: list[str], num_scenes: int, sizes: tuple[int, ...], se
         clouds, poses, widths = task.context(max(sizes))
         encoded = encode_task_context(policy, task, max(sizes)) if start_times else None
         for b in sizes:
-            r, last = rows[b], range(max(0, b - MAX_ENTRIES), b)     # the entries a transfer registers
-            T_true = task.true_motions(b)
+            r, last = rows[b], list(transferred_entries(b))     # the entries a transfer registers
+            T_true = task.true_motions(b)[last]
             t0 = time.perf_counter()
-            regs = register_entries(cloud, [clouds[i] for i in last], poses[list(last)], s, list(last))
+            regs = register_entries(cloud, [clouds[i] for i in last], poses[last], s, last)
             r["seconds"] += time.perf_counter() - t0
             r["entries"] += len(regs)
-            for reg, i in zip(regs, last):
-                r["errors"].append(float(np.linalg.norm(gripper.tcp_positions((reg.T @ poses[i])[None])
-                                                        - gripper.tcp_positions((T_true[i] @ poses[i])[None]))))
-            start = transfer_grasps(cloud, clouds[:b], poses[:b], widths[:b], s)
-            r["hit"].append(float(task.hits(*start).mean()))
-            r["hit_true"].append(float(task.hits(T_true[list(last)] @ poses[list(last)], widths[list(last)]).mean()))
+            estimated = np.stack([reg.T for reg in regs]) @ poses[last]
+            r["errors"] += list(np.linalg.norm(gripper.tcp_positions(estimated)
+                                               - gripper.tcp_positions(T_true @ poses[last]), axis=1))
+            r["hit"].append(float(task.hits(*carry_grasps(regs, poses[last], widths[last])).mean()))
+            r["hit_true"].append(float(task.hits(T_true @ poses[last], widths[last]).mean()))
             for t in start_times:
                 hit, ok, n = _planned(policy, task, encoded, b, t, num_grasps)
                 p = r[f"t={t:g}"]

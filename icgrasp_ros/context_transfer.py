@@ -201,7 +201,7 @@ def _decide(target: _Target, src_l: np.ndarray, src: torch.Tensor, local: torch.
     to the target and of the target's points to the source, plus the focus points' mean. The
     voxel score is a few tenths of a millimetre apart between a near-symmetric shape's sides and
     quantised at 4 mm, and a side that covers the target one way can leave part of it bare the
-    other way (on 80 + 80 seed-0 entries, registrations > 1 cm off: 0.26 -> 0.19 ID, 0.20 -> 0.09 OOD)."""
+    other way (on 80 + 80 seed-0 entries, registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD)."""
     d = target.exact(_moved(src, R, t))[0].clamp(max=CAP).mean(1)
     if len(local):
         d = d + target.exact(_moved(local, R, t))[0].mean(1)
@@ -290,23 +290,34 @@ def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: n
             for c, P, i in zip(entry_clouds, poses, index)]
 
 
-def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
-                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
-    ``cloud``: the last MAX_ENTRIES entries registered, those that fit about as well as the best
-    one kept; of three or more, only those with the most others within VOTE_RADIUS (fingertip
-    centres), since a registration that mistook a symmetric object's side lands alone. Returns
-    poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
-    chosen = range(max(0, len(entry_clouds) - MAX_ENTRIES), len(entry_clouds))
-    if not len(chosen):
-        return np.zeros((0, 4, 4)), np.zeros(0)
-    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[list(chosen)], seed, list(chosen))
+def transferred_entries(count: int) -> range:
+    """Indices of the entries a transfer registers, of ``count``: the newest MAX_ENTRIES."""
+    return range(max(0, count - MAX_ENTRIES), count)
+
+
+def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The grasps (B, 4, 4) and widths (B,) of registered entries carried by their motions
+    (``regs``, one each): those that fit about as well as the best one kept; of three or more,
+    only those with the most others within VOTE_RADIUS (fingertip centres), since a
+    registration that mistook a symmetric object's side lands alone."""
     best = min(r.residual for r in regs)
-    keep = [(r, i) for r, i in zip(regs, chosen) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
-    P, W = np.stack([r.T @ poses[i] for r, i in keep]), np.array([widths[i] for _, i in keep])
+    keep = [i for i, r in enumerate(regs) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
+    P, W = np.stack([regs[i].T @ poses[i] for i in keep]), widths[keep]
     if len(P) > 2:
         tcp = gripper.tcp_positions(P)
         support = (np.linalg.norm(tcp[:, None] - tcp[None], axis=-1) < VOTE_RADIUS).sum(1)
         agree = support >= support.max()
         P, W = P[agree], W[agree]
     return P, W
+
+
+def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
+                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
+    ``cloud``: the ``transferred_entries`` registered (``register_entries``) and carried
+    (``carry_grasps``). Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    chosen = list(transferred_entries(len(entry_clouds)))
+    if not chosen:
+        return np.zeros((0, 4, 4)), np.zeros(0)
+    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen)
+    return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen])
