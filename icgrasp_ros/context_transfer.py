@@ -85,16 +85,17 @@ def _principal_axes(x: torch.Tensor) -> torch.Tensor:
 
 
 def _kabsch(src: torch.Tensor, dst: torch.Tensor, keep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Batched least-squares rotation and shift with R src + t ≈ dst over the kept pairs."""
+    """Batched least-squares rotation and shift with R src + t ≈ dst over the kept pairs
+    (src, dst (..., N, 3), keep (..., N))."""
     w = keep.to(src.dtype)[..., None]
-    n = w.sum(1, keepdim=True)
-    cs, cd = (src * w).sum(1, keepdim=True) / n, (dst * w).sum(1, keepdim=True) / n
-    H = ((src - cs) * w).transpose(1, 2) @ (dst - cd)
+    n = w.sum(-2, keepdim=True)
+    cs, cd = (src * w).sum(-2, keepdim=True) / n, (dst * w).sum(-2, keepdim=True) / n
+    H = ((src - cs) * w).transpose(-1, -2) @ (dst - cd)
     U, _, Vt = torch.linalg.svd(H)
-    d = torch.sign(torch.linalg.det(Vt.transpose(1, 2) @ U.transpose(1, 2)))
+    d = torch.sign(torch.linalg.det(Vt.transpose(-1, -2) @ U.transpose(-1, -2)))
     D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
-    R = Vt.transpose(1, 2) @ D @ U.transpose(1, 2)
-    return R, cd.squeeze(1) - (R @ cs.transpose(1, 2)).squeeze(-1)
+    R = Vt.transpose(-1, -2) @ D @ U.transpose(-1, -2)
+    return R, cd.squeeze(-2) - (R @ cs.transpose(-1, -2)).squeeze(-1)
 
 
 def _subset(points: np.ndarray, size: int, rng: np.random.Generator) -> torch.Tensor:
@@ -116,16 +117,19 @@ class DistanceField:
         dist, nearest = distance_transform_edt(~occupied, return_indices=True)
         owner = np.zeros(occupied.size, dtype=np.int64)
         owner[voxels] = np.arange(len(points))          # one target point per occupied voxel
-        self.top = torch.as_tensor(shape - 1)
-        self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1])
+        # voxel indices in floats (exact below 2**24 in float32), one matmul to the flat index:
+        # five times faster than integer clamps and sums on the first score's 24 points x 3024 candidates
+        index_type = torch.float32 if occupied.size < 2 ** 24 else torch.float64
+        self.top = torch.as_tensor(shape - 1, dtype=index_type)
+        self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1], dtype=index_type)
         self.field = torch.as_tensor(dist * VOXEL, dtype=torch.float32).reshape(-1)
         self.nearest = torch.as_tensor(owner[np.ravel_multi_index(tuple(nearest.reshape(3, -1)), shape)])
         self.points = torch.as_tensor(points, dtype=torch.float32)
 
     def _voxel(self, pts: torch.Tensor) -> torch.Tensor:
         """Flat index of the voxel nearest each point (..., 3), clamped to the grid."""
-        i = ((pts - self.lo) / VOXEL).round().long().clamp(min=0)
-        return (torch.minimum(i, self.top) * self.strides).sum(-1)
+        i = ((pts - self.lo) / VOXEL).round_().to(self.top.dtype).clamp_(min=torch.zeros_like(self.top), max=self.top)
+        return (i @ self.strides).long()
 
     def __call__(self, pts: torch.Tensor) -> torch.Tensor:
         """(..., 3) -> (...), at the nearest voxel."""
@@ -139,15 +143,17 @@ class DistanceField:
 
 
 def _moved(pts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    return pts @ R.transpose(1, 2) + t[:, None]
+    """Points (..., N, 3) moved by each motion (R (..., 3, 3), t (..., 3)), broadcast."""
+    return pts @ R.transpose(-1, -2) + t[..., None, :]
 
 
 def _score(field: DistanceField, src: torch.Tensor, local: torch.Tensor, R: torch.Tensor, t: torch.Tensor
            ) -> torch.Tensor:
-    """Mean distance of the moved source to the target, each capped (parts one view shows and
-    the other does not), plus the uncapped mean of the focus points."""
-    d = field(_moved(src, R, t)).clamp(max=CAP).mean(1)
-    return d + (field(_moved(local, R, t)).mean(1) if len(local) else 0.0)
+    """Mean distance of the moved source (E, N, 3) to the target, each capped (parts one view
+    shows and the other does not), plus the uncapped mean of the focus points (E, L, 3), for
+    every entry's candidates (R (E, K, 3, 3), t (E, K, 3)): (E, K)."""
+    d = field(_moved(src[:, None], R, t)).clamp(max=CAP).mean(-1)
+    return d + (field(_moved(local[:, None], R, t)).mean(-1) if local.shape[1] else 0.0)
 
 
 Pairs = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
@@ -155,7 +161,8 @@ Pairs = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 def _exact_pairs(target: torch.Tensor) -> Pairs:
     """As ``DistanceField.pairs``, exact: a k-d tree over ``target`` (M, 3), built once per
-    target (brute force over all pairs took most of a registration)."""
+    target (brute force over all pairs took most of a registration). One thread: scipy's
+    ``workers=2`` made the batched transfer 1.4x slower here (threads started per query)."""
     tree = cKDTree(target.numpy())
 
     def pairs(pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -165,18 +172,24 @@ def _exact_pairs(target: torch.Tensor) -> Pairs:
     return pairs
 
 
+def _take(R: torch.Tensor, t: torch.Tensor, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each entry's candidates (R (E, K, 3, 3), t (E, K, 3)) at ``index`` (E, J)."""
+    return (torch.take_along_dim(R, index[..., None, None], dim=1),
+            torch.take_along_dim(t, index[..., None], dim=1))
+
+
 def _icp(pairs: Pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
          local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Trimmed point-to-point ICP of every candidate (R (K, 3, 3), t (K, 3)) at once, with the
-    nearest target points from ``pairs``, the ``local`` points always kept (trimming would drop
-    exactly a misplaced handle)."""
-    pts = torch.cat([src, local])
-    kept = int(TRIM * len(src))
+    """Trimmed point-to-point ICP of every entry's candidates (R (E, K, 3, 3), t (E, K, 3)) at
+    once, each entry's ``src`` (E, N, 3) paired with the nearest target points from ``pairs``,
+    its ``local`` points (E, L, 3) always kept (trimming would drop exactly a misplaced handle)."""
+    pts = torch.cat([src, local], 1)[:, None].expand(-1, R.shape[1], -1, -1)   # (E, K, N + L, 3)
+    n, kept = src.shape[1], int(TRIM * src.shape[1])
     for _ in range(iterations):
-        d, nearest = pairs(_moved(pts, R, t))                                        # (K, N + L), (K, N + L, 3)
-        keep = d <= d[:, :len(src)].kthvalue(kept, dim=1, keepdim=True).values
-        keep[:, len(src):] = True
-        R, t = _kabsch(pts.expand(len(R), -1, -1), nearest, keep)
+        d, nearest = pairs(_moved(pts, R, t))
+        keep = d <= d[..., :n].kthvalue(kept, dim=-1, keepdim=True).values
+        keep[..., n:] = True
+        R, t = _kabsch(pts, nearest, keep)
     return R, t
 
 
@@ -195,19 +208,45 @@ def _distinct(R: torch.Tensor, t: torch.Tensor, order: torch.Tensor) -> tuple[to
     return R[keep], t[keep]
 
 
-def _decide(target: _Target, src_l: np.ndarray, src: torch.Tensor, local: torch.Tensor, R: torch.Tensor,
-            t: torch.Tensor) -> torch.Tensor:
-    """Exact two-way score of candidates (K): the capped mean distance of the moved source points
-    to the target and of the target's points to the source, plus the focus points' mean. The
-    voxel score is a few tenths of a millimetre apart between a near-symmetric shape's sides and
-    quantised at 4 mm, and a side that covers the target one way can leave part of it bare the
-    other way (on 80 + 80 seed-0 entries, registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD)."""
-    d = target.exact(_moved(src, R, t))[0].clamp(max=CAP).mean(1)
-    if len(local):
-        d = d + target.exact(_moved(local, R, t))[0].mean(1)
-    back = (target.back[None] - t[:, None]) @ R                     # target points in the source frame, per candidate
-    d_back, _ = cKDTree(src_l).query(back.reshape(-1, 3).numpy())
-    return d + torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R), -1).clamp(max=CAP).mean(1)
+@dataclass
+class _Source:
+    """A cloud prepared to be registered: its principal frame and seeded subsets, all drawn here
+    in one order, so a source registers the same alone or batched with others."""
+
+    centroid: np.ndarray
+    axes: np.ndarray            # principal axes as columns
+    points: np.ndarray          # the cloud in its principal frame
+    score: torch.Tensor         # SCORE_POINTS of them, the candidates are scored with
+    local: torch.Tensor         # FOCUS_POINTS nearest the focus (none without a focus)
+    rotations: torch.Tensor     # the candidate rotations (principal frames)
+    icp: torch.Tensor           # ICP[0] points ICP pairs
+    decide: torch.Tensor        # DECIDE[1] points the distinct candidates are decided with
+
+    def shapes(self) -> tuple[int, ...]:
+        return len(self.score), len(self.local), len(self.icp), len(self.decide)
+
+
+def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: list[torch.Tensor]
+            ) -> list[torch.Tensor]:
+    """Exact two-way score of each source's candidates (R[e] (K_e, 3, 3), t[e] (K_e, 3)): the
+    capped mean distance of the moved source points to the target and of the target's points to
+    the source, plus the focus points' mean. The voxel score is a few tenths of a millimetre apart
+    between a near-symmetric shape's sides and quantised at 4 mm, and a side that covers the
+    target one way can leave part of it bare the other way (on 80 + 80 seed-0 entries,
+    registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD)."""
+    owner = torch.cat([torch.full((len(r),), e) for e, r in enumerate(R)])
+    Rs, ts = torch.cat(R), torch.cat(t)
+    n = sources[0].decide.shape[0]
+    pts = torch.stack([torch.cat([s.decide, s.local]) for s in sources])[owner]       # (M, n + L, 3)
+    d_all = target.exact(_moved(pts, Rs, ts))[0]
+    d = d_all[:, :n].clamp(max=CAP).mean(1) + (d_all[:, n:].mean(1) if d_all.shape[1] > n else 0.0)
+    back = (target.back[None] - ts[:, None]) @ Rs              # target points in each source's frame
+    scores = []
+    for e, s in enumerate(sources):
+        d_back, _ = cKDTree(s.points).query(back[owner == e].reshape(-1, 3).numpy())
+        d_back = torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1)
+        scores.append(d[owner == e] + d_back.clamp(max=CAP).mean(1))
+    return scores
 
 
 def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
@@ -243,6 +282,16 @@ def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
                    _subset(local, DECIDE[1], rng))
 
 
+def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndarray | None) -> _Source:
+    source = validate_cloud(source)
+    c, axes = _principal_frame(source, rng)
+    local = (source - c) @ axes
+    score = _subset(local, SCORE_POINTS, rng)
+    near = _near(local, None if focus is None else (focus - c) @ axes, FOCUS_POINTS)
+    R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
+    return _Source(c, axes, local, score, near, R, _subset(local, ICP[0], rng), _subset(local, DECIDE[1], rng))
+
+
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
              ) -> Registration:
     """Rigid motion taking ``source`` (N, 3) onto ``target`` (M, 3), same object in two poses.
@@ -252,31 +301,45 @@ def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.nd
     centre) the points around it are never trimmed and their fit counts on top: the part a grasp
     held must land on the same shape (a mug's handle, not its body)."""
     rng = np.random.default_rng(seed)
-    return _register(source, _prepare_target(target, rng), rng, focus)
+    target_ = _prepare_target(target, rng)
+    return _register(target_, [_prepare_source(source, rng, focus)])[0]
 
 
-def _register(source: np.ndarray, target: _Target, rng: np.random.Generator, focus: np.ndarray | None
-              ) -> Registration:
-    source = validate_cloud(source)
-    cs, Us = _principal_frame(source, rng)
-    src_l = (source - cs) @ Us
-    src = _subset(src_l, SCORE_POINTS, rng)
-    local = _near(src_l, None if focus is None else (focus - cs) @ Us, FOCUS_POINTS)
-    R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
-    t = torch.zeros(len(R), 3)
-    coarse = _score(target.field, src[:COARSE[0]], local[:COARSE[1]], R, t).argsort()[:COARSE[2]]
-    R, t = R[coarse], t[coarse]
-    best = _score(target.field, src, local, R, t).argsort()[:REFINE_KEEP]
-    icp_src = _subset(src_l, ICP[0], rng)
-    R, t = _icp(target.field.pairs, icp_src, R[best], t[best], ICP[1], local)
+def _register(target: _Target, sources: list[_Source]) -> list[Registration]:
+    """Every source registered onto ``target``, those with the same subset sizes in one batch
+    (one pass of each stage for all of them: 8 entries alone took twice as long, mostly in
+    per-call overhead and the k-d tree queries that run in one thread each)."""
+    regs: list[Registration | None] = [None] * len(sources)
+    for shapes in dict.fromkeys(s.shapes() for s in sources):
+        group = [i for i, s in enumerate(sources) if s.shapes() == shapes]
+        for i, reg in zip(group, _register_batch(target, [sources[i] for i in group])):
+            regs[i] = reg
+    return regs
+
+
+def _register_batch(target: _Target, sources: list[_Source]) -> list[Registration]:
+    """``_register`` for sources of equal subset sizes."""
+    src, local, R = (torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations"))
+    t = torch.zeros(*R.shape[:2], 3)
+    R, t = _take(R, t, _score(target.field, src[:, :COARSE[0]], local[:, :COARSE[1]], R, t).argsort(-1)[:, :COARSE[2]])
+    R, t = _take(R, t, _score(target.field, src, local, R, t).argsort(-1)[:, :REFINE_KEEP])
+    icp_src = torch.stack([s.icp for s in sources])
+    R, t = _icp(target.field.pairs, icp_src, R, t, ICP[1], local)
     R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
-    R, t = _distinct(R, t, _score(target.field, src, local, R, t).argsort())
-    score = _decide(target, src_l, _subset(src_l, DECIDE[1], rng), local, R, t)
+    order = _score(target.field, src, local, R, t).argsort(-1)
+    kept = [_distinct(R[e], t[e], order[e]) for e in range(len(sources))]
+    scores = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
+    return [_registration(target, s, Re, te, score) for s, (Re, te), score in zip(sources, kept, scores)]
+
+
+def _registration(target: _Target, source: _Source, R: torch.Tensor, t: torch.Tensor, score: torch.Tensor
+                  ) -> Registration:
+    """The best-scored candidate (principal frames) as a motion of the clouds themselves."""
     i = int(score.argmin())
     R_l, t_l = R[i].double().numpy(), t[i].double().numpy()
     T = np.eye(4)
-    T[:3, :3] = target.axes @ R_l @ Us.T
-    T[:3, 3] = target.axes @ t_l + target.centroid - T[:3, :3] @ cs
+    T[:3, :3] = target.axes @ R_l @ source.axes.T
+    T[:3, 3] = target.axes @ t_l + target.centroid - T[:3, :3] @ source.centroid
     return Registration(T, float(score[i]))
 
 
@@ -286,8 +349,8 @@ def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: n
     centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``)."""
     target = _prepare_target(cloud, np.random.default_rng(seed))
     index = list(range(len(entry_clouds))) if index is None else index
-    return [_register(c, target, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
-            for c, P, i in zip(entry_clouds, poses, index)]
+    return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
+                              for c, P, i in zip(entry_clouds, poses, index)])
 
 
 def transferred_entries(count: int) -> range:

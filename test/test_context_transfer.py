@@ -210,3 +210,36 @@ def test_distinct_grasps_merges_near_copies_only():
     assert distinct_grasps(np.stack([a, copy])) == 1
     assert distinct_grasps(np.stack([a, copy, far])) == 2
     assert distinct_grasps(np.stack([a, tilted])) == 2
+
+
+def test_entries_register_the_same_batched_as_alone(views):
+    """register_entries runs all entries' stages in one batch (grouped by subset sizes): each
+    entry must land as it does registered on its own, a small cloud (smaller subsets, its own
+    group) included; a batch that mixed entries' points or candidates would move them."""
+    from icgrasp_ros.context_transfer import _prepare_source, _prepare_target, _register, register_entries
+    a, b = views
+    target = moved(b, motion(8))
+    entries = [moved(a, motion(9)), moved(a[:200], motion(10)), moved(a, motion(11))]
+    grasp = make_pose(np.eye(3), a[5] - np.array([0.0, 0.0, gripper.TCP_Z]))
+    poses = np.stack([motion(9) @ grasp, motion(10) @ grasp, motion(11) @ grasp])
+    batched = register_entries(target, entries, poses, seed=3)
+    for i, (cloud, pose) in enumerate(zip(entries, poses)):
+        source = _prepare_source(cloud, np.random.default_rng([3, i]), gripper.tcp_positions(pose[None])[0])
+        alone = _register(_prepare_target(target, np.random.default_rng(3)), [source])[0]
+        assert np.allclose(batched[i].T, alone.T, atol=1e-6) and abs(batched[i].residual - alone.residual) < 1e-7
+
+
+def test_distance_field_voxels_are_the_nearest_grid_voxels_clamped(views):
+    """The field's flat voxel index (float arithmetic, one matmul) equals the integer rounding
+    and clamping it replaced, for points inside and far outside the grid."""
+    from icgrasp_ros.context_transfer import VOXEL, DistanceField
+    import torch
+    a, _ = views
+    field = DistanceField(a)
+    pts = torch.as_tensor(np.random.default_rng(5).uniform(a.min(0) - 0.2, a.max(0) + 0.2, (4000, 3)),
+                          dtype=torch.float32)
+    top = field.top.long()
+    i = torch.minimum(((pts - field.lo) / VOXEL).round().long().clamp(min=0), top)
+    expected = (i * torch.tensor([(top[1] + 1) * (top[2] + 1), top[2] + 1, 1])).sum(-1)
+    assert torch.equal(field._voxel(pts), expected)
+    assert (expected == 0).any() and (expected == field.field.numel() - 1).any()   # both clamps exercised
