@@ -7,7 +7,7 @@ icgrasp_planner:
     context_pool: 64        # successes and failures kept in the store, each a rolling buffer (1..4096)
     context_selection: diverse # diverse (spread over feature space), fifo (newest), clean (leave out successes among failures)
     context_ranking: true   # rank grasps by feature similarity to the context as well as by the success scorer
-    context_transfer: 0.975 # flow time (0..1) at which planning starts near the context grasps carried onto the cloud; 0: pure noise
+    context_transfer: 0.99  # flow time (0..1) at which planning starts near the context grasps carried onto the cloud; 0: pure noise
     context_db: ""          # SQLite file of the context buffer; "" keeps it in memory (default: ~/.local/state/icgrasp_ros/context.sqlite)
     checkpoint: ""          # policy checkpoint path or shipped name; "" = the shipped default
     device: auto            # auto, cpu or cuda (read-only)
