@@ -47,6 +47,8 @@ def test_task_mode_rejects_a_grasp_that_holds_outside_the_region():
         assert row.task_hit == 0 and row.task_success == 0
         assert loop.planner.planner.store.count(success=True) == 0
         assert loop.planner.planner.store.count(success=False) == row.executed
+        from icgrasp_ros.ros.experiment import _reachable
+        assert _reachable(loop, DATASET, seed=0) is False   # no verified grasp reaches that region
 
 
 def test_sim_rejects_a_malformed_task_region():
@@ -64,6 +66,8 @@ def test_demonstrations_reach_the_context():
         from icgrasp_ros.ros.experiment import _demonstration_poses
         poses = _demonstration_poses(loop, DATASET, 3, seed=0)
         assert len(poses) == 3
+        from icgrasp_ros.ros.experiment import _reachable
+        assert _reachable(loop, DATASET, seed=0) is True
         assert loop.demonstrate(poses) == 3
         assert loop.sim.batches == 1   # the demonstration's cloud was not planned on
         row = loop.episode(1)
@@ -106,3 +110,18 @@ def test_self_improve_reports_each_round():
     lift0 = np.mean([obj[0]["lift_success"] for obj in per])
     assert result["rounds"][0]["lift_success"] == pytest.approx(lift0)
     assert len(result["worst"]["objects"]) == 1
+
+
+def test_round_means_over_reachable_poses_leave_the_others_out():
+    """The reachable figures average only the objects whose pose allows the task (weighted by
+    grasps executed, as the plain means), and plain mode has none."""
+    from icgrasp_ros.ros.closed_loop import EpisodeRow
+    from icgrasp_ros.ros.experiment import _round_means
+    rows = [[EpisodeRow(0, "a", 0, 4, 1.0, 1.0, 1.0, 10.0, True)], [EpisodeRow(0, "b", 0, 2, 0.5, 0.0, 0.0, 10.0, False)],
+            [EpisodeRow(0, "c", 0, 4, 0.5, 0.5, 0.25, 10.0, True)]]
+    r = _round_means(rows, 1)[0]
+    assert r["task_hit"] == pytest.approx((4 * 1.0 + 0 + 4 * 0.5) / 10)
+    assert r["reachable_share"] == pytest.approx(2 / 3)
+    assert r["task_hit_reachable"] == pytest.approx(0.75) and r["task_success_reachable"] == pytest.approx(0.625)
+    plain = [[EpisodeRow(0, "a", 0, 4, 1.0, 1.0, 1.0, 10.0)]]
+    assert "task_hit_reachable" not in _round_means(plain, 1)[0]

@@ -38,6 +38,7 @@ class EpisodeRow:
     task_hit: float        # share of executed grasps in the task region (1.0 in plain mode)
     task_success: float
     latency_ms: float
+    task_reachable: bool | None = None   # set by the experiment: some verified region grasp holds in this pose
 
 
 class ClosedLoop:

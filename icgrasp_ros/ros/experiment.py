@@ -6,13 +6,16 @@ success; with ``--task`` a grasp succeeds only if it holds and hits the task reg
 those enter the context. With ``--demonstrations N``, after round 0 the context is cleared and
 N grasps that hit the task region and hold in the object's current pose are published on
 ``grasp_success`` by hand, as a user would; later rounds show where the planner goes from there.
+In task mode each round also records whether its pose allows the task at all (``_reachable``:
+a mug's handle under it allows no grasp), and the round means give task hit and success over
+the poses that do, beside those over all.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +30,7 @@ from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_par
 
 WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
 DEMONSTRATION_POSES = 5   # resting poses tried for showing the demonstrations
+REACH_TRIES = 20          # verified region grasps above the table executed to tell whether a pose allows the task
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,9 +64,11 @@ def _dataset_file(loop: ClosedLoop, dataset: str) -> Path | None:
     return path if loop.sim.region is not None and path.exists() else None
 
 
-def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) -> np.ndarray:
+def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int, tries: int | None = None
+                         ) -> np.ndarray:
     """Up to ``count`` world-frame grasps a user could show on the sim's object as it lies now:
-    dataset grasps that hit its task region, stay above the table and hold in the sim."""
+    dataset grasps that hit its task region, stay above the table and hold in the sim (of at
+    most ``tries`` of them executed, in a seeded order)."""
     sim = loop.sim
     path = _dataset_file(loop, dataset)
     if path is None:
@@ -71,12 +77,21 @@ def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int) 
     hit = np.flatnonzero(grasp_hits(sim.surface, sim.region, grasps.poses, grasps.widths))
     world, widths = sim.object_pose @ grasps.poses[hit], grasps.widths[hit]
     shown = []
-    for i in np.random.default_rng(seed).permutation(np.flatnonzero(above_plane(world, widths, TABLE_PLANE))):
+    for i in np.random.default_rng(seed).permutation(np.flatnonzero(above_plane(world, widths, TABLE_PLANE)))[:tries]:
         if len(shown) == count:
             break
         if sim.executor_.execute(world[i], float(widths[i])).success:
             shown.append(world[i])
     return np.array(shown).reshape(-1, 4, 4)
+
+
+def _reachable(loop: ClosedLoop, dataset: str, seed: int) -> bool | None:
+    """Whether the object's current pose allows the task at all: one of REACH_TRIES verified grasps
+    that hit the region and clear the table holds (a mug on its side with the handle under it
+    allows none). None in plain mode or without the object's dataset file."""
+    if _dataset_file(loop, dataset) is None:
+        return None
+    return len(_demonstration_poses(loop, dataset, 1, seed, REACH_TRIES)) > 0
 
 
 def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
@@ -110,7 +125,8 @@ def self_improve(args: argparse.Namespace) -> dict:
             loop.clear_context()
             rows = []
             for r in range(args.rounds):
-                rows.append(loop.episode(r, object_name=name))
+                rows.append(replace(loop.episode(r, object_name=name),
+                                    task_reachable=_reachable(loop, args.dataset, args.seed + k)))
                 if r == 0 and args.demonstrations:
                     _demonstrate(loop, args.dataset, args.demonstrations, args.seed + k)
                 if not args.quiet:
@@ -128,7 +144,19 @@ def _round_means(per_object: list[list[EpisodeRow]], rounds: int) -> list[dict]:
         out.append({"round": r, "lift_success": avg("lift_success"), "task_hit": avg("task_hit"),
                     "task_success": avg("task_success"), "context_size": float(np.mean([x.context for x in rows])),
                     "latency_ms": float(np.median([x.latency_ms for x in rows]))})
+        if any(x.task_reachable is not None for x in rows):
+            out[-1].update(_reachable_means(rows))
     return out
+
+
+def _reachable_means(rows: list[EpisodeRow]) -> dict:
+    """Task hit and success over the objects whose pose allows the task (``_reachable``), and
+    their share: what steering can reach, apart from poses where no grasp could."""
+    reach = [x for x in rows if x.task_reachable]
+    w = np.array([x.executed for x in reach], float)
+    avg = lambda key: float(np.average([getattr(x, key) for x in reach], weights=w)) if w.sum() else None
+    return {"reachable_share": len(reach) / len(rows), "task_hit_reachable": avg("task_hit"),
+            "task_success_reachable": avg("task_success")}
 
 
 def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> dict:
@@ -157,6 +185,9 @@ def plot_rounds(result: dict, out_png: str) -> None:
             label=f"lift success, worst {int(WORST_FRACTION * 100)} % at round 0")
     if result["task_region"]:
         ax.plot(rounds, [r["task_hit"] for r in result["rounds"]], "s-", label="task-region hit")
+        if "task_hit_reachable" in result["rounds"][0]:
+            ax.plot(rounds, [r["task_hit_reachable"] for r in result["rounds"]], "s:",
+                    label="task-region hit, poses that allow the task")
     ax.set_xlabel("round")
     ax.set_ylim(0, 1.02)
     ax.set_title(f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed {result['seed']}, "
@@ -170,7 +201,11 @@ def plot_rounds(result: dict, out_png: str) -> None:
 def run(args: argparse.Namespace) -> dict:
     result = self_improve(args)
     for r in result["rounds"]:
-        print(f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}, "
+        reach = ""
+        if "reachable_share" in r:
+            hit = "-" if r["task_hit_reachable"] is None else f"{r['task_hit_reachable']:.3f}"
+            reach = f" (poses that allow the task: {r['reachable_share']:.2f}, their hit {hit})"
+        print(f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}{reach}, "
               f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms", file=sys.stderr)
     if args.plot:
         plot_rounds(result, args.plot)
