@@ -16,6 +16,8 @@ distinct ones are decided between by an exact two-way distance (``_decide``).
 Points near a focus (the grasp's fingertip centre) are never trimmed and count on top, so the
 part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any
 shape matching; with several entries, the transferred grasps vote (``transfer_grasps``).
+A plan's entries go through every stage together (``register_entries``, ``_register_batch``);
+each draws its own seeded subsets (``_Source``), so it lands as it would registered alone.
 """
 
 from __future__ import annotations
