@@ -221,7 +221,7 @@ class _Source:
     score: torch.Tensor         # SCORE_POINTS of them, the candidates are scored with
     local: torch.Tensor         # FOCUS_POINTS nearest the focus (none without a focus)
     rotations: torch.Tensor     # the candidate rotations (principal frames)
-    icp: torch.Tensor           # ICP[0] points ICP pairs
+    icp: torch.Tensor           # ICP[0] points paired by ICP
     decide: torch.Tensor        # DECIDE[1] points the distinct candidates are decided with
 
     def shapes(self) -> tuple[int, ...]:
@@ -309,8 +309,8 @@ def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.nd
 
 def _register(target: _Target, sources: list[_Source]) -> list[Registration]:
     """Every source registered onto ``target``, those with the same subset sizes in one batch
-    (one pass of each stage for all of them: 8 entries alone took twice as long, mostly in
-    per-call overhead and the k-d tree queries that run in one thread each)."""
+    (one pass of each stage for all of them; with the float voxel index, 0.67-0.72x the time of
+    registering 8 entries one by one)."""
     regs: list[Registration | None] = [None] * len(sources)
     for shapes in dict.fromkeys(s.shapes() for s in sources):
         group = [i for i, s in enumerate(sources) if s.shapes() == shapes]

@@ -135,14 +135,18 @@ def self_improve(args: argparse.Namespace) -> dict:
     return summarise(per_object, args)
 
 
+def _executed_mean(rows: list[EpisodeRow], key: str, empty: float | None) -> float | None:
+    """``key`` averaged over ``rows`` weighted by grasps executed; ``empty`` if none were."""
+    w = np.array([x.executed for x in rows], float)
+    return float(np.average([getattr(x, key) for x in rows], weights=w)) if w.sum() else empty
+
+
 def _round_means(per_object: list[list[EpisodeRow]], rounds: int) -> list[dict]:
     out = []
     for r in range(rounds):
         rows = [obj[r] for obj in per_object]
-        w = np.array([x.executed for x in rows], float)
-        avg = lambda key: float(np.average([getattr(x, key) for x in rows], weights=w)) if w.sum() else 0.0
-        out.append({"round": r, "lift_success": avg("lift_success"), "task_hit": avg("task_hit"),
-                    "task_success": avg("task_success"), "context_size": float(np.mean([x.context for x in rows])),
+        out.append({"round": r, **{k: _executed_mean(rows, k, 0.0) for k in ("lift_success", "task_hit", "task_success")},
+                    "context_size": float(np.mean([x.context for x in rows])),
                     "latency_ms": float(np.median([x.latency_ms for x in rows]))})
         if any(x.task_reachable is not None for x in rows):
             out[-1].update(_reachable_means(rows))
@@ -153,10 +157,8 @@ def _reachable_means(rows: list[EpisodeRow]) -> dict:
     """Task hit and success over the objects whose pose allows the task (``_reachable``), and
     their share: what steering can reach, apart from poses where no grasp could."""
     reach = [x for x in rows if x.task_reachable]
-    w = np.array([x.executed for x in reach], float)
-    avg = lambda key: float(np.average([getattr(x, key) for x in reach], weights=w)) if w.sum() else None
-    return {"reachable_share": len(reach) / len(rows), "task_hit_reachable": avg("task_hit"),
-            "task_success_reachable": avg("task_success")}
+    return {"reachable_share": len(reach) / len(rows), "task_hit_reachable": _executed_mean(reach, "task_hit", None),
+            "task_success_reachable": _executed_mean(reach, "task_success", None)}
 
 
 def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> dict:
