@@ -51,7 +51,13 @@ CAP = 0.02              # m, the most one source point adds to a candidate's sco
 TRANSFER_T = 0.99     # flow time the transferred grasps start at (README: 0.5-1.0 measured; 0.99 chosen on the seed-1 tasks)
 MAX_ENTRIES = 8       # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
+SYMMETRY_TURNS = np.radians(np.arange(30, 360, 30))   # about each principal axis (``_twins``)
+SYMMETRY_SLACK = 1.5  # alternatives whose focus fit is within this factor of the best's may replace it (feasible_choice)
+FOCUS_TOLERANCE = 0.001  # m added to that bound (sensor noise)
 VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
+
+
+Feasible = Callable[[np.ndarray, np.ndarray], np.ndarray]   # (poses (N, 4, 4), widths (N,)) -> (N,) mask
 
 
 def _proper_signed_permutations() -> torch.Tensor:
@@ -72,6 +78,8 @@ CANDIDATES = _proper_signed_permutations()
 class Registration:
     T: np.ndarray       # (4, 4): T applied to the source cloud lands it on the target
     residual: float     # the alignment's two-way score (m, ``_decide``)
+    focus: float = 0.0  # mean distance (m) of the points about the grasp to the target (``_decide``)
+    alternatives: tuple["Registration", ...] = ()   # the other distinct candidates decided between, best first
 
 
 def _principal_axes(x: torch.Tensor) -> torch.Tensor:
@@ -223,32 +231,35 @@ class _Source:
     rotations: torch.Tensor     # the candidate rotations (principal frames)
     icp: torch.Tensor           # ICP[0] points paired by ICP
     decide: torch.Tensor        # DECIDE[1] points the distinct candidates are decided with
+    focus: torch.Tensor         # (3,) the focus in the principal frame (the centroid without one)
 
     def shapes(self) -> tuple[int, ...]:
         return len(self.score), len(self.local), len(self.icp), len(self.decide)
 
 
 def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: list[torch.Tensor]
-            ) -> list[torch.Tensor]:
+            ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Exact two-way score of each source's candidates (R[e] (K_e, 3, 3), t[e] (K_e, 3)): the
     capped mean distance of the moved source points to the target and of the target's points to
     the source, plus the focus points' mean. The voxel score is a few tenths of a millimetre apart
     between a near-symmetric shape's sides and quantised at 4 mm, and a side that covers the
     target one way can leave part of it bare the other way (on 80 + 80 seed-0 entries,
-    registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD)."""
+    registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD). Returns the scores and, apart,
+    the focus points' mean distance (zeros without a focus)."""
     owner = torch.cat([torch.full((len(r),), e) for e, r in enumerate(R)])
     Rs, ts = torch.cat(R), torch.cat(t)
     n = sources[0].decide.shape[0]
     pts = torch.stack([torch.cat([s.decide, s.local]) for s in sources])[owner]       # (M, n + L, 3)
     d_all = target.exact(_moved(pts, Rs, ts))[0]
-    d = d_all[:, :n].clamp(max=CAP).mean(1) + (d_all[:, n:].mean(1) if d_all.shape[1] > n else 0.0)
+    focus = d_all[:, n:].mean(1) if d_all.shape[1] > n else torch.zeros(len(d_all))
+    d = d_all[:, :n].clamp(max=CAP).mean(1) + focus
     back = (target.back[None] - ts[:, None]) @ Rs              # target points in each source's frame
     scores = []
     for e, s in enumerate(sources):
         d_back, _ = cKDTree(s.points).query(back[owner == e].reshape(-1, 3).numpy())
         d_back = torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1)
         scores.append(d[owner == e] + d_back.clamp(max=CAP).mean(1))
-    return scores
+    return scores, [focus[owner == e] for e in range(len(sources))]
 
 
 def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
@@ -291,7 +302,8 @@ def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndar
     score = _subset(local, SCORE_POINTS, rng)
     near = _near(local, None if focus is None else (focus - c) @ axes, FOCUS_POINTS)
     R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
-    return _Source(c, axes, local, score, near, R, _subset(local, ICP[0], rng), _subset(local, DECIDE[1], rng))
+    centre = torch.zeros(3) if focus is None else torch.as_tensor((focus - c) @ axes, dtype=torch.float32)
+    return _Source(c, axes, local, score, near, R, _subset(local, ICP[0], rng), _subset(local, DECIDE[1], rng), centre)
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
@@ -307,20 +319,23 @@ def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.nd
     return _register(target_, [_prepare_source(source, rng, focus)])[0]
 
 
-def _register(target: _Target, sources: list[_Source]) -> list[Registration]:
+def _register(target: _Target, sources: list[_Source], on_support: bool = False) -> list[Registration]:
     """Every source registered onto ``target``, those with the same subset sizes in one batch
     (one pass of each stage for all of them; with the float voxel index, 0.67-0.72x the time of
     registering 8 entries one by one)."""
     regs: list[Registration | None] = [None] * len(sources)
     for shapes in dict.fromkeys(s.shapes() for s in sources):
         group = [i for i, s in enumerate(sources) if s.shapes() == shapes]
-        for i, reg in zip(group, _register_batch(target, [sources[i] for i in group])):
+        for i, reg in zip(group, _register_batch(target, [sources[i] for i in group], on_support)):
             regs[i] = reg
     return regs
 
 
-def _register_batch(target: _Target, sources: list[_Source]) -> list[Registration]:
-    """``_register`` for sources of equal subset sizes."""
+def _register_batch(target: _Target, sources: list[_Source], on_support: bool = False) -> list[Registration]:
+    """``_register`` for sources of equal subset sizes. ``on_support``: the object rests on a
+    support (a table), so it may have stayed where it was (the motion that leaves it there,
+    refined by ICP, is decided on with the others) and a grasp that held came from free space
+    (each registration's ``_twins`` join its alternatives for ``feasible_choice``)."""
     src, local, R = (torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations"))
     t = torch.zeros(*R.shape[:2], 3)
     R, t = _take(R, t, _score(target.field, src[:, :COARSE[0]], local[:, :COARSE[1]], R, t).argsort(-1)[:, :COARSE[2]])
@@ -330,29 +345,82 @@ def _register_batch(target: _Target, sources: list[_Source]) -> list[Registratio
     R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
     order = _score(target.field, src, local, R, t).argsort(-1)
     kept = [_distinct(R[e], t[e], order[e]) for e in range(len(sources))]
-    scores = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
-    return [_registration(target, s, Re, te, score) for s, (Re, te), score in zip(sources, kept, scores)]
+    if on_support:
+        R0, t0 = _stay(target, sources)
+        R0, t0 = _icp(target.exact, icp_src, *_icp(target.field.pairs, icp_src, R0, t0, ICP[1], local), ICP[2], local)
+        kept = [(torch.cat([Re, R0[e]]), torch.cat([te, t0[e]])) for e, (Re, te) in enumerate(kept)]
+    scores, focus = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
+    if on_support:
+        twin = [_twins(Re[score.argmin()], te[score.argmin()], s.focus) for s, (Re, te), score in zip(sources, kept, scores)]
+        twin_scores, twin_focus = _decide(target, sources, [k[0] for k in twin], [k[1] for k in twin])
+        kept = [(torch.cat([Re, Rw]), torch.cat([te, tw])) for (Re, te), (Rw, tw) in zip(kept, twin)]
+        # a twin never wins the registration (it is an alternative only): the figures without a plane stay
+        scores = [torch.cat([a, torch.maximum(b, a.min())]) for a, b in zip(scores, twin_scores)]
+        focus = [torch.cat([a, b]) for a, b in zip(focus, twin_focus)]
+    return [_registration(target, s, Re, te, score, f) for s, (Re, te), score, f in zip(sources, kept, scores, focus)]
 
 
-def _registration(target: _Target, source: _Source, R: torch.Tensor, t: torch.Tensor, score: torch.Tensor
-                  ) -> Registration:
-    """The best-scored candidate (principal frames) as a motion of the clouds themselves."""
-    i = int(score.argmin())
-    R_l, t_l = R[i].double().numpy(), t[i].double().numpy()
-    T = np.eye(4)
-    T[:3, :3] = target.axes @ R_l @ source.axes.T
-    T[:3, 3] = target.axes @ t_l + target.centroid - T[:3, :3] @ source.centroid
-    return Registration(T, float(score[i]))
+def _stay(target: _Target, sources: list[_Source]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 1, 3, 3), (B, 1, 3): the motion that leaves each source where it is, in the principal frames."""
+    R = np.stack([target.axes.T @ s.axes for s in sources])
+    t = np.stack([target.axes.T @ (s.centroid - target.centroid) for s in sources])
+    return torch.as_tensor(R, dtype=torch.float32)[:, None], torch.as_tensor(t, dtype=torch.float32)[:, None]
+
+
+def _twins(R: torch.Tensor, t: torch.Tensor, focus: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A motion (principal frames) turned by each of SYMMETRY_TURNS about each of the target's
+    principal axes through where it puts the ``focus`` (the grasp's fingertip centre): where the
+    shape about the grasp is symmetric about such an axis (a bar), these fit it as well as the
+    motion itself, so the registration cannot choose between them; ``feasible_choice`` can."""
+    Q = torch.as_tensor(np.concatenate([_axis_turns(axis) for axis in range(3)]), dtype=R.dtype)
+    p = R @ focus + t
+    return Q @ R, (Q @ (t - p)[:, None])[..., 0] + p
+
+
+def _axis_turns(axis: int) -> np.ndarray:
+    c, s = np.cos(SYMMETRY_TURNS), np.sin(SYMMETRY_TURNS)
+    i, j = [k for k in range(3) if k != axis]
+    Q = np.tile(np.eye(3), (len(SYMMETRY_TURNS), 1, 1))
+    Q[:, i, i], Q[:, i, j], Q[:, j, i], Q[:, j, j] = c, -s, s, c
+    return Q
+
+
+def _registration(target: _Target, source: _Source, R: torch.Tensor, t: torch.Tensor, score: torch.Tensor,
+                  focus: torch.Tensor) -> Registration:
+    """The best-scored candidate (principal frames) as a motion of the clouds themselves, the
+    others as its alternatives, best first."""
+    motions = []
+    for i in score.argsort(stable=True).tolist():
+        T = np.eye(4)
+        T[:3, :3] = target.axes @ R[i].double().numpy() @ source.axes.T
+        T[:3, 3] = target.axes @ t[i].double().numpy() + target.centroid - T[:3, :3] @ source.centroid
+        motions.append(Registration(T, float(score[i]), float(focus[i])))
+    return Registration(motions[0].T, motions[0].residual, motions[0].focus, tuple(motions[1:]))
+
+
+def feasible_choice(reg: Registration, pose: np.ndarray, width: float, feasible: Feasible) -> Registration:
+    """Of a registration and its alternatives whose points about the grasp fit within
+    SYMMETRY_SLACK of its own (plus FOCUS_TOLERANCE), the best one that carries the entry's grasp
+    (``pose``, ``width``) to where ``feasible`` allows it (e.g. off the table); ``reg`` if none
+    does. Where the shape about the grasp is symmetric (a bar), two views of it fit as well
+    turned about its axis (``_twins``), and a grasp that held came from free space: the turn
+    that sends it through the table is the wrong one."""
+    near = [reg] + [a for a in reg.alternatives if a.focus <= SYMMETRY_SLACK * reg.focus + FOCUS_TOLERANCE]
+    for r in near:
+        if feasible((r.T @ pose)[None], np.array([width]))[0]:
+            return Registration(r.T, r.residual, r.focus)
+    return reg
 
 
 def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, seed: int = 0,
-                     index: list[int] | None = None) -> list[Registration]:
+                     index: list[int] | None = None, on_support: bool = False) -> list[Registration]:
     """Each entry's cloud registered onto ``cloud`` (prepared once) with its grasp's fingertip
-    centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``)."""
+    centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``); ``on_support``
+    as for ``_register_batch``."""
     target = _prepare_target(cloud, np.random.default_rng(seed))
     index = list(range(len(entry_clouds))) if index is None else index
     return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
-                              for c, P, i in zip(entry_clouds, poses, index)])
+                              for c, P, i in zip(entry_clouds, poses, index)], on_support)
 
 
 def transferred_entries(count: int) -> range:
@@ -360,11 +428,15 @@ def transferred_entries(count: int) -> range:
     return range(max(0, count - MAX_ENTRIES), count)
 
 
-def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray, feasible: Feasible | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """The grasps (B, 4, 4) and widths (B,) of registered entries carried by their motions
-    (``regs``, one each): those that fit about as well as the best one kept; of three or more,
-    only those with the most others within VOTE_RADIUS (fingertip centres), since a
-    registration that mistook a symmetric object's side lands alone."""
+    (``regs``, one each; with ``feasible``, each its ``feasible_choice``): those that fit about
+    as well as the best one kept; of three or more, only those with the most others within
+    VOTE_RADIUS (fingertip centres), since a registration that mistook a symmetric object's side
+    lands alone."""
+    if feasible is not None:
+        regs = [feasible_choice(r, P, float(w), feasible) for r, P, w in zip(regs, poses, widths)]
     best = min(r.residual for r in regs)
     keep = [i for i, r in enumerate(regs) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
     P, W = np.stack([regs[i].T @ poses[i] for i in keep]), widths[keep]
@@ -377,12 +449,12 @@ def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray
 
 
 def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
-                    seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                    seed: int = 0, feasible: Feasible | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
     ``cloud``: the ``transferred_entries`` registered (``register_entries``) and carried
-    (``carry_grasps``). Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    (``carry_grasps``, with ``feasible`` if given). Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
     chosen = list(transferred_entries(len(entry_clouds)))
     if not chosen:
         return np.zeros((0, 4, 4)), np.zeros(0)
-    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen)
-    return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen])
+    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen, feasible is not None)
+    return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)

@@ -86,6 +86,15 @@ def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.
     return np.all((corners @ n + d) / norm >= 0.0, axis=1)
 
 
+def turnable_above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Mask of grasps above ``plane`` as they are or after one of TURNS about their jaw axis (the
+    cloud is not checked: ``turn_above_plane`` does that)."""
+    ok = above_plane(poses, widths, plane)
+    for angle in TURNS:
+        ok |= above_plane(_turned(poses, angle), widths, plane)
+    return ok
+
+
 def _turned(poses: np.ndarray, angle: float) -> np.ndarray:
     """Poses turned by ``angle`` about their jaw (x) axis through the fingertip centre."""
     c, s = np.cos(angle), np.sin(angle)

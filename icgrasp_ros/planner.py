@@ -4,12 +4,24 @@ outcomes in as context.
 It keeps a bounded history of recent clouds so an outcome can name the cloud its grasp was
 planned on, validates outcomes before they reach the persistent context store, picks the
 context from the stored successes (``context_selection``), clears each grasp against the
-cloud (``grasp_refinement``) and ranks grasps by their score:
+cloud (``grasp_refinement``) and ranks grasps by their score (below).
+
+With a support plane (an object on a table) most flow samples go through the table: of 32,
+often under 8 could be turned off it, and fewer than 4 in many plans, so the robot had
+little to choose from. While fewer than half are left, the planner samples more batches
+(``sample_above_plane``); the closed loop's round-0 lift success rose from 0.51 to 0.70 on
+the task objects (README). And where the context's grasps, carried onto the cloud, all go
+through the table and no turn about the jaw axis gets one off it (a bar that lay on its side
+now pinched from above and below), the flow starts on them at FALLBACK_T instead of 0.99: far
+enough back to find a grasp nearby that clears the table, close enough to stay near them.
+
+The score:
 
     score = P(success)                                 with a success scorer,
     score = (P(success) + (1 + affinity) / 2) / 2      and with context (``context_affinity``);
     score = (consensus + contact) / 2                  without a scorer,
     score = (consensus + (1 + affinity) / 2) / 2       and with context,
+    with -aversion in affinity's place                 while exploring,
     minus 1 for grasps that still collide with the cloud, or cross the support plane (score < 0),
 
 where P(success) is the checkpoint's fitted success scorer (``success_scorer``: ϕ's joint
@@ -18,7 +30,12 @@ planned grasps that agree with it (fingertip centre within 2 cm, approach and ja
 20°, fingers swapped or not): a flow that lands many samples on one grasp marks a
 well-supported mode; contact is the number of cloud points between the pads relative to the
 plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
-similarity to the context's successes. With a context the context says where to grasp, and
+similarity to the context's successes; aversion is the same similarity to the newest stored
+failures. While the planner explores (failures stored, no success yet) the grasps least like
+what failed rank first, and one whose fingertip centre lies within 3 cm of a better-ranked
+grasp's has its score halved (``spread_out``), so the executed grasps move on over the object
+and lie apart (a hammer's handle after its head held but missed the task) instead of repeating
+one mode. With a context the context says where to grasp, and
 contact favours the bulky parts of an object (a mug's body, a hammer's head): with it in that
 score, handle hits fell by 7–10 points; the scorer in consensus' place kept them and lifted
 success (README).
@@ -41,7 +58,7 @@ from icgrasp_ros.context_encoder import ContextQueries
 from icgrasp_ros.context_selection import select
 from icgrasp_ros.context_store import ContextEntry, ContextStore
 from icgrasp_ros.context_transfer import TRANSFER_T, transfer_grasps
-from icgrasp_ros.grasp_refinement import Refined, refine_against_cloud, turn_above_plane
+from icgrasp_ros.grasp_refinement import Refined, refine_against_cloud, turn_above_plane, turnable_above_plane
 from icgrasp_ros.policy import EncodedCloud
 from icgrasp_ros.point_cloud import downsample, validate_cloud
 from icgrasp_ros.success_scorer import clearance_cues
@@ -52,6 +69,11 @@ MAX_CONTEXT_DISTANCE = 0.10         # m from the fingertip centre to the nearest
 CONTEXT_CLOUD_POINTS = 2048         # points of a cloud stored with a context entry
 CLEARANCE_POINTS = 1024             # cloud points the clearance check uses
 MIN_POOL_FOR_CENTRE = 8             # stored grasps whose mean may centre descriptors before any plan
+TOPUP_BATCHES = 3                   # more flow batches while fewer than half the grasps clear the support plane
+TOPUP_SEED_STRIDE = 1_000_003       # between the flow seeds of those batches
+FALLBACK_T = 0.5                    # flow start on the carried grasps when no turn gets one off the support plane
+SPREAD_RADIUS = 0.03                # m between fingertip centres of grasps executed apart while exploring
+AVERSION_FAILURES = 16              # newest stored failures the ranking moves away from while no success is stored
 
 
 @dataclass
@@ -75,6 +97,28 @@ def consensus_scores(poses: np.ndarray) -> np.ndarray:
     jaw = np.abs(poses[:, :3, 0] @ poses[:, :3, 0].T) > cos   # ±x: the jaw is symmetric
     agree = close & approach & jaw
     return (agree.sum(1) - 1) / (n - 1)
+
+
+def sample_above_plane(points: np.ndarray, sample: Callable[[int], tuple[np.ndarray, np.ndarray]], num_grasps: int,
+                       seed: int, plane: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Grasps from ``sample(seed)`` (poses, widths), with a ``plane`` turned off it about their jaw
+    axis and those no turn clears dropped; while fewer than half of ``num_grasps`` are left, up to
+    TOPUP_BATCHES more batches (new seeds) are sampled and added. Returns poses, widths and how
+    many were dropped."""
+    poses, widths = sample(seed)
+    if plane is None:
+        return poses, widths, 0
+    kept_p, kept_w, dropped = [], [], 0
+    for batch in range(TOPUP_BATCHES + 1):
+        if batch:
+            if sum(map(len, kept_w)) >= num_grasps / 2:
+                break
+            poses, widths = sample(seed + TOPUP_SEED_STRIDE * batch)
+        turned, keep = turn_above_plane(points, poses, widths, plane, np.random.default_rng(seed + batch))
+        kept_p.append(turned[keep])
+        kept_w.append(widths[keep])
+        dropped += int((~keep).sum())
+    return np.concatenate(kept_p), np.concatenate(kept_w), dropped
 
 
 SuccessOf = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]   # (poses, widths, cues) -> P(success)
@@ -117,6 +161,22 @@ def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray
     return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
 
 
+def spread_out(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ranked grasps with the score of each one whose fingertip centre lies within SPREAD_RADIUS
+    of a better-ranked grasp's (not itself moved) halved, best first again: the first grasps
+    executed lie apart."""
+    tcp = gripper.tcp_positions(poses)
+    leaders: list[int] = []
+    scores = scores.copy()
+    for i in np.flatnonzero(scores >= 0):
+        if leaders and np.linalg.norm(tcp[leaders] - tcp[i], axis=1).min() < SPREAD_RADIUS:
+            scores[i] *= 0.5
+        else:
+            leaders.append(i)
+    order = np.argsort(-scores, kind="stable")
+    return poses[order], widths[order], scores[order]
+
+
 class GraspPlanner:
     """Policy + cloud history + context store (+ the cached context queries of its entries).
     ``context_size`` successes chosen by ``selection`` steer the flow (if the policy has a
@@ -150,34 +210,59 @@ class GraspPlanner:
     def plan(self, points: np.ndarray, num_grasps: int, steps: int, seed: int,
              support_plane: np.ndarray | None = None) -> PlanResult:
         """Plan (steered by the stored successes if the policy has a context encoder), turn grasps
-        through the support plane (if given) about their jaw axis or drop those no turn clears,
-        rank by the success scorer, or consensus and contact (with a context: and affinity to it)."""
+        through the support plane (if given) about their jaw axis or drop those no turn clears
+        (``sample_above_plane``, which samples more while too few are left), rank by the success
+        scorer, or consensus and contact (with a context: and affinity to it), and return the best
+        ``num_grasps``."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()
         steer = context if self.policy.context_encoder is not None else None
         encoded = self.policy.encode_cloud(pts, seed)   # once, for the flow and the affinity
-        start_grasps = None
-        if chosen and self.transfer_t > 0:
-            start_grasps = transfer_grasps(pts, [e.cloud for e in chosen], np.stack([e.pose for e in chosen]),
-                                           np.array([e.width for e in chosen]), seed)
-            if support_plane is not None:   # turned off the table, or no start (none left: plain flow)
-                turned, keep = turn_above_plane(pts, *start_grasps, support_plane, np.random.default_rng(seed))
-                start_grasps = (turned[keep], start_grasps[1][keep])
-        poses, widths = self.policy.plan(pts, num_grasps, seed=seed, steps=steps, context=steer, encoded=encoded,
-                                         start=start_grasps, start_t=self.transfer_t)
-        dropped = 0
-        if support_plane is not None:
-            poses, keep = turn_above_plane(pts, poses, widths, support_plane, np.random.default_rng(seed))
-            dropped = int((~keep).sum())
-            poses, widths = poses[keep], widths[keep]
-        rank = self.rank_by_context and context is not None and len(context) > 0
-        poses, widths, scores, _ = rank_against_cloud(
-            pts, poses, widths, seed,
-            (lambda P, W: self._affinity(pts, encoded, P, W, seed, chosen, context)) if rank else None, support_plane,
-            scorer_of(self.policy, encoded))
+        start_grasps, start_t = self._start(pts, chosen, seed, support_plane)
+        sample = lambda s: self.policy.plan(pts, num_grasps, seed=s, steps=steps, context=steer, encoded=encoded,
+                                            start=start_grasps, start_t=start_t)
+        poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane)
+        poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed, self._ranking(pts, encoded, seed, chosen, context),
+                                                      support_plane, scorer_of(self.policy, encoded))
+        if self._exploring(chosen):
+            poses, widths, scores = spread_out(poses, widths, scores)
+        poses, widths, scores = poses[:num_grasps], widths[:num_grasps], scores[:num_grasps]
         size = len(context) if context is not None else 0
         return PlanResult(poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped)
+
+    def _start(self, points: np.ndarray, chosen: list[ContextEntry], seed: int, support_plane: np.ndarray | None
+               ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
+        """The grasps the flow starts on and its start time: the chosen successes carried onto the
+        cloud (``context_transfer``) at ``transfer_t``, turned off the support plane if given; if
+        none can be, all of them at FALLBACK_T; None (pure noise) without a context or transfer."""
+        if not chosen or self.transfer_t <= 0:
+            return None, self.transfer_t
+        feasible = None if support_plane is None else lambda P, W: turnable_above_plane(P, W, support_plane)
+        carried = transfer_grasps(points, [e.cloud for e in chosen], np.stack([e.pose for e in chosen]),
+                                  np.array([e.width for e in chosen]), seed, feasible)
+        if support_plane is None:
+            return carried, self.transfer_t
+        turned, keep = turn_above_plane(points, *carried, support_plane, np.random.default_rng(seed))
+        if not keep.any():
+            return carried, min(FALLBACK_T, self.transfer_t)
+        return (turned[keep], carried[1][keep]), self.transfer_t
+
+    def _exploring(self, chosen: list[ContextEntry]) -> bool:
+        """Whether the planner explores (module docstring): failures are stored, no success is."""
+        return not chosen and self.rank_by_context and self.context_size > 0 and self.store.count(success=False) > 0
+
+    def _ranking(self, points: np.ndarray, encoded: EncodedCloud, seed: int, chosen: list[ContextEntry],
+                 context: ContextQueries | None) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+        """The ranking's affinity term (module docstring): to the context's successes, minus the
+        aversion to the newest failures while no success is stored, or None (no ranking by context)."""
+        if chosen and self.rank_by_context and context is not None:
+            return lambda P, W: self._affinity(points, encoded, P, W, seed, chosen, context)
+        if not self._exploring(chosen):
+            return None
+        failures = self.store.entries(success=False)[-AVERSION_FAILURES:]
+        queries = self.cache.get(self.policy, failures)
+        return lambda P, W: -self._affinity(points, encoded, P, W, seed, failures, queries)
 
     def _affinity(self, points: np.ndarray, encoded: EncodedCloud, poses: np.ndarray, widths: np.ndarray,
                   seed: int, entries: list[ContextEntry], context: ContextQueries) -> np.ndarray:

@@ -70,8 +70,12 @@ def test_demonstrations_reach_the_context():
         assert _reachable(loop, DATASET, seed=0) is True
         assert loop.demonstrate(poses) == 3
         assert loop.sim.batches == 1   # the demonstration's cloud was not planned on
-        row = loop.episode(1)
-        assert row.context == 3
+        pose, cloud, number = loop.sim.object_pose.copy(), loop.sim.cloud.copy(), loop.sim.episode.number
+        loop.sim.reset(keep_pose=True)   # the next grasps, on the object as it was demonstrated on
+        assert np.array_equal(loop.sim.object_pose, pose) and loop.sim.episode.number == number + 1
+        assert not np.array_equal(loop.sim.cloud, cloud) and not loop.sim.episode.executed   # a fresh view
+        row = loop.episode(1, new_pose=False)
+        assert row.context == 3 and row.executed > 0
 
 
 def test_demonstrations_put_the_object_down_anew_until_the_pose_allows_them(monkeypatch):

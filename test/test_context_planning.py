@@ -14,7 +14,8 @@ from icgrasp_ros.context_selection import select, sits_among_failures
 from icgrasp_ros.context_store import ContextEntry, ContextStore
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import load_object
-from icgrasp_ros.planner import GraspPlanner
+from icgrasp_ros import gripper
+from icgrasp_ros.planner import GraspPlanner, sample_above_plane, spread_out
 from icgrasp_ros.policy import GraspPolicy, PolicyConfig
 
 DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
@@ -79,6 +80,45 @@ def test_context_changes_the_plan_and_size_zero_turns_it_off(policy, cloud):
     assert with_ctx.context_size == 4 and off.context_size == 0
     np.testing.assert_allclose(off.poses, none.poses)
     assert not np.allclose(with_ctx.poses, none.poses)
+
+
+def test_too_few_grasps_above_the_support_plane_are_topped_up_with_new_seeds():
+    """Upright grasps (identity rotation) whose hand is far under the plane z = 0 are dropped,
+    whatever the turn; the first batch keeps 2 of 8, every later one 3."""
+    def sample(seed):
+        above = 2 if seed == 5 else 3
+        z = np.where(np.arange(8) < above, 0.5, -1.0) + np.random.default_rng(seed).uniform(0, 0.01, 8)
+        return make_pose(np.tile(np.eye(3), (8, 1, 1)), np.c_[np.zeros((8, 2)), z]), np.full(8, 0.05)
+
+    far = np.full((4, 3), 10.0)
+    plane = np.array([0.0, 0.0, 1.0, 0.0])
+    poses, widths, dropped = sample_above_plane(far, sample, 8, 5, plane)
+    assert len(poses) == 5 and dropped == 11   # 2 + 3 ≥ 8 / 2 after one more batch
+    assert np.all(poses[:, 2, 3] > 0.4) and len(np.unique(poses[:, 2, 3])) == 5   # each batch its own seed
+    poses, _, dropped = sample_above_plane(far, sample, 4, 5, plane)
+    assert len(poses) == 2 and dropped == 6   # 2 of 4 is enough
+    assert len(sample_above_plane(far, sample, 8, 5, None)[0]) == 8   # no plane: as sampled
+
+
+def test_spread_out_halves_a_grasp_next_to_a_better_one():
+    tcp = np.array([[0.0, 0, 0], [0.01, 0, 0], [0.10, 0, 0], [0.005, 0, 0]])
+    poses = make_pose(np.tile(np.eye(3), (4, 1, 1)), tcp - [0.0, 0.0, gripper.TCP_Z])
+    out, widths, scores = spread_out(poses, np.arange(4.0), np.array([0.9, 0.8, 0.5, -0.2]))
+    assert list(widths) == [0, 2, 1, 3]   # the near copy behind the distinct grasp; not clear stays last
+    np.testing.assert_allclose(scores, [0.9, 0.5, 0.4, -0.2])
+    np.testing.assert_allclose(out, poses[[0, 2, 1, 3]])
+
+
+def test_the_planner_explores_away_from_failures_until_a_success_is_stored(policy, cloud):
+    explore = stored_planner(policy, cloud, 0, failures=3)
+    assert explore._exploring([]) and not stored_planner(policy, cloud, 0)._exploring([])
+    assert not stored_planner(policy, cloud, 0, failures=3, context_size=0)._exploring([])
+    assert not stored_planner(policy, cloud, 1, failures=3)._exploring(stored_planner(policy, cloud, 1).context()[0])
+    away = explore.plan(cloud, 16, steps=3, seed=0)
+    none = stored_planner(policy, cloud, 0).plan(cloud, 16, steps=3, seed=0)
+    np.testing.assert_allclose(np.sort(none.widths), np.sort(away.widths))   # the same grasps,
+    assert not np.allclose(none.poses, away.poses)                          # ranked away from the failures
+    assert np.all(np.diff(away.scores) <= 0)
 
 
 def test_descriptors_are_invariant_and_know_the_jaw_symmetry(policy, cloud):

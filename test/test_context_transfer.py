@@ -9,11 +9,13 @@ import pytest
 
 from icgrasp_ros import gripper
 from icgrasp_ros.context_store import ContextEntry, ContextStore
-from icgrasp_ros.context_transfer import register, transfer_grasps
+from icgrasp_ros.context_transfer import (FOCUS_TOLERANCE, SYMMETRY_SLACK, SYMMETRY_TURNS, Registration, carry_grasps,
+                                         feasible_choice, register, register_entries, transfer_grasps)
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
+from icgrasp_ros.grasp_refinement import above_plane, turnable_above_plane
 from icgrasp_ros.objects import load_object
-from icgrasp_ros.planner import GraspPlanner
+from icgrasp_ros.planner import FALLBACK_T, GraspPlanner
 from icgrasp_ros.policy import GraspPolicy
 
 DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
@@ -128,22 +130,77 @@ def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(shippe
     assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.0))) > 0.02
 
 
-def test_transferred_grasps_through_the_support_plane_are_not_started_from(shipped, views, verified):
+def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_earlier(shipped, views, verified,
+                                                                                      monkeypatch):
     a, b = views
     grasp, width = verified
     store = ContextStore(None, capacity=8)
     store.add(ContextEntry(a.astype(np.float32), grasp, width, "world", True))
     cloud = moved(b, motion(6))
     tcp = gripper.tcp_positions((motion(6) @ grasp)[None])[0]
-    approach = (motion(6) @ grasp)[:3, 2]
-    # a plane through the transferred fingertip centre, facing the approach: the palm behind it is cut,
-    # and no turn about the jaw axis clears it (the fingertips reach past the centre), so it is dropped
-    plane = np.append(approach, -approach @ tcp)
-    with_plane = GraspPlanner(shipped, store, transfer_t=0.9).plan(cloud, 8, 10, 0, support_plane=plane)
-    plain = GraspPlanner(shipped, store, transfer_t=0.0).plan(cloud, 8, 10, 0, support_plane=plane)
-    np.testing.assert_array_equal(with_plane.poses, plain.poses)
-    free = GraspPlanner(shipped, store, transfer_t=0.9).plan(cloud, 8, 10, 0)
-    assert not np.array_equal(free.poses[:len(plain.poses)], plain.poses)
+    jaw = (motion(6) @ grasp)[:3, 0]
+    # a plane through the transferred fingertip centre across the jaw axis: one finger is always
+    # behind it, whatever the turn about that axis
+    plane = np.append(jaw, -jaw @ tcp)
+    planner = GraspPlanner(shipped, store, transfer_t=0.9)
+    start, start_t = planner._start(cloud, store.entries(), 0, plane)
+    assert start_t == FALLBACK_T
+    np.testing.assert_allclose(gripper.tcp_positions(start[0])[0], tcp, atol=0.02)
+    kept, kept_t = planner._start(cloud, store.entries(), 0, np.append(-jaw, jaw @ tcp + 0.5))   # far below
+    assert kept_t == 0.9 and len(kept[0]) == 1
+    used = []
+    plan = shipped.plan
+    monkeypatch.setattr(shipped, "plan", lambda *a, **kw: used.append(kw["start_t"]) or plan(*a, **kw))
+    result = planner.plan(cloud, 8, 10, 0, support_plane=plane)
+    assert used[0] == FALLBACK_T
+    assert above_plane(result.poses, result.widths, plane).all()
+
+
+def test_a_near_equal_alternative_that_keeps_the_grasp_off_the_table_replaces_the_best():
+    """A symmetric shape about the grasp: the best motion sends the grasp through the table
+    (z < 0), an alternative fits the grasp's surroundings about as well and keeps it above."""
+    grasp = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.2])          # top-down, above z = 0
+    flip = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.0])            # upside down: through it
+    table = np.array([0.0, 0.0, 1.0, 0.0])
+    feasible = lambda P, W: turnable_above_plane(P, W, table)
+    assert not feasible((flip @ grasp)[None], np.array([0.05]))[0] and feasible(grasp[None], np.array([0.05]))[0]
+    bound = SYMMETRY_SLACK * 0.002 + FOCUS_TOLERANCE
+    best = Registration(flip, 0.001, 0.002, (Registration(np.eye(4), 0.003, bound - 1e-4),))
+    assert np.array_equal(feasible_choice(best, grasp, 0.05, feasible).T, np.eye(4))
+    far = Registration(flip, 0.001, 0.002, (Registration(np.eye(4), 0.003, bound + 1e-4),))
+    assert feasible_choice(far, grasp, 0.05, feasible) is far          # the grasp's surroundings fit worse
+    none = Registration(flip, 0.001, 0.002, (Registration(flip, 0.001, 0.002),))
+    assert feasible_choice(none, grasp, 0.05, feasible) is none        # nothing better: as registered
+    poses, _ = carry_grasps([best], grasp[None], np.array([0.05]), feasible)
+    np.testing.assert_allclose(poses[0], grasp)
+
+
+def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
+    """Two camera views of a mug that did not move: plain registration lays the first view's
+    visible side on the second's (the handle grasp lands 4.6 cm off); on a support the motion
+    that leaves the mug where it lies is decided on too, and wins."""
+    from icgrasp_ros.camera import DepthCamera, capture_cloud
+    from icgrasp_ros.executor import GraspExecutor, Scene, settle_on_table
+    from icgrasp_ros.point_cloud import downsample
+    from icgrasp_ros.regions import grasp_hits, task_region_mask
+
+    obj = load_object("proc/mug_001")
+    rng = np.random.default_rng([1, 0])
+    pose = settle_on_table(obj, random_rotations(1, rng)[0])
+    scene = GraspExecutor(Scene(obj, pose, table=True))
+    surface, _ = obj.sample_surface(2000, np.random.default_rng(0))
+    grasps = load_object_grasps(file_for(DATASET, "proc/mug_001")).grasps
+    on_handle = grasp_hits(surface, task_region_mask(obj, surface, "handle"), grasps.poses, grasps.widths)
+    world = pose @ grasps.poses[on_handle]
+    grasp = world[np.flatnonzero(above_plane(world, grasps.widths[on_handle], [0.0, 0.0, 1.0, 0.0]))[0]]
+    first = downsample(capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001)), 2048, rng)
+    second = capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001))
+    tcp = gripper.tcp_positions(grasp[None])
+    off = lambda reg: np.linalg.norm(gripper.tcp_positions((reg.T @ grasp)[None]) - tcp)
+    plain, = register_entries(second, [first], grasp[None], seed=0)
+    supported, = register_entries(second, [first], grasp[None], seed=0, on_support=True)
+    assert off(plain) > 0.03 and off(supported) < 0.01
+    assert len(supported.alternatives) >= 3 * len(SYMMETRY_TURNS)   # and its twins are alternatives
 
 
 def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):

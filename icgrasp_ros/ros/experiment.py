@@ -5,7 +5,9 @@ the real nodes (``closed_loop``), each round a new resting pose. Plain mode coun
 success; with ``--task`` a grasp succeeds only if it holds and hits the task region, so only
 those enter the context. With ``--demonstrations N``, after round 0 the context is cleared and
 N grasps that hit the task region and hold in the object's current pose are published on
-``grasp_success`` by hand, as a user would; later rounds show where the planner goes from there.
+``grasp_success`` by hand, as a user would; round 1 plans the next grasps on the object as it
+was demonstrated on (a fresh camera view), later rounds in new poses show where the planner
+goes from there.
 In task mode each round also records whether its pose allows the task at all (``_reachable``:
 a mug's handle under it allows no grasp), and the round means give task hit and success over
 the poses that do, beside those over all.
@@ -38,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-objects", type=int, default=30, help="objects drawn (seeded) from the selection")
     parser.add_argument("--rounds", type=int, default=6, help="rounds per object (round 0 has no context)")
     parser.add_argument("--demonstrations", type=int, default=0,
-                        help="after round 0, clear the context and publish this many verified in-region grasps")
+                        help="after round 0, clear the context and publish this many verified in-region grasps; "
+                             "round 1 then plans on the object as demonstrated (a fresh view), later rounds in new poses")
     parser.add_argument("--selection", default="diverse", help="planner context_selection: diverse (the default), fifo or clean")
     parser.add_argument("--context-size", type=int, default=16,
                         help="planner context_size; 0 is the control run (outcomes stored, never used)")
@@ -125,7 +128,10 @@ def self_improve(args: argparse.Namespace) -> dict:
             loop.clear_context()
             rows = []
             for r in range(args.rounds):
-                rows.append(replace(loop.episode(r, object_name=name),
+                in_place = bool(args.demonstrations) and r == 1   # the next grasps: the object as demonstrated
+                if in_place:
+                    loop.sim.reset(keep_pose=True)
+                rows.append(replace(loop.episode(r, object_name=name, new_pose=not in_place),
                                     task_reachable=_reachable(loop, args.dataset, args.seed + k)))
                 if r == 0 and args.demonstrations:
                     _demonstrate(loop, args.dataset, args.demonstrations, args.seed + k)

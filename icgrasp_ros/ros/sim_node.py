@@ -103,21 +103,23 @@ class SimNode(Node):
         names = [n for n in self.get_parameter("objects").value if n]
         return names or [self.get_parameter("object").value]
 
-    def reset(self, name: str | None = None) -> str:
-        """New episode: the object (default: the current one) settles in a new random pose."""
+    def reset(self, name: str | None = None, keep_pose: bool = False) -> str:
+        """New episode: the object (default: the current one) settles in a new random pose, or
+        with ``keep_pose`` stays as it lies and the camera takes a fresh view."""
         name = name or (self.episode.object if self.episode else self._object_list()[0])
         number = len(self.history) + (self.episode is not None)
-        try:
-            obj = load_object(name)
-        except BrokenMeshError as err:
-            self.get_logger().error(str(err))
-            return f"failed: {err}"
         rng = np.random.default_rng([self.get_parameter("seed").value, number])
-        pose = settle_on_table(obj, random_rotations(1, rng)[0])
-        self.obj, self.object_pose = obj, pose
-        self.surface, _ = obj.sample_surface(SURFACE_POINTS, np.random.default_rng([self.get_parameter("seed").value]))
-        self.region = self._region(self.get_parameter("task_region").value)
-        self.executor_ = GraspExecutor(Scene(obj, pose, table=True))
+        if not keep_pose or self.executor_ is None or name != self.episode.object:
+            try:
+                obj = load_object(name)
+            except BrokenMeshError as err:
+                self.get_logger().error(str(err))
+                return f"failed: {err}"
+            pose = settle_on_table(obj, random_rotations(1, rng)[0])
+            self.obj, self.object_pose = obj, pose
+            self.surface, _ = obj.sample_surface(SURFACE_POINTS, np.random.default_rng([self.get_parameter("seed").value]))
+            self.region = self._region(self.get_parameter("task_region").value)
+            self.executor_ = GraspExecutor(Scene(obj, pose, table=True))
         cam = DepthCamera(noise_std=self.get_parameter("noise_std").value)
         self.cloud = capture_cloud(self.executor_, self.get_parameter("camera_views").value, rng, cam)
         if self.episode is not None:
