@@ -9,8 +9,8 @@ cloud (``grasp_refinement``) and ranks grasps by their score (below).
 With a support plane (an object on a table) most flow samples go through the table: of 32,
 often under 8 could be turned off it, and fewer than 4 in many plans, so the robot had
 little to choose from. While fewer than half are left, the planner samples more batches
-(``sample_above_plane``); the closed loop's round-0 lift success rose from 0.51 to 0.70 on
-the task objects (README). And where the context's grasps, carried onto the cloud, all go
+(``sample_above_plane``); the closed loop's round-0 lift success rose from 0.51 to 0.68 on
+the task objects and from 0.60 to 0.73 on unseen ones (README). And where the context's grasps, carried onto the cloud, all go
 through the table and no turn about the jaw axis gets one off it (a bar that lay on its side
 now pinched from above and below), the flow starts on them at FALLBACK_T instead of 0.99: far
 enough back to find a grasp nearby that clears the table, close enough to stay near them.
@@ -69,7 +69,7 @@ MAX_CONTEXT_DISTANCE = 0.10         # m from the fingertip centre to the nearest
 CONTEXT_CLOUD_POINTS = 2048         # points of a cloud stored with a context entry
 CLEARANCE_POINTS = 1024             # cloud points the clearance check uses
 MIN_POOL_FOR_CENTRE = 8             # stored grasps whose mean may centre descriptors before any plan
-TOPUP_BATCHES = 3                   # more flow batches while fewer than half the grasps clear the support plane
+TOPUP_BATCHES = 3                   # default of the more flow batches while fewer than half clear the support plane
 TOPUP_SEED_STRIDE = 1_000_003       # between the flow seeds of those batches
 FALLBACK_T = 0.5                    # flow start on the carried grasps when no turn gets one off the support plane
 SPREAD_RADIUS = 0.03                # m between fingertip centres of grasps executed apart while exploring
@@ -100,16 +100,17 @@ def consensus_scores(poses: np.ndarray) -> np.ndarray:
 
 
 def sample_above_plane(points: np.ndarray, sample: Callable[[int], tuple[np.ndarray, np.ndarray]], num_grasps: int,
-                       seed: int, plane: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int]:
+                       seed: int, plane: np.ndarray | None, topup: int = TOPUP_BATCHES
+                       ) -> tuple[np.ndarray, np.ndarray, int]:
     """Grasps from ``sample(seed)`` (poses, widths), with a ``plane`` turned off it about their jaw
     axis and those no turn clears dropped; while fewer than half of ``num_grasps`` are left, up to
-    TOPUP_BATCHES more batches (new seeds) are sampled and added. Returns poses, widths and how
-    many were dropped."""
+    ``topup`` more batches (new seeds) are sampled and added. Returns poses, widths and how many
+    were dropped."""
     poses, widths = sample(seed)
     if plane is None:
         return poses, widths, 0
     kept_p, kept_w, dropped = [], [], 0
-    for batch in range(TOPUP_BATCHES + 1):
+    for batch in range(topup + 1):
         if batch:
             if sum(map(len, kept_w)) >= num_grasps / 2:
                 break
@@ -182,12 +183,15 @@ class GraspPlanner:
     ``context_size`` successes chosen by ``selection`` steer the flow (if the policy has a
     context encoder) and, with ``rank_by_context``, the ranking; with ``transfer_t`` > 0 the
     flow starts at that time on the paths to the chosen successes carried onto the cloud
-    (``context_transfer``; 0: from pure noise)."""
+    (``context_transfer``; 0: from pure noise); ``topup``: the most flow batches added while a
+    support plane leaves too few (``sample_above_plane``)."""
 
     def __init__(self, policy, store: ContextStore, history: int = 16, context_size: int = 16,
-                 selection: str = "diverse", rank_by_context: bool = True, transfer_t: float = TRANSFER_T):
+                 selection: str = "diverse", rank_by_context: bool = True, transfer_t: float = TRANSFER_T,
+                 topup: int = TOPUP_BATCHES):
         self.policy = policy
         self.transfer_t = transfer_t
+        self.topup = topup
         self.store = store
         self.context_size = context_size
         self.selection = selection
@@ -222,7 +226,7 @@ class GraspPlanner:
         start_grasps, start_t = self._start(pts, chosen, seed, support_plane)
         sample = lambda s: self.policy.plan(pts, num_grasps, seed=s, steps=steps, context=steer, encoded=encoded,
                                             start=start_grasps, start_t=start_t)
-        poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane)
+        poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane, self.topup)
         poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed, self._ranking(pts, encoded, seed, chosen, context),
                                                       support_plane, scorer_of(self.policy, encoded))
         if self._exploring(chosen):
