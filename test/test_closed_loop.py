@@ -101,6 +101,15 @@ def test_demonstrations_put_the_object_down_anew_until_the_pose_allows_them(monk
         assert experiment._demonstrate(loop, DATASET, 2, seed=0) == 0 and len(calls) == 3
 
 
+def test_a_broken_object_is_left_out_of_the_draw_and_replaced(capsys):
+    from icgrasp_ros.ros.experiment import draw_objects
+    assert draw_objects("rand/0168,proc/box_000", 2, seed=0) == ["proc/box_000"]   # nothing to replace it
+    for seed in range(4):
+        drawn = draw_objects("rand/0168,proc/box_000,proc/mug_000", 2, seed)
+        assert drawn == ["proc/box_000", "proc/mug_000"]
+    assert "rand/0168" in capsys.readouterr().err
+
+
 def test_self_improve_reports_each_round():
     parser = argparse.ArgumentParser()
     add_arguments(parser)

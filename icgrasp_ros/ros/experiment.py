@@ -25,7 +25,7 @@ import numpy as np
 from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.grasp_refinement import above_plane
-from icgrasp_ros.objects import resolve_objects
+from icgrasp_ros.objects import BrokenMeshError, load_object, resolve_objects
 from icgrasp_ros.regions import grasp_hits
 from icgrasp_ros.ros.closed_loop import TABLE_PLANE, ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
@@ -56,9 +56,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def draw_objects(spec: str, count: int, seed: int) -> list[str]:
+    """``count`` objects of the selection, seeded; one whose mesh is broken (the sim could not
+    load it and would keep the previous object) is left out with a warning and replaced by the
+    next loadable one of the rest, in a seeded order."""
     names = resolve_objects(spec)
     rng = np.random.default_rng(seed)
-    return sorted(rng.choice(names, min(count, len(names)), replace=False).tolist())
+    drawn = rng.choice(names, min(count, len(names)), replace=False).tolist()
+    kept = [n for n in drawn if _loads(n)]
+    spare = [n for n in rng.permutation(names).tolist() if n not in drawn]
+    while len(kept) < len(drawn) and spare:
+        name = spare.pop(0)
+        if _loads(name):
+            kept.append(name)
+    return sorted(kept)
+
+
+def _loads(name: str) -> bool:
+    try:
+        load_object(name)
+    except BrokenMeshError as err:
+        print(f"warning: {err}; left out", file=sys.stderr)
+        return False
+    return True
 
 
 def _dataset_file(loop: ClosedLoop, dataset: str) -> Path | None:
