@@ -58,6 +58,7 @@ VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others 
 
 
 Feasible = Callable[[np.ndarray, np.ndarray], np.ndarray]   # (poses (N, 4, 4), widths (N,)) -> (N,) mask
+Keeps = Callable[[np.ndarray], bool]                        # a motion (4, 4) -> whether it keeps an entry's grasp feasible
 
 
 def _proper_signed_permutations() -> torch.Tensor:
@@ -319,23 +320,25 @@ def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.nd
     return _register(target_, [_prepare_source(source, rng, focus)])[0]
 
 
-def _register(target: _Target, sources: list[_Source], on_support: bool = False) -> list[Registration]:
+def _register(target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None) -> list[Registration]:
     """Every source registered onto ``target``, those with the same subset sizes in one batch
     (one pass of each stage for all of them; with the float voxel index, 0.67-0.72x the time of
-    registering 8 entries one by one)."""
+    registering 8 entries one by one); ``keeps`` as for ``_register_batch``."""
     regs: list[Registration | None] = [None] * len(sources)
     for shapes in dict.fromkeys(s.shapes() for s in sources):
         group = [i for i, s in enumerate(sources) if s.shapes() == shapes]
-        for i, reg in zip(group, _register_batch(target, [sources[i] for i in group], on_support)):
+        batch = _register_batch(target, [sources[i] for i in group], None if keeps is None else [keeps[i] for i in group])
+        for i, reg in zip(group, batch):
             regs[i] = reg
     return regs
 
 
-def _register_batch(target: _Target, sources: list[_Source], on_support: bool = False) -> list[Registration]:
-    """``_register`` for sources of equal subset sizes. ``on_support``: the object rests on a
-    support (a table), so it may have stayed where it was (the motion that leaves it there,
-    refined by ICP, is decided on with the others) and a grasp that held came from free space
-    (each registration's ``_twins`` join its alternatives for ``feasible_choice``)."""
+def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None) -> list[Registration]:
+    """``_register`` for sources of equal subset sizes. With ``keeps`` (per source: whether a
+    motion keeps its grasp where it can be executed, e.g. off the table) the object rests on a
+    support, so it may have stayed where it was (the motion that leaves it there, refined by ICP,
+    is decided on with the others) and a grasp that held came from free space: where the best
+    motion does not keep the grasp, its ``_twins`` join its alternatives for ``feasible_choice``."""
     src, local, R = (torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations"))
     t = torch.zeros(*R.shape[:2], 3)
     R, t = _take(R, t, _score(target.field, src[:, :COARSE[0]], local[:, :COARSE[1]], R, t).argsort(-1)[:, :COARSE[2]])
@@ -345,19 +348,21 @@ def _register_batch(target: _Target, sources: list[_Source], on_support: bool = 
     R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
     order = _score(target.field, src, local, R, t).argsort(-1)
     kept = [_distinct(R[e], t[e], order[e]) for e in range(len(sources))]
-    if on_support:
+    if keeps is not None:
         R0, t0 = _stay(target, sources)
         R0, t0 = _icp(target.exact, icp_src, *_icp(target.field.pairs, icp_src, R0, t0, ICP[1], local), ICP[2], local)
         kept = [(torch.cat([Re, R0[e]]), torch.cat([te, t0[e]])) for e, (Re, te) in enumerate(kept)]
     scores, focus = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
-    if on_support:
-        twin = [_twins(Re[score.argmin()], te[score.argmin()], s.focus) for s, (Re, te), score in zip(sources, kept, scores)]
-        twin_scores, twin_focus = _decide(target, sources, [k[0] for k in twin], [k[1] for k in twin])
-        kept = [(torch.cat([Re, Rw]), torch.cat([te, tw])) for (Re, te), (Rw, tw) in zip(kept, twin)]
-        # a twin never wins the registration (it is an alternative only): the figures without a plane stay
-        scores = [torch.cat([a, torch.maximum(b, a.min())]) for a, b in zip(scores, twin_scores)]
-        focus = [torch.cat([a, b]) for a, b in zip(focus, twin_focus)]
-    return [_registration(target, s, Re, te, score, f) for s, (Re, te), score, f in zip(sources, kept, scores, focus)]
+    regs = [_registration(target, s, Re, te, score, f) for s, (Re, te), score, f in zip(sources, kept, scores, focus)]
+    todo = [] if keeps is None else [e for e, reg in enumerate(regs) if not keeps[e](reg.T)]
+    if todo:
+        twin = [_twins(kept[e][0][scores[e].argmin()], kept[e][1][scores[e].argmin()], sources[e].focus) for e in todo]
+        twin_scores, twin_focus = _decide(target, [sources[e] for e in todo], [k[0] for k in twin], [k[1] for k in twin])
+        for e, (Rw, tw), b, f in zip(todo, twin, twin_scores, twin_focus):
+            # a twin never wins the registration (it is an alternative only)
+            regs[e] = _registration(target, sources[e], torch.cat([kept[e][0], Rw]), torch.cat([kept[e][1], tw]),
+                                    torch.cat([scores[e], torch.maximum(b, scores[e].min())]), torch.cat([focus[e], f]))
+    return regs
 
 
 def _stay(target: _Target, sources: list[_Source]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -413,14 +418,17 @@ def feasible_choice(reg: Registration, pose: np.ndarray, width: float, feasible:
 
 
 def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, seed: int = 0,
-                     index: list[int] | None = None, on_support: bool = False) -> list[Registration]:
+                     index: list[int] | None = None, widths: np.ndarray | None = None,
+                     feasible: Feasible | None = None) -> list[Registration]:
     """Each entry's cloud registered onto ``cloud`` (prepared once) with its grasp's fingertip
-    centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``); ``on_support``
-    as for ``_register_batch``."""
+    centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``). With
+    ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``)."""
     target = _prepare_target(cloud, np.random.default_rng(seed))
     index = list(range(len(entry_clouds))) if index is None else index
+    keeps = None if feasible is None else [
+        lambda T, P=P, w=w: bool(feasible((T @ P)[None], np.array([w]))[0]) for P, w in zip(poses, widths)]
     return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
-                              for c, P, i in zip(entry_clouds, poses, index)], on_support)
+                              for c, P, i in zip(entry_clouds, poses, index)], keeps)
 
 
 def transferred_entries(count: int) -> range:
@@ -456,5 +464,6 @@ def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np
     chosen = list(transferred_entries(len(entry_clouds)))
     if not chosen:
         return np.zeros((0, 4, 4)), np.zeros(0)
-    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen, feasible is not None)
+    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen,
+                            np.asarray(widths)[chosen], feasible)
     return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)

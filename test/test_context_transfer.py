@@ -192,15 +192,21 @@ def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
     grasps = load_object_grasps(file_for(DATASET, "proc/mug_001")).grasps
     on_handle = grasp_hits(surface, task_region_mask(obj, surface, "handle"), grasps.poses, grasps.widths)
     world = pose @ grasps.poses[on_handle]
-    grasp = world[np.flatnonzero(above_plane(world, grasps.widths[on_handle], [0.0, 0.0, 1.0, 0.0]))[0]]
+    i = np.flatnonzero(above_plane(world, grasps.widths[on_handle], [0.0, 0.0, 1.0, 0.0]))[0]
+    grasp, width = world[i], grasps.widths[on_handle][i:i + 1]
     first = downsample(capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001)), 2048, rng)
     second = capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001))
     tcp = gripper.tcp_positions(grasp[None])
     off = lambda reg: np.linalg.norm(gripper.tcp_positions((reg.T @ grasp)[None]) - tcp)
     plain, = register_entries(second, [first], grasp[None], seed=0)
-    supported, = register_entries(second, [first], grasp[None], seed=0, on_support=True)
+    table = lambda P, W: turnable_above_plane(P, W, np.array([0.0, 0.0, 1.0, 0.0]))
+    supported, = register_entries(second, [first], grasp[None], seed=0, widths=width, feasible=table)
     assert off(plain) > 0.03 and off(supported) < 0.01
-    assert len(supported.alternatives) >= 3 * len(SYMMETRY_TURNS)   # and its twins are alternatives
+    assert len(supported.alternatives) < len(SYMMETRY_TURNS)   # it keeps the grasp off the table: no twins
+    never = lambda P, W: np.zeros(len(P), dtype=bool)
+    twinned, = register_entries(second, [first], grasp[None], seed=0, widths=width, feasible=never)
+    np.testing.assert_allclose(twinned.T, supported.T)                  # twins never win the registration
+    assert len(twinned.alternatives) >= 3 * len(SYMMETRY_TURNS)         # but join its alternatives
 
 
 def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):
