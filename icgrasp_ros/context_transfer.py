@@ -80,7 +80,8 @@ class Registration:
     T: np.ndarray       # (4, 4): T applied to the source cloud lands it on the target
     residual: float     # the alignment's two-way score (m, ``_decide``)
     focus: float = 0.0  # mean distance (m) of the points about the grasp to the target (``_decide``)
-    alternatives: tuple["Registration", ...] = ()   # the other distinct candidates decided between, best first
+    alternatives: tuple["Registration", ...] = ()   # the other candidates decided between (on a support also the
+                                                    # unmoved motion and, where needed, the twins), by residual
 
 
 def _principal_axes(x: torch.Tensor) -> torch.Tensor:
@@ -359,7 +360,8 @@ def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] 
         twin = [_twins(kept[e][0][scores[e].argmin()], kept[e][1][scores[e].argmin()], sources[e].focus) for e in todo]
         twin_scores, twin_focus = _decide(target, [sources[e] for e in todo], [k[0] for k in twin], [k[1] for k in twin])
         for e, (Rw, tw), b, f in zip(todo, twin, twin_scores, twin_focus):
-            # a twin never wins the registration (it is an alternative only)
+            # a twin never wins the registration (it is an alternative only): one that fits better than the best
+            # gets the best's residual, so such twins follow it in the order they are made (axis, then angle)
             regs[e] = _registration(target, sources[e], torch.cat([kept[e][0], Rw]), torch.cat([kept[e][1], tw]),
                                     torch.cat([scores[e], torch.maximum(b, scores[e].min())]), torch.cat([focus[e], f]))
     return regs
@@ -405,7 +407,7 @@ def _registration(target: _Target, source: _Source, R: torch.Tensor, t: torch.Te
 
 def feasible_choice(reg: Registration, pose: np.ndarray, width: float, feasible: Feasible) -> Registration:
     """Of a registration and its alternatives whose points about the grasp fit within
-    SYMMETRY_SLACK of its own (plus FOCUS_TOLERANCE), the best one that carries the entry's grasp
+    SYMMETRY_SLACK of its own (plus FOCUS_TOLERANCE), the first one (by residual) that carries the entry's grasp
     (``pose``, ``width``) to where ``feasible`` allows it (e.g. off the table); ``reg`` if none
     does. Where the shape about the grasp is symmetric (a bar), two views of it fit as well
     turned about its axis (``_twins``), and a grasp that held came from free space: the turn
@@ -459,8 +461,8 @@ def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray
 def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
                     seed: int = 0, feasible: Feasible | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
-    ``cloud``: the ``transferred_entries`` registered (``register_entries``) and carried
-    (``carry_grasps``, with ``feasible`` if given). Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``,
+    as on a support) and carried (``carry_grasps``, with ``feasible`` if given). Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
     chosen = list(transferred_entries(len(entry_clouds)))
     if not chosen:
         return np.zeros((0, 4, 4)), np.zeros(0)

@@ -32,8 +32,8 @@ well-supported mode; contact is the number of cloud points between the pads rela
 plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
 similarity to the context's successes; aversion is the same similarity to the newest stored
 failures. While the planner explores (failures stored, no success yet) the grasps least like
-what failed rank first, and one whose fingertip centre lies within 3 cm of a better-ranked
-grasp's has its score halved (``spread_out``), so the executed grasps move on over the object
+what failed rank first, and a clear one whose fingertip centre lies within 3 cm of a better-ranked
+clear grasp's (itself not halved) has its score halved (``spread_out``), so the executed grasps move on over the object
 and lie apart (a hammer's handle after its head held but missed the task) instead of repeating
 one mode. With a context the context says where to grasp, and
 contact favours the bulky parts of an object (a mug's body, a hammer's head): with it in that
@@ -83,7 +83,7 @@ class PlanResult:
     scores: np.ndarray     # (N,) descending; in [0, 1] (module docstring), minus 1 if not clear of the cloud
     latency_ms: float
     context_size: int
-    dropped_by_plane: int = 0    # grasps through the support plane that no turn cleared
+    dropped_by_plane: int = 0    # grasps through the support plane that no turn cleared, summed over the batches
 
 
 def consensus_scores(poses: np.ndarray) -> np.ndarray:
@@ -163,9 +163,9 @@ def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray
 
 
 def spread_out(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ranked grasps with the score of each one whose fingertip centre lies within SPREAD_RADIUS
-    of a better-ranked grasp's (not itself moved) halved, best first again: the first grasps
-    executed lie apart."""
+    """Ranked grasps with the score of each clear one (score ≥ 0) whose fingertip centre lies
+    within SPREAD_RADIUS of a better-ranked clear grasp whose score was not halved, halved; best
+    first again: the first grasps executed lie apart."""
     tcp = gripper.tcp_positions(poses)
     leaders: list[int] = []
     scores = scores.copy()

@@ -98,6 +98,11 @@ def test_too_few_grasps_above_the_support_plane_are_topped_up_with_new_seeds():
     poses, _, dropped = sample_above_plane(far, sample, 4, 5, plane)
     assert len(poses) == 2 and dropped == 6   # 2 of 4 is enough
     assert len(sample_above_plane(far, sample, 8, 5, None)[0]) == 8   # no plane: as sampled
+    seeds = []
+    through = lambda seed: seeds.append(seed) or (sample(seed)[0] @ make_pose(np.eye(3), [0.0, 0.0, -2.0]),
+                                                  np.full(8, 0.05))
+    poses, _, dropped = sample_above_plane(far, through, 8, 5, plane, topup=2)
+    assert len(poses) == 0 and dropped == 24 and len(set(seeds)) == 3   # never clear: 1 + topup batches, no more
 
 
 def test_spread_out_halves_a_grasp_next_to_a_better_one():
@@ -113,7 +118,8 @@ def test_the_planner_explores_away_from_failures_until_a_success_is_stored(polic
     explore = stored_planner(policy, cloud, 0, failures=3)
     assert explore._exploring([]) and not stored_planner(policy, cloud, 0)._exploring([])
     assert not stored_planner(policy, cloud, 0, failures=3, context_size=0)._exploring([])
-    assert not stored_planner(policy, cloud, 1, failures=3)._exploring(stored_planner(policy, cloud, 1).context()[0])
+    with_success = stored_planner(policy, cloud, 1, failures=3)
+    assert not with_success._exploring(with_success.context()[0])
     away = explore.plan(cloud, 16, steps=3, seed=0)
     none = stored_planner(policy, cloud, 0).plan(cloud, 16, steps=3, seed=0)
     np.testing.assert_allclose(np.sort(none.widths), np.sort(away.widths))   # the same grasps,

@@ -48,7 +48,8 @@ PARAMETERS = {
                     "successes among failures) or diverse (spread over feature space)")),
     "context_ranking": (True, ParameterDescriptor(
         description="rank grasps by their feature similarity to the context as well as by the success "
-                    "scorer (or consensus, for a checkpoint without one)")),
+                    "scorer (or consensus, for a checkpoint without one); while only failures are stored, "
+                    "rank away from them and spread the best grasps apart")),
     "context_transfer": (TRANSFER_T, ParameterDescriptor(
         description="flow time (0..1) at which planning starts on the paths to the context's grasps carried onto "
                     "the cloud by registration; 0: from pure noise (the learned context encoder alone), 1: the "

@@ -105,7 +105,8 @@ class SimNode(Node):
 
     def reset(self, name: str | None = None, keep_pose: bool = False) -> str:
         """New episode: the object (default: the current one) settles in a new random pose, or
-        with ``keep_pose`` stays as it lies and the camera takes a fresh view."""
+        with ``keep_pose`` stays as it lies and the camera takes a fresh view (another object
+        than the current one is always put down anew)."""
         name = name or (self.episode.object if self.episode else self._object_list()[0])
         number = len(self.history) + (self.episode is not None)
         rng = np.random.default_rng([self.get_parameter("seed").value, number])
