@@ -23,6 +23,7 @@ each draws its own seeded subsets (``_Source``), so it lands as it would registe
 from __future__ import annotations
 
 import itertools
+from functools import partial
 from dataclasses import dataclass
 from typing import Callable
 
@@ -414,9 +415,14 @@ def feasible_choice(reg: Registration, pose: np.ndarray, width: float, feasible:
     that sends it through the table is the wrong one."""
     near = [reg] + [a for a in reg.alternatives if a.focus <= SYMMETRY_SLACK * reg.focus + FOCUS_TOLERANCE]
     for r in near:
-        if feasible((r.T @ pose)[None], np.array([width]))[0]:
+        if _keeps_grasp(feasible, pose, width, r.T):
             return Registration(r.T, r.residual, r.focus)
     return reg
+
+
+def _keeps_grasp(feasible: Feasible, pose: np.ndarray, width: float, T: np.ndarray) -> bool:
+    """Whether the motion ``T`` carries the grasp (``pose``, ``width``) to where ``feasible`` allows it."""
+    return bool(feasible((T @ pose)[None], np.array([width]))[0])
 
 
 def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, seed: int = 0,
@@ -427,8 +433,7 @@ def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: n
     ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``)."""
     target = _prepare_target(cloud, np.random.default_rng(seed))
     index = list(range(len(entry_clouds))) if index is None else index
-    keeps = None if feasible is None else [
-        lambda T, P=P, w=w: bool(feasible((T @ P)[None], np.array([w]))[0]) for P, w in zip(poses, widths)]
+    keeps = None if feasible is None else [partial(_keeps_grasp, feasible, P, float(w)) for P, w in zip(poses, widths)]
     return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
                               for c, P, i in zip(entry_clouds, poses, index)], keeps)
 

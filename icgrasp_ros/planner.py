@@ -10,10 +10,11 @@ With a support plane (an object on a table) most flow samples go through the tab
 often under 8 could be turned off it, and fewer than 4 in many plans, so the robot had
 little to choose from. While fewer than half are left, the planner samples more batches
 (``sample_above_plane``); the closed loop's round-0 lift success rose from 0.51 to 0.68 on
-the task objects and from 0.60 to 0.73 on unseen ones (README). And where the context's grasps, carried onto the cloud, all go
-through the table and no turn about the jaw axis gets one off it (a bar that lay on its side
-now pinched from above and below), the flow starts on them at FALLBACK_T instead of 0.99: far
-enough back to find a grasp nearby that clears the table, close enough to stay near them.
+the task objects and from 0.60 to 0.73 on unseen ones (README). And where the context's
+grasps, carried onto the cloud, all go through the table and no turn about the jaw axis gets
+one off it (a bar that lay on its side now pinched from above and below), the flow starts on
+them at FALLBACK_T instead of 0.99: far enough back to find a grasp nearby that clears the
+table, close enough to stay near them.
 
 The score:
 
@@ -32,10 +33,11 @@ well-supported mode; contact is the number of cloud points between the pads rela
 plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
 similarity to the context's successes; aversion is the same similarity to the newest stored
 failures. While the planner explores (failures stored, no success yet) the grasps least like
-what failed rank first, and a clear one whose fingertip centre lies within 3 cm of a better-ranked
-clear grasp's (itself not halved) has its score halved (``spread_out``), so the executed grasps move on over the object
-and lie apart (a hammer's handle after its head held but missed the task) instead of repeating
-one mode. With a context the context says where to grasp, and
+what failed rank first, and a clear one whose fingertip centre lies within 3 cm of a
+better-ranked clear grasp's (itself not halved) has its score halved (``spread_out``), so the
+executed grasps move on over the object and lie apart (a hammer's handle after its head held
+but missed the task) instead of repeating one mode. With a context the context says where to
+grasp, and
 contact favours the bulky parts of an object (a mug's body, a hammer's head): with it in that
 score, handle hits fell by 7–10 points; the scorer in consensus' place kept them and lifted
 success (README).
@@ -227,9 +229,11 @@ class GraspPlanner:
         sample = lambda s: self.policy.plan(pts, num_grasps, seed=s, steps=steps, context=steer, encoded=encoded,
                                             start=start_grasps, start_t=start_t)
         poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane, self.topup)
-        poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed, self._ranking(pts, encoded, seed, chosen, context),
+        exploring = self._exploring(chosen)
+        poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed,
+                                                      self._ranking(pts, encoded, seed, chosen, context, exploring),
                                                       support_plane, scorer_of(self.policy, encoded))
-        if self._exploring(chosen):
+        if exploring:
             poses, widths, scores = spread_out(poses, widths, scores)
         poses, widths, scores = poses[:num_grasps], widths[:num_grasps], scores[:num_grasps]
         size = len(context) if context is not None else 0
@@ -257,12 +261,13 @@ class GraspPlanner:
         return not chosen and self.rank_by_context and self.context_size > 0 and self.store.count(success=False) > 0
 
     def _ranking(self, points: np.ndarray, encoded: EncodedCloud, seed: int, chosen: list[ContextEntry],
-                 context: ContextQueries | None) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+                 context: ContextQueries | None, exploring: bool
+                 ) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
         """The ranking's affinity term (module docstring): to the context's successes, minus the
-        aversion to the newest failures while no success is stored, or None (no ranking by context)."""
+        aversion to the newest failures while ``exploring``, or None (no ranking by context)."""
         if chosen and self.rank_by_context and context is not None:
             return lambda P, W: self._affinity(points, encoded, P, W, seed, chosen, context)
-        if not self._exploring(chosen):
+        if not exploring:
             return None
         failures = self.store.entries(success=False)[-AVERSION_FAILURES:]
         queries = self.cache.get(self.policy, failures)
