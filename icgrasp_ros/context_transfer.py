@@ -12,7 +12,10 @@ clouds, so the result is equivariant), the 24 proper signed axis matches and RAN
 seeded rotations scored at once on a distance field of the target (first with a few points,
 then the best COARSE[2] with more), the best REFINE_KEEP refined by trimmed point-to-point ICP
 (its first pairs looked up in the same field, the last ones exact); of those, the best DECIDE[0]
-distinct ones are decided between by an exact two-way distance (``_decide``).
+distinct ones are decided between by an exact two-way distance (``_decide``); on a support,
+with its normal given, a point that the other cloud's single view could not have seen (behind
+what it saw, ``visibility``) counts as matched: two views of a mug from opposite sides share
+little surface, and without this the fit laid one side on the other.
 Points near a focus (the grasp's fingertip centre) are never trimmed and count on top, so the
 part the grasp held must land on the same shape. Symmetric objects stay ambiguous, as for any
 shape matching; with several entries, the transferred grasps vote (``transfer_grasps``).
@@ -35,6 +38,7 @@ from scipy.spatial import cKDTree
 from icgrasp_ros import gripper
 from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.point_cloud import downsample, validate_cloud
+from icgrasp_ros.visibility import DepthMap, depth_map
 
 VOXEL = 0.004           # m, the target's distance field
 MARGIN = 0.03           # m of field around the target's bounding box
@@ -55,6 +59,7 @@ RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best
 SYMMETRY_TURNS = np.radians(np.arange(30, 360, 30))   # about each principal axis (``_twins``)
 SYMMETRY_SLACK = 1.5  # alternatives whose focus fit is within this factor of the best's may replace it (feasible_choice)
 FOCUS_TOLERANCE = 0.001  # m added to that bound (sensor noise)
+HIDDEN = 0.002        # m: the most a point its other view could not have seen adds to a score (``_unseen_capped``)
 VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
 
 
@@ -235,6 +240,7 @@ class _Source:
     icp: torch.Tensor           # ICP[0] points paired by ICP
     decide: torch.Tensor        # DECIDE[1] points the distinct candidates are decided with
     focus: torch.Tensor         # (3,) the focus in the principal frame (the centroid without one)
+    view: DepthMap | None       # what its camera saw (principal frame); None unless on a support and one view
 
     def shapes(self) -> tuple[int, ...]:
         return len(self.score), len(self.local), len(self.icp), len(self.decide)
@@ -253,16 +259,25 @@ def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: l
     Rs, ts = torch.cat(R), torch.cat(t)
     n = sources[0].decide.shape[0]
     pts = torch.stack([torch.cat([s.decide, s.local]) for s in sources])[owner]       # (M, n + L, 3)
-    d_all = target.exact(_moved(pts, Rs, ts))[0]
+    moved = _moved(pts, Rs, ts)
+    d_all = _unseen_capped(target.view, moved, target.exact(moved)[0])
     focus = d_all[:, n:].mean(1) if d_all.shape[1] > n else torch.zeros(len(d_all))
     d = d_all[:, :n].clamp(max=CAP).mean(1) + focus
     back = (target.back[None] - ts[:, None]) @ Rs              # target points in each source's frame
     scores = []
     for e, s in enumerate(sources):
         d_back, _ = cKDTree(s.points).query(back[owner == e].reshape(-1, 3).numpy())
-        d_back = torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1)
+        d_back = _unseen_capped(s.view, back[owner == e], torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1))
         scores.append(d[owner == e] + d_back.clamp(max=CAP).mean(1))
     return scores, [focus[owner == e] for e in range(len(sources))]
+
+
+def _unseen_capped(view: DepthMap | None, pts: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
+    """``dist`` (...) of points ``pts`` (..., 3) to a cloud, capped at HIDDEN where the cloud's
+    view could not have seen them (``visibility``): no evidence against the motion."""
+    if view is None:
+        return dist
+    return torch.where(torch.as_tensor(view.hidden(pts.numpy())), dist.clamp(max=HIDDEN), dist)
 
 
 def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
@@ -282,6 +297,7 @@ class _Target:
     field: DistanceField    # of the cloud in its principal frame
     exact: Pairs            # nearest of EXACT_POINTS of the cloud (principal frame), for the last ICP pairs
     back: torch.Tensor      # DECIDE[1] of the cloud's points (principal frame), scored against each source
+    view: DepthMap | None   # what its camera saw (principal frame); None unless on a support and one view
 
 
 def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -290,15 +306,16 @@ def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.n
     return c, _principal_axes(_subset(points, 1024, rng) - torch.as_tensor(c, dtype=torch.float32)).double().numpy()
 
 
-def _prepare_target(target: np.ndarray, rng: np.random.Generator) -> _Target:
+def _prepare_target(target: np.ndarray, rng: np.random.Generator, up: np.ndarray | None = None) -> _Target:
     target = validate_cloud(target)
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
     return _Target(c, axes, DistanceField(local), _exact_pairs(_subset(local, EXACT_POINTS, rng)),
-                   _subset(local, DECIDE[1], rng))
+                   _subset(local, DECIDE[1], rng), _view(local, axes, up))
 
 
-def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndarray | None) -> _Source:
+def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndarray | None,
+                    up: np.ndarray | None = None) -> _Source:
     source = validate_cloud(source)
     c, axes = _principal_frame(source, rng)
     local = (source - c) @ axes
@@ -306,7 +323,14 @@ def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndar
     near = _near(local, None if focus is None else (focus - c) @ axes, FOCUS_POINTS)
     R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
     centre = torch.zeros(3) if focus is None else torch.as_tensor((focus - c) @ axes, dtype=torch.float32)
-    return _Source(c, axes, local, score, near, R, _subset(local, ICP[0], rng), _subset(local, DECIDE[1], rng), centre)
+    return _Source(c, axes, local, score, near, R, _subset(local, ICP[0], rng), _subset(local, DECIDE[1], rng), centre,
+                   _view(local, axes, up))
+
+
+def _view(local: np.ndarray, axes: np.ndarray, up: np.ndarray | None) -> DepthMap | None:
+    """What the camera of a cloud (``local``: in its principal frame, ``axes``) saw, with the
+    support's normal ``up`` (the cloud's frame); None without a support or for a fused cloud."""
+    return None if up is None else depth_map(local, axes.T @ up)
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
@@ -338,8 +362,9 @@ def _register(target: _Target, sources: list[_Source], keeps: list[Keeps] | None
 def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None) -> list[Registration]:
     """``_register`` for sources of equal subset sizes. With ``keeps`` (per source: whether a
     motion keeps its grasp where it can be executed, e.g. off the table) the object rests on a
-    support, so it may have stayed where it was (the motion that leaves it there, refined by ICP,
-    is decided on with the others) and a grasp that held came from free space: where the best
+    support, so it may have stayed where it was (the motion that leaves it there is decided on
+    with the others, as it is and refined by ICP: between two partial views ICP slides it
+    towards more overlap, 1-3 cm off) and a grasp that held came from free space: where the best
     motion does not keep the grasp, its ``_twins`` join its alternatives for ``feasible_choice``."""
     src, local, R = (torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations"))
     t = torch.zeros(*R.shape[:2], 3)
@@ -352,8 +377,8 @@ def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] 
     kept = [_distinct(R[e], t[e], order[e]) for e in range(len(sources))]
     if keeps is not None:
         R0, t0 = _stay(target, sources)
-        R0, t0 = _icp(target.exact, icp_src, *_icp(target.field.pairs, icp_src, R0, t0, ICP[1], local), ICP[2], local)
-        kept = [(torch.cat([Re, R0[e]]), torch.cat([te, t0[e]])) for e, (Re, te) in enumerate(kept)]
+        R1, t1 = _icp(target.exact, icp_src, *_icp(target.field.pairs, icp_src, R0, t0, ICP[1], local), ICP[2], local)
+        kept = [(torch.cat([Re, R0[e], R1[e]]), torch.cat([te, t0[e], t1[e]])) for e, (Re, te) in enumerate(kept)]
     scores, focus = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
     regs = [_registration(target, s, Re, te, score, f) for s, (Re, te), score, f in zip(sources, kept, scores, focus)]
     todo = [] if keeps is None else [e for e, reg in enumerate(regs) if not keeps[e](reg.T)]
@@ -427,15 +452,17 @@ def _keeps_grasp(feasible: Feasible, pose: np.ndarray, width: float, T: np.ndarr
 
 def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, seed: int = 0,
                      index: list[int] | None = None, widths: np.ndarray | None = None,
-                     feasible: Feasible | None = None) -> list[Registration]:
+                     feasible: Feasible | None = None, up: np.ndarray | None = None) -> list[Registration]:
     """Each entry's cloud registered onto ``cloud`` (prepared once) with its grasp's fingertip
     centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``). With
-    ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``)."""
-    target = _prepare_target(cloud, np.random.default_rng(seed))
+    ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``);
+    with the support's normal ``up`` (all clouds in one frame, the camera above the support),
+    a point one view could not have seen is no evidence against a motion (``_unseen_capped``)."""
+    target = _prepare_target(cloud, np.random.default_rng(seed), up)
     index = list(range(len(entry_clouds))) if index is None else index
     keeps = None if feasible is None else [partial(_keeps_grasp, feasible, P, float(w)) for P, w in zip(poses, widths)]
-    return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0])
-                              for c, P, i in zip(entry_clouds, poses, index)], keeps)
+    return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0],
+                                              up) for c, P, i in zip(entry_clouds, poses, index)], keeps)
 
 
 def transferred_entries(count: int) -> range:
@@ -464,13 +491,15 @@ def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray
 
 
 def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
-                    seed: int = 0, feasible: Feasible | None = None) -> tuple[np.ndarray, np.ndarray]:
+                    seed: int = 0, feasible: Feasible | None = None, up: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
-    ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``,
-    as on a support) and carried (``carry_grasps``, with ``feasible`` if given). Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``
+    and ``up``, as on a support) and carried (``carry_grasps``, with ``feasible`` if given).
+    Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
     chosen = list(transferred_entries(len(entry_clouds)))
     if not chosen:
         return np.zeros((0, 4, 4)), np.zeros(0)
     regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen,
-                            np.asarray(widths)[chosen], feasible)
+                            np.asarray(widths)[chosen], feasible, up)
     return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)

@@ -24,6 +24,7 @@ The score:
     score = (consensus + (1 + affinity) / 2) / 2       and with context,
     with -aversion in affinity's place                 while exploring,
     minus 1 for grasps that still collide with the cloud, or cross the support plane (score < 0),
+    plus 1 for a clear stored success the registration left where it held (``held_in_place``),
 
 where P(success) is the checkpoint's fitted success scorer (``success_scorer``: ϕ's joint
 queries at the cleared grasp and the clearance cues); consensus is the share of the other
@@ -76,13 +77,14 @@ TOPUP_SEED_STRIDE = 1_000_003       # between the flow seeds of those batches
 FALLBACK_T = 0.5                    # flow start on the carried grasps when no turn gets one off the support plane
 SPREAD_RADIUS = 0.03                # m between fingertip centres of grasps executed apart while exploring
 AVERSION_FAILURES = 16              # newest stored failures the ranking moves away from while no success is stored
+HELD_TOLERANCE = (1e-4, 1e-3)       # m, and max |R - R'| entry: a carried grasp this close to its stored pose did not move
 
 
 @dataclass
 class PlanResult:
     poses: np.ndarray      # (N, 4, 4) best first, the cloud's frame
     widths: np.ndarray     # (N,)
-    scores: np.ndarray     # (N,) descending; in [0, 1] (module docstring), minus 1 if not clear of the cloud
+    scores: np.ndarray     # (N,) descending; in [0, 1] (module docstring), minus 1 if not clear of the cloud, plus 1 if held in place
     latency_ms: float
     context_size: int
     dropped_by_plane: int = 0    # grasps through the support plane that no turn cleared, summed over the batches
@@ -145,12 +147,12 @@ def scorer_of(policy, encoded: EncodedCloud) -> SuccessOf | None:
 
 def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int,
                        affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-                       plane: np.ndarray | None = None, success_of: SuccessOf | None = None
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                       plane: np.ndarray | None = None, success_of: SuccessOf | None = None,
+                       held: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
     them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
-    cleared grasps if given, else ``success_of`` if given). Returns poses, widths, scores and
-    the clear mask, in that order."""
+    cleared grasps if given, else ``success_of`` if given; plus 1 where the mask ``held`` is set
+    and the grasp is clear). Returns poses, widths, scores and the clear mask, in that order."""
     refined, cues = clear_against_cloud(points, poses, widths, seed, plane)
     contact, consensus = cues[:, 0], cues[:, 2]
     success = success_of(refined.poses, refined.widths, cues) if success_of is not None and len(cues) else None
@@ -159,9 +161,21 @@ def rank_against_cloud(points: np.ndarray, poses: np.ndarray, widths: np.ndarray
         scores = 0.5 * (support + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
     else:
         scores = success if success is not None else 0.5 * (consensus + contact)
-    scores = scores - (~refined.clear)
+    scores = scores - (~refined.clear) + (refined.clear & held if held is not None else 0)
     order = np.argsort(-scores, kind="stable")
     return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
+
+
+def held_in_place(carried: np.ndarray, stored: np.ndarray) -> np.ndarray:
+    """Mask of carried grasps (K, 4, 4) equal to one of the stored grasps (B, 4, 4) within
+    HELD_TOLERANCE: the registration found the object where it lay when that grasp held (its
+    unmoved motion won, ``context_transfer._stay``), so the grasp is planned again as it was;
+    the flow would move it by up to 2 cm (a mug's handle, seen anew from another side)."""
+    if not len(carried) or not len(stored):
+        return np.zeros(len(carried), dtype=bool)
+    shift = np.linalg.norm(carried[:, None, :3, 3] - stored[None, :, :3, 3], axis=-1)
+    turn = np.abs(carried[:, None, :3, :3] - stored[None, :, :3, :3]).max((-1, -2))
+    return ((shift <= HELD_TOLERANCE[0]) & (turn <= HELD_TOLERANCE[1])).any(1)
 
 
 def spread_out(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -230,9 +244,12 @@ class GraspPlanner:
                                             start=start_grasps, start_t=start_t)
         poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane, self.topup)
         exploring = self._exploring(chosen)
+        held = self._held(start_grasps, chosen)
+        poses, widths = np.concatenate([held[0], poses]), np.concatenate([held[1], widths])
+        bonus = np.arange(len(poses)) < len(held[0])
         poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed,
                                                       self._ranking(pts, encoded, seed, chosen, context, exploring),
-                                                      support_plane, scorer_of(self.policy, encoded))
+                                                      support_plane, scorer_of(self.policy, encoded), bonus)
         if exploring:
             poses, widths, scores = spread_out(poses, widths, scores)
         poses, widths, scores = poses[:num_grasps], widths[:num_grasps], scores[:num_grasps]
@@ -248,13 +265,23 @@ class GraspPlanner:
             return None, self.transfer_t
         feasible = None if support_plane is None else lambda P, W: turnable_above_plane(P, W, support_plane)
         carried = transfer_grasps(points, [e.cloud for e in chosen], np.stack([e.pose for e in chosen]),
-                                  np.array([e.width for e in chosen]), seed, feasible)
+                                  np.array([e.width for e in chosen]), seed, feasible,
+                                  None if support_plane is None else support_plane[:3])
         if support_plane is None:
             return carried, self.transfer_t
         turned, keep = turn_above_plane(points, *carried, support_plane, np.random.default_rng(seed))
         if not keep.any():
             return carried, min(FALLBACK_T, self.transfer_t)
         return (turned[keep], carried[1][keep]), self.transfer_t
+
+    @staticmethod
+    def _held(start: tuple[np.ndarray, np.ndarray] | None, chosen: list[ContextEntry]
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """The carried grasps (and widths) that are ``held_in_place`` (none without a start)."""
+        if start is None:
+            return np.zeros((0, 4, 4)), np.zeros(0)
+        held = held_in_place(start[0], np.stack([e.pose for e in chosen]))
+        return start[0][held], start[1][held]
 
     def _exploring(self, chosen: list[ContextEntry]) -> bool:
         """Whether the planner explores (module docstring): failures are stored, no success is."""

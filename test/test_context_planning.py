@@ -187,7 +187,7 @@ def test_clean_selection_in_the_planner_leaves_out_a_success_among_failures():
     assert len(fifo.context()[1]) == 2
     entries, kept = clean.context()
     assert [e.success for e in entries] == [True] and np.allclose(entries[0].pose, poses[body])
-    assert clean.centre.count == 32 and len(kept) == 1
+    assert clean.centre.count >= 32 and len(kept) == 1    # the plan's 2 x 16 grasps (and any held in place)
     body_q = base.encode_context([s.surface], poses[body:body + 1], s.widths[body:body + 1])
     torch.testing.assert_close(kept.feat, body_q.feat, atol=1e-4, rtol=0)
 

@@ -15,7 +15,7 @@ from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
 from icgrasp_ros.grasp_refinement import above_plane, turnable_above_plane
 from icgrasp_ros.objects import load_object
-from icgrasp_ros.planner import FALLBACK_T, GraspPlanner
+from icgrasp_ros.planner import FALLBACK_T, GraspPlanner, held_in_place
 from icgrasp_ros.policy import GraspPolicy
 
 DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
@@ -156,6 +156,32 @@ def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_ea
     assert above_plane(result.poses, result.widths, plane).all()
 
 
+def test_a_stored_success_on_the_object_as_it_lies_is_planned_again_first(shipped, views, verified):
+    """On a support, the entry's own cloud again: the registration leaves the object where it
+    lay, and the grasp that held there comes first, as it was (the flow would move it)."""
+    a, _ = views
+    grasp, width = verified
+    store = ContextStore(None, capacity=8)
+    store.add(ContextEntry(a.astype(np.float32), grasp, width, "world", True))
+    below = np.array([0.0, 0.0, 1.0, 1.0])                # a table a metre down: every grasp clears it
+    planner = GraspPlanner(shipped, store, transfer_t=0.99)
+    result = planner.plan(a, 8, 10, 0, support_plane=below)
+    np.testing.assert_allclose(result.poses[0], grasp, atol=1e-5)
+    assert result.scores[0] >= 1.0 > result.scores[1] and np.all(np.diff(result.scores) <= 0)
+    moved_away = planner.plan(moved(a, motion(6)), 8, 10, 0, support_plane=below)
+    assert moved_away.scores[0] < 1.0                        # moved: nothing is held in place
+
+
+def test_held_in_place_needs_the_stored_pose_within_a_tenth_of_a_millimetre():
+    stored = make_pose(np.eye(3), np.array([0.1, 0.0, 0.2]))[None]
+    shifted = stored.copy()
+    shifted[0, 0, 3] += 5e-4
+    c, s = np.cos(0.01), np.sin(0.01)                        # turned by 0.6 degrees about z
+    turned = stored @ make_pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
+    np.testing.assert_array_equal(held_in_place(np.concatenate([stored, shifted, turned]), stored), [True, False, False])
+    assert held_in_place(stored, np.zeros((0, 4, 4))).shape == (1,)
+
+
 def test_a_near_equal_alternative_that_keeps_the_grasp_off_the_table_replaces_the_best():
     """A symmetric shape about the grasp: the best motion sends the grasp through the table
     (z < 0), an alternative fits the grasp's surroundings about as well and keeps it above."""
@@ -175,25 +201,31 @@ def test_a_near_equal_alternative_that_keeps_the_grasp_off_the_table_replaces_th
     np.testing.assert_allclose(poses[0], grasp)
 
 
-def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
-    """Two camera views of a mug that did not move: plain registration lays the first view's
-    visible side on the second's (the handle grasp lands 4.6 cm off); on a support the motion
-    that leaves the mug where it lies is decided on too, and wins."""
-    from icgrasp_ros.camera import DepthCamera, capture_cloud
+def mug_on_table(rotation):
+    """proc/mug_001 settled on the sim's table from ``rotation``: its scene, and the first
+    verified handle grasp above the table (world frame) with its width (1,)."""
     from icgrasp_ros.executor import GraspExecutor, Scene, settle_on_table
-    from icgrasp_ros.point_cloud import downsample
     from icgrasp_ros.regions import grasp_hits, task_region_mask
 
     obj = load_object("proc/mug_001")
-    rng = np.random.default_rng([1, 0])
-    pose = settle_on_table(obj, random_rotations(1, rng)[0])
-    scene = GraspExecutor(Scene(obj, pose, table=True))
+    pose = settle_on_table(obj, rotation)
     surface, _ = obj.sample_surface(2000, np.random.default_rng(0))
     grasps = load_object_grasps(file_for(DATASET, "proc/mug_001")).grasps
     on_handle = grasp_hits(surface, task_region_mask(obj, surface, "handle"), grasps.poses, grasps.widths)
     world = pose @ grasps.poses[on_handle]
     i = np.flatnonzero(above_plane(world, grasps.widths[on_handle], [0.0, 0.0, 1.0, 0.0]))[0]
-    grasp, width = world[i], grasps.widths[on_handle][i:i + 1]
+    return GraspExecutor(Scene(obj, pose, table=True)), world[i], grasps.widths[on_handle][i:i + 1]
+
+
+def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
+    """Two camera views of a mug that did not move: plain registration lays the first view's
+    visible side on the second's (the handle grasp lands 4.6 cm off); on a support the motion
+    that leaves the mug where it lies is decided on too, and wins."""
+    from icgrasp_ros.camera import DepthCamera, capture_cloud
+    from icgrasp_ros.point_cloud import downsample
+
+    rng = np.random.default_rng([1, 0])
+    scene, grasp, width = mug_on_table(random_rotations(1, rng)[0])
     first = downsample(capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001)), 2048, rng)
     second = capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001))
     tcp = gripper.tcp_positions(grasp[None])
@@ -207,6 +239,26 @@ def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
     twinned, = register_entries(second, [first], grasp[None], seed=0, widths=width, feasible=never)
     np.testing.assert_allclose(twinned.T, supported.T)                  # twins never win the registration
     assert len(twinned.alternatives) >= 3 * len(SYMMETRY_TURNS)         # but join its alternatives
+
+
+def test_on_a_support_opposite_single_views_of_an_unmoved_mug_register_where_it_lies():
+    """An upright mug seen from opposite sides: the two views share little surface, and a plain
+    two-way fit lays one shell on the other (the handle grasp lands 10 cm off). With the
+    support's normal each view's camera side is known, the points one view could not see
+    are no evidence, and the mug stays where it is."""
+    from icgrasp_ros.camera import DepthCamera
+
+    scene, grasp, width = mug_on_table(np.eye(3))
+    centre, camera = scene.scene.pose[:3, 3], DepthCamera(noise_std=0.001)
+    eye = lambda azimuth: centre + 0.5 * np.array([np.cos(0.7) * np.cos(azimuth), np.cos(0.7) * np.sin(azimuth), np.sin(0.7)])
+    first = camera.capture(scene, eye(0.0), centre, np.random.default_rng(1))
+    second = camera.capture(scene, eye(np.pi), centre, np.random.default_rng(2))
+    table = lambda P, W: turnable_above_plane(P, W, np.array([0.0, 0.0, 1.0, 0.0]))
+    off = lambda up: np.linalg.norm(gripper.tcp_positions((register_entries(
+        second, [first], grasp[None], seed=0, widths=width, feasible=table, up=up)[0].T @ grasp)[None])
+        - gripper.tcp_positions(grasp[None]))
+    assert off(None) > 0.05
+    assert off(np.array([0.0, 0.0, 1.0])) < 0.005
 
 
 def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):
