@@ -16,6 +16,9 @@ no height field along any direction; it gets no direction (None) and is scored a
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
 from scipy.ndimage import grey_dilation
 
@@ -26,6 +29,9 @@ CAMERA_DISTANCE = 0.5     # m from the cloud's centroid the camera is assumed at
 LAYER_GAP = 0.006         # m: a cell whose points spread more than this along a direction holds two layers
 SINGLE_VIEW = 0.06        # at most this share of points in two-layer cells: a single view
 BEHIND = 0.005            # m behind the seen surface a point must lie to count as hidden
+CACHED = 64               # directions kept (a context entry's cloud is registered again at every plan)
+
+_directions: OrderedDict[bytes, np.ndarray | None] = OrderedDict()
 
 
 def _hemisphere(n: int) -> np.ndarray:
@@ -75,12 +81,22 @@ def _layered_share(points: np.ndarray) -> np.ndarray:
     return ((hi - lo)[flat] > LAYER_GAP).mean(1)
 
 
-def view_direction(points: np.ndarray, up: np.ndarray, seed: int = 0) -> np.ndarray | None:
+def view_direction(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
     """Unit direction (3,) from the cloud towards the camera that took it, in the cloud's own
     frame, on the side of ``up`` (the support's normal: the camera looks down on it; the cloud
     alone cannot tell the front of a surface from its back); None if the cloud is not one view
-    (no direction makes it a height field)."""
-    rng = np.random.default_rng(seed)
+    (no direction makes it a height field). The last CACHED are remembered by the clouds' bytes."""
+    key = hashlib.blake2b(np.ascontiguousarray(points, float).tobytes() + np.asarray(up, float).tobytes()).digest()
+    if key not in _directions:
+        _directions[key] = _search(points, up)
+        while len(_directions) > CACHED:
+            _directions.popitem(last=False)
+    return _directions[key]
+
+
+def _search(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
+    """``view_direction``, searched (on SAMPLE points of a seeded draw)."""
+    rng = np.random.default_rng(0)
     sample = points[rng.choice(len(points), SAMPLE, replace=False)] if len(points) > SAMPLE else points
     share = _layered_share(sample)
     best = int(share.argmin())
@@ -116,7 +132,7 @@ class DepthMap:
         return (inside & behind).reshape(points.shape[:-1])
 
 
-def depth_map(points: np.ndarray, up: np.ndarray, seed: int = 0) -> DepthMap | None:
+def depth_map(points: np.ndarray, up: np.ndarray) -> DepthMap | None:
     """The cloud's ``DepthMap`` along its ``view_direction``; None if it is not one view."""
-    d = view_direction(points, up, seed)
+    d = view_direction(points, up)
     return None if d is None else DepthMap(points, d)

@@ -54,3 +54,15 @@ def test_points_behind_the_seen_surface_are_hidden_and_in_front_or_beside_it_are
     assert not seen.hidden(in_front).any()
     assert not seen.hidden(beside).any()
     assert seen.hidden(np.stack([behind, behind])).shape == (2, 3)
+
+
+def test_a_cloud_seen_again_reuses_its_direction_and_another_gets_its_own():
+    from icgrasp_ros import visibility
+
+    d = np.array([0.0, 0.0, 1.0])
+    view = seen_from(d)
+    first = view_direction(view, d)
+    assert view_direction(view.copy(), d) is first                   # remembered by the cloud's bytes
+    other = view_direction(seen_from(np.array([0.6, 0.0, 0.8])), d)
+    assert other is not first and other[0] > 0.4
+    assert len(visibility._directions) <= visibility.CACHED
