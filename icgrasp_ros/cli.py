@@ -186,6 +186,29 @@ def _cmd_bench_transfer(args: argparse.Namespace) -> int:
     return _report(result, args.json, "\n".join(lines))
 
 
+def _cmd_bench_view_pairs(args: argparse.Namespace) -> int:
+    import torch
+
+    from icgrasp_ros.bench_view_pairs import TASK_OBJECTS, bench_view_pairs
+    from icgrasp_ros.objects import resolve_objects
+
+    torch.set_num_threads(args.threads)
+    result = bench_view_pairs(resolve_objects(args.objects or TASK_OBJECTS), args.poses, args.camera_views, args.region, args.dataset,
+                              args.seed, not args.no_visibility, not args.no_progress)
+    return _report(result, args.json, "\n".join(
+        f"{key}: {r['count']} pairs, on the {result['region']} {r['on_region']:.2f}, and turnable off the table "
+        f"{r['on_region_off_table']:.2f}" for key, r in result["pairs"].items()))
+
+
+def _registration_bench_args(parser: argparse.ArgumentParser, seed: int) -> None:
+    """The options the registration benchmarks share: dataset, seed, threads, progress, JSON."""
+    parser.add_argument("--dataset", default=DEFAULT_DATASET, help="grasp dataset directory")
+    parser.add_argument("--seed", type=int, default=seed)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+
+
 def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench_context_loss import context_loss
     from icgrasp_ros.objects import resolve_objects
@@ -358,12 +381,19 @@ def build_parser() -> argparse.ArgumentParser:
                          "hit rate, success and distinct count (e.g. 0.95,0.975,1)")
     bt.add_argument("--checkpoint", default="incontext", help="policy for --start-times")
     bt.add_argument("--grasps", type=int, default=16, help="grasps planned per scene for --start-times")
-    bt.add_argument("--dataset", default=DEFAULT_DATASET, help="grasp dataset directory")
-    bt.add_argument("--seed", type=int, default=0)
-    bt.add_argument("--threads", type=int, default=1, help="torch threads")
-    bt.add_argument("--no-progress", action="store_true", help="no progress bar")
-    bt.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
+    _registration_bench_args(bt, seed=0)
     bt.set_defaults(func=_cmd_bench_transfer)
+    bv = bench_sub.add_parser("view-pairs", help="context transfer between single camera views on the sim's table: "
+                              "a region grasp carried onto a fresh view of the unmoved object and onto a new pose")
+    bv.add_argument("--objects", default=None, help="object selection (see dataset build); "
+                    "default the 10 mugs, hammers and dumbbells")
+    bv.add_argument("--poses", type=int, default=6, help="seeded resting poses per object")
+    bv.add_argument("--camera-views", type=int, default=1, help="camera views fused per cloud")
+    bv.add_argument("--region", default="handle", help="task region the shown grasp hits (sim node task_region)")
+    bv.add_argument("--no-visibility", action="store_true",
+                    help="leave out the support's normal: points one view could not see count against a motion")
+    _registration_bench_args(bv, seed=7)
+    bv.set_defaults(func=_cmd_bench_view_pairs)
     bc = bench_sub.add_parser("context-loss", help="flow loss with the context against the context masked, "
                               "on the same region batches: does the context inform the velocity?")
     bc.add_argument("--checkpoints", default="incontext", help="comma-separated shipped names or paths")

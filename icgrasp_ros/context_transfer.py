@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 from icgrasp_ros import gripper
 from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.point_cloud import downsample, validate_cloud
-from icgrasp_ros.visibility import DepthMap, depth_map
+from icgrasp_ros.visibility import DepthMap, view_direction
 
 VOXEL = 0.004           # m, the target's distance field
 MARGIN = 0.03           # m of field around the target's bounding box
@@ -87,7 +87,8 @@ class Registration:
     residual: float     # the alignment's two-way score (m, ``_decide``)
     focus: float = 0.0  # mean distance (m) of the points about the grasp to the target (``_decide``)
     alternatives: tuple["Registration", ...] = ()   # the other candidates decided between (on a support also the
-                                                    # unmoved motion and, where needed, the twins), by residual
+                                                    # unmoved motion, as it is and refined, and where needed the
+                                                    # twins), by residual
 
 
 def _principal_axes(x: torch.Tensor) -> torch.Tensor:
@@ -253,8 +254,11 @@ def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: l
     the source, plus the focus points' mean. The voxel score is a few tenths of a millimetre apart
     between a near-symmetric shape's sides and quantised at 4 mm, and a side that covers the
     target one way can leave part of it bare the other way (on 80 + 80 seed-0 entries,
-    registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD). Returns the scores and, apart,
-    the focus points' mean distance (zeros without a focus)."""
+    registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD). Where a cloud's ``view`` is
+    known, every distance of a point that view could not have seen, the focus points' too, is
+    capped at HIDDEN (``_unseen_capped``): a handle hidden behind the body is no evidence
+    against the motion that puts it there. Returns the scores and, apart, the focus points'
+    mean distance (zeros without a focus)."""
     owner = torch.cat([torch.full((len(r),), e) for e, r in enumerate(R)])
     Rs, ts = torch.cat(R), torch.cat(t)
     n = sources[0].decide.shape[0]
@@ -311,7 +315,7 @@ def _prepare_target(target: np.ndarray, rng: np.random.Generator, up: np.ndarray
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
     return _Target(c, axes, DistanceField(local), _exact_pairs(_subset(local, EXACT_POINTS, rng)),
-                   _subset(local, DECIDE[1], rng), _view(local, axes, up))
+                   _subset(local, DECIDE[1], rng), _view(target, local, axes, up))
 
 
 def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndarray | None,
@@ -324,13 +328,16 @@ def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndar
     R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(RANDOM_CANDIDATES, rng), dtype=torch.float32)])
     centre = torch.zeros(3) if focus is None else torch.as_tensor((focus - c) @ axes, dtype=torch.float32)
     return _Source(c, axes, local, score, near, R, _subset(local, ICP[0], rng), _subset(local, DECIDE[1], rng), centre,
-                   _view(local, axes, up))
+                   _view(source, local, axes, up))
 
 
-def _view(local: np.ndarray, axes: np.ndarray, up: np.ndarray | None) -> DepthMap | None:
-    """What the camera of a cloud (``local``: in its principal frame, ``axes``) saw, with the
-    support's normal ``up`` (the cloud's frame); None without a support or for a fused cloud."""
-    return None if up is None else depth_map(local, axes.T @ up)
+def _view(cloud: np.ndarray, local: np.ndarray, axes: np.ndarray, up: np.ndarray | None) -> DepthMap | None:
+    """What the camera of a cloud saw, in its principal frame (``local`` = the cloud there, its
+    ``axes``), with the support's normal ``up`` (the cloud's frame): the direction is found on
+    the cloud as given (the same bytes at every plan, so it is remembered) and turned into the
+    principal frame. None without a support or where ``view_direction`` finds none."""
+    d = None if up is None else view_direction(cloud, up)
+    return None if d is None else DepthMap(local, axes.T @ d)
 
 
 def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None

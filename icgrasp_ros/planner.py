@@ -84,7 +84,7 @@ HELD_TOLERANCE = (1e-4, 1e-3)       # m, and max |R - R'| entry: a carried grasp
 class PlanResult:
     poses: np.ndarray      # (N, 4, 4) best first, the cloud's frame
     widths: np.ndarray     # (N,)
-    scores: np.ndarray     # (N,) descending; in [0, 1] (module docstring), minus 1 if not clear of the cloud, plus 1 if held in place
+    scores: np.ndarray     # (N,) descending; in [0, 1] (module docstring), -1 if not clear of the cloud, +1 if held
     latency_ms: float
     context_size: int
     dropped_by_plane: int = 0    # grasps through the support plane that no turn cleared, summed over the batches
@@ -170,7 +170,8 @@ def held_in_place(carried: np.ndarray, stored: np.ndarray) -> np.ndarray:
     """Mask of carried grasps (K, 4, 4) equal to one of the stored grasps (B, 4, 4) within
     HELD_TOLERANCE: the registration found the object where it lay when that grasp held (its
     unmoved motion won, ``context_transfer._stay``), so the grasp is planned again as it was;
-    the flow would move it by up to 2 cm (a mug's handle, seen anew from another side)."""
+    the flow would move it by up to 2 cm (a mug's handle, seen anew from another side). Both
+    are in the planner's one frame, as the support plane is."""
     if not len(carried) or not len(stored):
         return np.zeros(len(carried), dtype=bool)
     shift = np.linalg.norm(carried[:, None, :3, 3] - stored[None, :, :3, 3], axis=-1)
@@ -244,12 +245,12 @@ class GraspPlanner:
                                             start=start_grasps, start_t=start_t)
         poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane, self.topup)
         exploring = self._exploring(chosen)
-        held = self._held(start_grasps, chosen)
-        poses, widths = np.concatenate([held[0], poses]), np.concatenate([held[1], widths])
-        bonus = np.arange(len(poses)) < len(held[0])
+        held_poses, held_widths = self._held(start_grasps, chosen)
+        poses, widths = np.concatenate([held_poses, poses]), np.concatenate([held_widths, widths])
+        held = np.arange(len(poses)) < len(held_poses)
         poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed,
                                                       self._ranking(pts, encoded, seed, chosen, context, exploring),
-                                                      support_plane, scorer_of(self.policy, encoded), bonus)
+                                                      support_plane, scorer_of(self.policy, encoded), held)
         if exploring:
             poses, widths, scores = spread_out(poses, widths, scores)
         poses, widths, scores = poses[:num_grasps], widths[:num_grasps], scores[:num_grasps]

@@ -29,7 +29,8 @@ CAMERA_DISTANCE = 0.5     # m from the cloud's centroid the camera is assumed at
 LAYER_GAP = 0.006         # m: a cell whose points spread more than this along a direction holds two layers
 SINGLE_VIEW = 0.06        # at most this share of points in two-layer cells: a single view
 BEHIND = 0.005            # m behind the seen surface a point must lie to count as hidden
-CACHED = 64               # directions kept (a context entry's cloud is registered again at every plan)
+MIN_ELEVATION = np.sin(np.radians(15.0))   # a direction closer to the support's plane has no trusted side
+CACHED = 64               # directions remembered (``view_direction``)
 
 _directions: OrderedDict[bytes, np.ndarray | None] = OrderedDict()
 
@@ -59,7 +60,7 @@ def _image(points: np.ndarray, eye: np.ndarray, direction: np.ndarray, axes: np.
            ) -> tuple[np.ndarray, np.ndarray]:
     """Pinhole image of points (N, 3) from each ``eye`` (D, 3) looking along -``direction``
     (D, 3) with image ``axes`` (D, 2, 3): cells (D, N, 2) of CELL at CAMERA_DISTANCE and depths
-    (D, N). Two matmuls for all cameras at once (an einsum took 4x as long)."""
+    (D, N), with matmuls for all cameras at once (an einsum took 4x as long)."""
     depth = (eye * direction).sum(1)[:, None] - direction @ points.T
     plane = (axes.reshape(-1, 3) @ points.T).reshape(len(eye), 2, -1) - (axes @ eye[:, :, None])
     return np.floor(plane.transpose(0, 2, 1) / np.maximum(depth, 1e-6)[..., None] * (CAMERA_DISTANCE / CELL)
@@ -85,31 +86,45 @@ def view_direction(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
     """Unit direction (3,) from the cloud towards the camera that took it, in the cloud's own
     frame, on the side of ``up`` (the support's normal: the camera looks down on it; the cloud
     alone cannot tell the front of a surface from its back); None if the cloud is not one view
-    (no direction makes it a height field). The last CACHED are remembered by the clouds' bytes."""
-    key = hashlib.blake2b(np.ascontiguousarray(points, float).tobytes() + np.asarray(up, float).tobytes()).digest()
-    if key not in _directions:
-        _directions[key] = _search(points, up)
+    (no direction makes it a height field), the camera would lie within MIN_ELEVATION of the
+    support's plane (its side is not to be trusted), or the cloud spans more than half the
+    camera's distance (no tabletop object). The CACHED most recently used are remembered by the
+    clouds' bytes: a context entry's cloud is registered again at every plan."""
+    key = _key(points, up)
+    if key in _directions:
+        _directions.move_to_end(key)
+    else:
+        _directions[key] = _search(points, np.asarray(up, float))
         while len(_directions) > CACHED:
             _directions.popitem(last=False)
-    return _directions[key]
+    d = _directions[key]
+    return None if d is None else d.copy()
+
+
+def _key(points: np.ndarray, up: np.ndarray) -> bytes:
+    """A cloud's and a normal's digest, by their bytes."""
+    return hashlib.blake2b(np.ascontiguousarray(points, float).tobytes() + np.asarray(up, float).tobytes()).digest()
 
 
 def _search(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
     """``view_direction``, searched (on SAMPLE points of a seeded draw)."""
+    if np.linalg.norm(points - points.mean(0), axis=1).max() > CAMERA_DISTANCE / 2:
+        return None
     rng = np.random.default_rng(0)
     sample = points[rng.choice(len(points), SAMPLE, replace=False)] if len(points) > SAMPLE else points
     share = _layered_share(sample)
     best = int(share.argmin())
-    if share[best] > SINGLE_VIEW:
+    elevation = CANDIDATES[best] @ up / max(np.linalg.norm(up), 1e-12)
+    if share[best] > SINGLE_VIEW or abs(elevation) < MIN_ELEVATION:
         return None
-    d = CANDIDATES[best]
-    return d if d @ up >= 0 else -d
+    return CANDIDATES[best] * np.sign(elevation)
 
 
 class DepthMap:
     """The surface a single view saw, as its depth image: per CELL, the depth of the point
-    nearest the camera (placed CAMERA_DISTANCE from the cloud's centroid along its direction),
-    widened by one cell so the test forgives a camera elsewhere on that line and sparse pixels."""
+    nearest the camera (placed CAMERA_DISTANCE from the cloud's centroid along its direction);
+    an empty cell next to seen ones takes their nearest depth, so the test forgives a camera
+    elsewhere on that line and sparse pixels, and a seen cell keeps its own."""
 
     def __init__(self, points: np.ndarray, direction: np.ndarray):
         self.direction = direction
@@ -119,7 +134,7 @@ class DepthMap:
         self.lo = cells.min(0) - 1
         front = np.full(cells.max(0) - self.lo + 2, np.inf)
         np.minimum.at(front, tuple((cells - self.lo).T), depth)
-        self.front = -grey_dilation(-front, size=(3, 3))
+        self.front = np.where(np.isinf(front), -grey_dilation(-front, size=(3, 3)), front)
 
     def hidden(self, points: np.ndarray) -> np.ndarray:
         """Mask (...,) of points (..., 3) that lie more than BEHIND behind the seen surface,
@@ -130,9 +145,3 @@ class DepthMap:
         cells = np.clip(cells, 0, np.array(self.front.shape) - 1)
         behind = depth > self.front[cells[:, 0], cells[:, 1]] + BEHIND
         return (inside & behind).reshape(points.shape[:-1])
-
-
-def depth_map(points: np.ndarray, up: np.ndarray) -> DepthMap | None:
-    """The cloud's ``DepthMap`` along its ``view_direction``; None if it is not one view."""
-    d = view_direction(points, up)
-    return None if d is None else DepthMap(points, d)

@@ -358,3 +358,15 @@ def test_distance_field_voxels_are_the_nearest_grid_voxels_clamped(views):
     expected = (i * torch.tensor([(top[1] + 1) * (top[2] + 1), top[2] + 1, 1])).sum(-1)
     assert torch.equal(field._voxel(pts), expected)
     assert (expected == 0).any() and (expected == field.field.numel() - 1).any()   # both clamps exercised
+
+
+def test_bench_view_pairs_carries_a_handle_grasp_onto_a_fresh_view_of_the_unmoved_mug():
+    from icgrasp_ros.bench_view_pairs import bench_view_pairs
+
+    result = bench_view_pairs(["proc/mug_001"], poses=2, dataset_dir=DATASET, progress=False)
+    pairs = result["pairs"]
+    assert set(pairs) == {"mug unmoved", "mug moved"} and result["visibility"]
+    assert pairs["mug unmoved"]["count"] == pairs["mug moved"]["count"] >= 1
+    assert pairs["mug unmoved"]["on_region"] == 1.0                 # the grasp stays on the handle
+    for r in pairs.values():
+        assert 0.0 <= r["on_region_off_table"] <= r["on_region"] <= 1.0

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from icgrasp_ros.geometry import random_rotations
-from icgrasp_ros.visibility import CAMERA_DISTANCE, DepthMap, depth_map, view_direction
+from icgrasp_ros.visibility import CAMERA_DISTANCE, DepthMap, view_direction
 
 
 def sphere(n: int = 4000, radius: float = 0.04, seed: int = 0) -> np.ndarray:
@@ -40,7 +40,12 @@ def test_view_direction_of_one_view_points_at_its_camera_on_the_side_of_up(seed)
 
 def test_a_fused_cloud_has_no_view_direction():
     assert view_direction(sphere(), np.array([0.0, 0.0, 1.0])) is None
-    assert depth_map(sphere(), np.array([0.0, 0.0, 1.0])) is None
+
+
+def test_no_view_direction_from_the_side_of_the_support_or_for_a_room_sized_cloud():
+    d = np.array([1.0, 0.0, 0.0])
+    assert view_direction(seen_from(d), np.array([0.0, 0.0, 1.0])) is None       # camera level with the table
+    assert view_direction(10 * seen_from(d), d) is None                           # wider than half the camera distance
 
 
 def test_points_behind_the_seen_surface_are_hidden_and_in_front_or_beside_it_are_not():
@@ -53,16 +58,23 @@ def test_points_behind_the_seen_surface_are_hidden_and_in_front_or_beside_it_are
     assert seen.hidden(behind).all()
     assert not seen.hidden(in_front).any()
     assert not seen.hidden(beside).any()
+    assert seen.hidden(view).mean() < 0.05     # its own points are seen, but for a few on the steep rim (3 mm cells)
     assert seen.hidden(np.stack([behind, behind])).shape == (2, 3)
 
 
-def test_a_cloud_seen_again_reuses_its_direction_and_another_gets_its_own():
+def test_view_directions_are_remembered_and_the_least_recently_used_forgotten_first():
     from icgrasp_ros import visibility
 
     d = np.array([0.0, 0.0, 1.0])
     view = seen_from(d)
+    shifted = [view + 0.001 * (k + 1) for k in range(visibility.CACHED)]
     first = view_direction(view, d)
-    assert view_direction(view.copy(), d) is first                   # remembered by the cloud's bytes
+    for cloud in shifted[:-1]:
+        view_direction(cloud, d)
+    np.testing.assert_array_equal(view_direction(view.copy(), d), first)     # remembered by the cloud's bytes
+    view_direction(shifted[-1], d)                                            # one more than CACHED
+    assert len(visibility._directions) == visibility.CACHED
+    assert visibility._key(view, d) in visibility._directions                 # used again: kept
+    assert visibility._key(shifted[0], d) not in visibility._directions       # least recently used: gone
     other = view_direction(seen_from(np.array([0.6, 0.0, 0.8])), d)
-    assert other is not first and other[0] > 0.4
-    assert len(visibility._directions) <= visibility.CACHED
+    assert other[0] > 0.4

@@ -1,0 +1,78 @@
+"""Context transfer between single camera views on the sim's table (``icgrasp bench view-pairs``).
+
+Per object and seeded resting pose: a camera view, and the first verified grasp on the task
+region above the table (the grasp a user would show); then a fresh view of the same pose
+(*unmoved*: the object was not touched, the camera looks again from elsewhere) and a view of a
+new resting pose (*moved*). The grasp is carried from the first view onto each (``transfer_grasps``
+on a support, as the planner does) and judged by the sim's truth: the share of carried grasps
+on the region, and on it and turnable off the table. With ``visibility`` off the support's
+normal is not given, so points one view could not see count against a motion as before.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from icgrasp_ros.camera import DepthCamera, capture_cloud
+from icgrasp_ros.context_transfer import transfer_grasps
+from icgrasp_ros.dataset import file_for, load_object_grasps
+from icgrasp_ros.executor import GraspExecutor, Scene, settle_on_table
+from icgrasp_ros.geometry import random_rotations
+from icgrasp_ros.grasp_refinement import above_plane, turnable_above_plane
+from icgrasp_ros.objects import load_object, object_family
+from icgrasp_ros.regions import grasp_hits, task_region_mask
+
+TABLE = np.array([0.0, 0.0, 1.0, 0.0])   # the sim's table top, z = 0
+NOISE = 0.001                            # m, depth noise of the views
+SURFACE_POINTS = 2048                    # object-frame samples the region and the hits are judged on
+TASK_OBJECTS = ",".join(f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell") for i in range(10))
+
+
+def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, dataset_dir: Path, seed: int):
+    """For each seeded resting pose of ``name`` with a region grasp above the table: the grasp,
+    its width, the first view, and (tag, cloud, object pose) for the unmoved and moved views."""
+    obj = load_object(name)
+    surface, _ = obj.sample_surface(SURFACE_POINTS, np.random.default_rng([seed]))
+    in_region = task_region_mask(obj, surface, region)
+    grasps = load_object_grasps(file_for(dataset_dir, name)).grasps
+    on = np.flatnonzero(grasp_hits(surface, in_region, grasps.poses, grasps.widths))
+    camera = DepthCamera(noise_std=NOISE)
+    for k in range(poses):
+        rng = np.random.default_rng([seed, index, k])
+        pose = settle_on_table(obj, random_rotations(1, rng)[0])
+        world = pose @ grasps.poses[on]
+        up = np.flatnonzero(above_plane(world, grasps.widths[on], TABLE))
+        if not len(up):
+            continue
+        scene = GraspExecutor(Scene(obj, pose, table=True))
+        first = capture_cloud(scene, views, rng, camera)
+        unmoved = capture_cloud(scene, views, rng, camera)
+        new_pose = settle_on_table(obj, random_rotations(1, rng)[0])
+        moved = capture_cloud(GraspExecutor(Scene(obj, new_pose, table=True)), views, rng, camera)
+        yield (surface, in_region, world[up[0]], float(grasps.widths[on][up[0]]), first,
+               (("unmoved", unmoved, pose), ("moved", moved, new_pose)))
+
+
+def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: str = "handle",
+                     dataset_dir: str | Path = "data/grasps", seed: int = 7, visibility: bool = True,
+                     progress: bool = True) -> dict:
+    """Figures per family and pair kind (module docstring): pairs, on-region share, on-region
+    and turnable-off-the-table share."""
+    from tqdm import tqdm
+
+    feasible = lambda P, W: turnable_above_plane(P, W, TABLE)
+    up = TABLE[:3] if visibility else None
+    rows: dict[str, list[tuple[float, float]]] = {}
+    for index, name in enumerate(tqdm(names, desc="view pairs", unit="object", disable=not progress)):
+        for surface, in_region, grasp, width, first, pairs in _pose_pairs(
+                name, index, poses, views, region, Path(dataset_dir), seed):
+            for tag, cloud, pose in pairs:
+                carried, widths = transfer_grasps(cloud, [first], grasp[None], np.array([width]), 0, feasible, up)
+                hit = grasp_hits(surface, in_region, np.linalg.inv(pose) @ carried, widths)
+                rows.setdefault(f"{object_family(name)} {tag}", []).append(
+                    (float(hit.mean()), float((hit & feasible(carried, widths)).mean())))
+    return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility,
+            "pairs": {key: {"count": len(v), "on_region": float(np.mean([a for a, _ in v])),
+                            "on_region_off_table": float(np.mean([b for _, b in v]))} for key, v in sorted(rows.items())}}
