@@ -73,6 +73,6 @@ def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: s
                 hit = grasp_hits(surface, in_region, np.linalg.inv(pose) @ carried, widths)
                 rows.setdefault(f"{object_family(name)} {tag}", []).append(
                     (float(hit.mean()), float((hit & feasible(carried, widths)).mean())))
-    return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility,
-            "pairs": {key: {"count": len(v), "on_region": float(np.mean([a for a, _ in v])),
-                            "on_region_off_table": float(np.mean([b for _, b in v]))} for key, v in sorted(rows.items())}}
+    pairs = {key: {"count": len(v), "on_region": float(np.mean([a for a, _ in v])),
+                   "on_region_off_table": float(np.mean([b for _, b in v]))} for key, v in sorted(rows.items())}
+    return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility, "pairs": pairs}

@@ -193,8 +193,8 @@ def _cmd_bench_view_pairs(args: argparse.Namespace) -> int:
     from icgrasp_ros.objects import resolve_objects
 
     torch.set_num_threads(args.threads)
-    result = bench_view_pairs(resolve_objects(args.objects or TASK_OBJECTS), args.poses, args.camera_views, args.region, args.dataset,
-                              args.seed, not args.no_visibility, not args.no_progress)
+    result = bench_view_pairs(resolve_objects(args.objects or TASK_OBJECTS), args.poses, args.camera_views,
+                              args.region, args.dataset, args.seed, not args.no_visibility, not args.no_progress)
     return _report(result, args.json, "\n".join(
         f"{key}: {r['count']} pairs, on the {result['region']} {r['on_region']:.2f}, and turnable off the table "
         f"{r['on_region_off_table']:.2f}" for key, r in result["pairs"].items()))

@@ -271,7 +271,8 @@ def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: l
     scores = []
     for e, s in enumerate(sources):
         d_back, _ = cKDTree(s.points).query(back[owner == e].reshape(-1, 3).numpy())
-        d_back = _unseen_capped(s.view, back[owner == e], torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1))
+        d_back = torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1)
+        d_back = _unseen_capped(s.view, back[owner == e], d_back)
         scores.append(d[owner == e] + d_back.clamp(max=CAP).mean(1))
     return scores, [focus[owner == e] for e in range(len(sources))]
 

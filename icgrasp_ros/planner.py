@@ -77,7 +77,7 @@ TOPUP_SEED_STRIDE = 1_000_003       # between the flow seeds of those batches
 FALLBACK_T = 0.5                    # flow start on the carried grasps when no turn gets one off the support plane
 SPREAD_RADIUS = 0.03                # m between fingertip centres of grasps executed apart while exploring
 AVERSION_FAILURES = 16              # newest stored failures the ranking moves away from while no success is stored
-HELD_TOLERANCE = (1e-4, 1e-3)       # m, and max |R - R'| entry: a carried grasp this close to its stored pose did not move
+HELD_TOLERANCE = (1e-4, 1e-3)       # m, max |R - R'| entry: a carried grasp this close to its stored pose did not move
 
 
 @dataclass

@@ -9,9 +9,11 @@ the wrong side. A point hidden behind the other view's surface is not evidence a
 motion; a point where that view saw free space is.
 
 The direction is estimated from the cloud alone (no camera pose is needed): of DIRECTIONS
-spread over a hemisphere, the one along which the fewest points lie over one another
-(``view_direction``), on the side of the support's normal (a camera looks down on a table). A cloud fused from several views is
-no height field along any direction; it gets no direction (None) and is scored as before.
+spread over a hemisphere, the one along which the fewest points of a pinhole image lie over
+one another (``view_direction``), on the side of the support's normal (a camera looks down on
+a table). A cloud fused from several views is no height field along any direction; it gets no
+direction (None) and is scored as before. The test uses SAMPLE points in CELL-wide cells, so
+a fused cloud of an object much larger than the sim's (tens of cm) may pass for one view.
 """
 
 from __future__ import annotations
@@ -130,16 +132,21 @@ class DepthMap:
         self.direction = direction
         self.eye = points.mean(0) + CAMERA_DISTANCE * direction
         self.axes = _image_axes(direction)
-        cells, depth = (x[0] for x in _image(points, self.eye[None], direction[None], self.axes[None]))
+        cells, depth = self._image(points)
         self.lo = cells.min(0) - 1
         front = np.full(cells.max(0) - self.lo + 2, np.inf)
         np.minimum.at(front, tuple((cells - self.lo).T), depth)
         self.front = np.where(np.isinf(front), -grey_dilation(-front, size=(3, 3)), front)
 
+    def _image(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cells (N, 2) and depths (N,) of points (N, 3) in this view's image."""
+        cells, depth = _image(points, self.eye[None], self.direction[None], self.axes[None])
+        return cells[0], depth[0]
+
     def hidden(self, points: np.ndarray) -> np.ndarray:
         """Mask (...,) of points (..., 3) that lie more than BEHIND behind the seen surface,
         within its outline: the view could not have seen them."""
-        cells, depth = (x[0] for x in _image(points.reshape(-1, 3), self.eye[None], self.direction[None], self.axes[None]))
+        cells, depth = self._image(points.reshape(-1, 3))
         cells -= self.lo
         inside = np.all((cells >= 0) & (cells < self.front.shape), axis=1)
         cells = np.clip(cells, 0, np.array(self.front.shape) - 1)

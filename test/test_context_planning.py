@@ -189,7 +189,8 @@ def test_clean_selection_in_the_planner_leaves_out_a_success_among_failures():
     entries, kept = clean.context()
     assert [e.success for e in entries] == [True] and np.allclose(entries[0].pose, poses[body])
     first = fifo.context()[0]                 # what clean chose in that plan, before it had a centre: the newest
-    held = len(clean._held(clean._start(validate_cloud(s.surface), first, 0, None)[0], first)[0])   # unmoved: its own cloud
+    start = clean._start(validate_cloud(s.surface), first, 0, None)[0]
+    held = len(clean._held(start, first)[0])   # the entries' own cloud: unmoved
     assert clean.centre.count == 2 * (16 + held) and len(kept) == 1   # the plan's grasps, each as it is and swapped
     body_q = base.encode_context([s.surface], poses[body:body + 1], s.widths[body:body + 1])
     torch.testing.assert_close(kept.feat, body_q.feat, atol=1e-4, rtol=0)

@@ -178,7 +178,8 @@ def test_held_in_place_needs_the_stored_pose_within_a_tenth_of_a_millimetre():
     shifted[0, 0, 3] += 5e-4
     c, s = np.cos(0.01), np.sin(0.01)                        # turned by 0.6 degrees about z
     turned = stored @ make_pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
-    np.testing.assert_array_equal(held_in_place(np.concatenate([stored, shifted, turned]), stored), [True, False, False])
+    carried = np.concatenate([stored, shifted, turned])
+    np.testing.assert_array_equal(held_in_place(carried, stored), [True, False, False])
     assert held_in_place(stored, np.zeros((0, 4, 4))).shape == (1,)
 
 
@@ -250,7 +251,8 @@ def test_on_a_support_opposite_single_views_of_an_unmoved_mug_register_where_it_
 
     scene, grasp, width = mug_on_table(np.eye(3))
     centre, camera = scene.scene.pose[:3, 3], DepthCamera(noise_std=0.001)
-    eye = lambda azimuth: centre + 0.5 * np.array([np.cos(0.7) * np.cos(azimuth), np.cos(0.7) * np.sin(azimuth), np.sin(0.7)])
+    eye = lambda azimuth: centre + 0.5 * np.array([np.cos(0.7) * np.cos(azimuth), np.cos(0.7) * np.sin(azimuth),
+                                                   np.sin(0.7)])
     first = camera.capture(scene, eye(0.0), centre, np.random.default_rng(1))
     second = camera.capture(scene, eye(np.pi), centre, np.random.default_rng(2))
     table = lambda P, W: turnable_above_plane(P, W, np.array([0.0, 0.0, 1.0, 0.0]))
