@@ -4,14 +4,18 @@ Per object and seeded resting pose: a camera view, and the first verified grasp 
 region above the table (the grasp a user would show); then a fresh view of the same pose
 (*unmoved*: the object was not touched, the camera looks again from elsewhere) and a view of a
 new resting pose (*moved*). The grasp is carried from the first view onto each (``transfer_grasps``
-on a support, as the planner does) and judged by the sim's truth: the share of carried grasps
-on the region, and on it and turnable off the table. With ``visibility`` off the support's
-normal is not given, so points one view could not see count against a motion as before.
+on a support, with registration seed 0; the planner passes its plan's seed and stores at most
+2048 points of a cloud, the views here are used whole) and judged by the sim's truth: the share
+of carried grasps on the region, and on it and turnable off the table. With ``visibility`` off
+the support's normal is not given, so points one view could not see count against a motion as
+before. The poses are seeded by (seed, the object's place in ``names``, pose index), so another
+object list draws other poses.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -30,7 +34,11 @@ SURFACE_POINTS = 2048                    # object-frame samples the region and t
 TASK_OBJECTS = ",".join(f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell") for i in range(10))
 
 
-def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, dataset_dir: Path, seed: int):
+Pair = tuple[str, np.ndarray, np.ndarray]   # kind, cloud (world frame), the object's pose in it
+
+
+def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, dataset_dir: Path, seed: int
+                ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, tuple[Pair, Pair]]]:
     """For each seeded resting pose of ``name`` with a region grasp above the table: the grasp,
     its width, the first view, and (tag, cloud, object pose) for the unmoved and moved views."""
     obj = load_object(name)
@@ -43,15 +51,15 @@ def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, data
         rng = np.random.default_rng([seed, index, k])
         pose = settle_on_table(obj, random_rotations(1, rng)[0])
         world = pose @ grasps.poses[on]
-        up = np.flatnonzero(above_plane(world, grasps.widths[on], TABLE))
-        if not len(up):
+        above = np.flatnonzero(above_plane(world, grasps.widths[on], TABLE))
+        if not len(above):
             continue
         scene = GraspExecutor(Scene(obj, pose, table=True))
         first = capture_cloud(scene, views, rng, camera)
         unmoved = capture_cloud(scene, views, rng, camera)
         new_pose = settle_on_table(obj, random_rotations(1, rng)[0])
         moved = capture_cloud(GraspExecutor(Scene(obj, new_pose, table=True)), views, rng, camera)
-        yield (surface, in_region, world[up[0]], float(grasps.widths[on][up[0]]), first,
+        yield (surface, in_region, world[above[0]], float(grasps.widths[on][above[0]]), first,
                (("unmoved", unmoved, pose), ("moved", moved, new_pose)))
 
 
@@ -66,9 +74,9 @@ def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: s
     up = TABLE[:3] if visibility else None
     rows: dict[str, list[tuple[float, float]]] = {}
     for index, name in enumerate(tqdm(names, desc="view pairs", unit="object", disable=not progress)):
-        for surface, in_region, grasp, width, first, pairs in _pose_pairs(
+        for surface, in_region, grasp, width, first, views_now in _pose_pairs(
                 name, index, poses, views, region, Path(dataset_dir), seed):
-            for tag, cloud, pose in pairs:
+            for tag, cloud, pose in views_now:
                 carried, widths = transfer_grasps(cloud, [first], grasp[None], np.array([width]), 0, feasible, up)
                 hit = grasp_hits(surface, in_region, np.linalg.inv(pose) @ carried, widths)
                 rows.setdefault(f"{object_family(name)} {tag}", []).append(

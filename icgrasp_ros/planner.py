@@ -77,7 +77,7 @@ TOPUP_SEED_STRIDE = 1_000_003       # between the flow seeds of those batches
 FALLBACK_T = 0.5                    # flow start on the carried grasps when no turn gets one off the support plane
 SPREAD_RADIUS = 0.03                # m between fingertip centres of grasps executed apart while exploring
 AVERSION_FAILURES = 16              # newest stored failures the ranking moves away from while no success is stored
-HELD_TOLERANCE = (1e-4, 1e-3)       # m, max |R - R'| entry: a carried grasp this close to its stored pose did not move
+HELD_TOLERANCE = (1e-4, 1e-3)       # m, and largest |R - R'| entry: this close to its stored pose, a grasp did not move
 
 
 @dataclass
@@ -245,7 +245,7 @@ class GraspPlanner:
                                             start=start_grasps, start_t=start_t)
         poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane, self.topup)
         exploring = self._exploring(chosen)
-        held_poses, held_widths = self._held(start_grasps, chosen)
+        held_poses, held_widths = self._held(start_grasps, chosen, support_plane)
         poses, widths = np.concatenate([held_poses, poses]), np.concatenate([held_widths, widths])
         held = np.arange(len(poses)) < len(held_poses)
         poses, widths, scores, _ = rank_against_cloud(pts, poses, widths, seed,
@@ -276,10 +276,12 @@ class GraspPlanner:
         return (turned[keep], carried[1][keep]), self.transfer_t
 
     @staticmethod
-    def _held(start: tuple[np.ndarray, np.ndarray] | None, chosen: list[ContextEntry]
-              ) -> tuple[np.ndarray, np.ndarray]:
-        """The carried grasps (and widths) that are ``held_in_place`` (none without a start)."""
-        if start is None:
+    def _held(start: tuple[np.ndarray, np.ndarray] | None, chosen: list[ContextEntry],
+              support_plane: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The carried grasps (and widths) that are ``held_in_place``; none without a start or
+        a support plane (without one the object need not rest where it was, and the registration
+        has no unmoved motion)."""
+        if start is None or support_plane is None:
             return np.zeros((0, 4, 4)), np.zeros(0)
         held = held_in_place(start[0], np.stack([e.pose for e in chosen]))
         return start[0][held], start[1][held]

@@ -26,6 +26,7 @@ from scipy.ndimage import grey_dilation
 
 DIRECTIONS = 150          # candidate view directions over a hemisphere (the sign is decided apart)
 SAMPLE = 768              # points the direction is searched with
+CHUNK = 30                # directions imaged at once
 CELL = 0.003              # m, image cell (at CAMERA_DISTANCE) of the search and of the depth map
 CAMERA_DISTANCE = 0.5     # m from the cloud's centroid the camera is assumed at (a tabletop camera)
 LAYER_GAP = 0.006         # m: a cell whose points spread more than this along a direction holds two layers
@@ -55,7 +56,6 @@ def _image_axes(d: np.ndarray) -> np.ndarray:
 
 
 CANDIDATES = _hemisphere(DIRECTIONS)
-CANDIDATE_AXES = _image_axes(CANDIDATES)
 
 
 def _image(points: np.ndarray, eye: np.ndarray, direction: np.ndarray, axes: np.ndarray
@@ -69,15 +69,20 @@ def _image(points: np.ndarray, eye: np.ndarray, direction: np.ndarray, axes: np.
                     ).astype(np.int64), depth
 
 
-def _layered_share(points: np.ndarray) -> np.ndarray:
-    """(DIRECTIONS,): per candidate direction (camera at CAMERA_DISTANCE from the centroid), the
-    share of ``points`` in image cells whose depths spread more than LAYER_GAP (all directions
-    in one dense grid of cells)."""
-    cells, depth = _image(points, points.mean(0) + CAMERA_DISTANCE * CANDIDATES, CANDIDATES, CANDIDATE_AXES)
+def _layered_share(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(D,): per direction (D, 3), with the camera CAMERA_DISTANCE from the centroid along it,
+    the share of ``points`` in image cells whose depths spread more than LAYER_GAP; CHUNK
+    directions at a time in one dense grid of cells (bounded memory for a wide cloud)."""
+    return np.concatenate([_layered_chunk(points, directions[i:i + CHUNK]) for i in range(0, len(directions), CHUNK)])
+
+
+def _layered_chunk(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """``_layered_share`` for a few directions at once."""
+    cells, depth = _image(points, points.mean(0) + CAMERA_DISTANCE * directions, directions, _image_axes(directions))
     cells -= cells.min(axis=1, keepdims=True)
     shape = cells.max(axis=(0, 1)) + 1
-    flat = (np.arange(DIRECTIONS)[:, None] * shape[0] + cells[..., 0]) * shape[1] + cells[..., 1]
-    lo = np.full(DIRECTIONS * shape[0] * shape[1], np.inf)
+    flat = (np.arange(len(directions))[:, None] * shape[0] + cells[..., 0]) * shape[1] + cells[..., 1]
+    lo = np.full(len(directions) * shape[0] * shape[1], np.inf)
     hi = np.full_like(lo, -np.inf)
     np.minimum.at(lo, flat.ravel(), depth.ravel())
     np.maximum.at(hi, flat.ravel(), depth.ravel())
@@ -89,9 +94,10 @@ def view_direction(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
     frame, on the side of ``up`` (the support's normal: the camera looks down on it; the cloud
     alone cannot tell the front of a surface from its back); None if the cloud is not one view
     (no direction makes it a height field), the camera would lie within MIN_ELEVATION of the
-    support's plane (its side is not to be trusted), or the cloud spans more than half the
-    camera's distance (no tabletop object). The CACHED most recently used are remembered by the
-    clouds' bytes: a context entry's cloud is registered again at every plan."""
+    support's plane (its side is not to be trusted), or a point of the cloud lies farther than
+    half the camera's distance from its centroid (no tabletop object). The CACHED most recently
+    used are remembered by the clouds' bytes: a context entry's cloud is registered again at
+    every plan."""
     key = _key(points, up)
     if key in _directions:
         _directions.move_to_end(key)
@@ -114,12 +120,13 @@ def _search(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
         return None
     rng = np.random.default_rng(0)
     sample = points[rng.choice(len(points), SAMPLE, replace=False)] if len(points) > SAMPLE else points
-    share = _layered_share(sample)
+    toward = up / max(np.linalg.norm(up), 1e-12)
+    above = CANDIDATES * np.where(CANDIDATES @ toward < 0, -1.0, 1.0)[:, None]   # the cameras on the support's side
+    share = _layered_share(sample, above)
     best = int(share.argmin())
-    elevation = CANDIDATES[best] @ up / max(np.linalg.norm(up), 1e-12)
-    if share[best] > SINGLE_VIEW or abs(elevation) < MIN_ELEVATION:
+    if share[best] > SINGLE_VIEW or above[best] @ toward < MIN_ELEVATION:
         return None
-    return CANDIDATES[best] * np.sign(elevation)
+    return above[best]
 
 
 class DepthMap:

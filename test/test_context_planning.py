@@ -16,7 +16,6 @@ from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.objects import load_object
 from icgrasp_ros import gripper
 from icgrasp_ros.planner import GraspPlanner, sample_above_plane, spread_out
-from icgrasp_ros.point_cloud import validate_cloud
 from icgrasp_ros.policy import GraspPolicy, PolicyConfig
 
 DATASET = Path(__file__).resolve().parents[1] / "data" / "grasps"
@@ -188,10 +187,7 @@ def test_clean_selection_in_the_planner_leaves_out_a_success_among_failures():
     assert len(fifo.context()[1]) == 2
     entries, kept = clean.context()
     assert [e.success for e in entries] == [True] and np.allclose(entries[0].pose, poses[body])
-    first = fifo.context()[0]                 # what clean chose in that plan, before it had a centre: the newest
-    start = clean._start(validate_cloud(s.surface), first, 0, None)[0]
-    held = len(clean._held(start, first)[0])   # the entries' own cloud: unmoved
-    assert clean.centre.count == 2 * (16 + held) and len(kept) == 1   # the plan's grasps, each as it is and swapped
+    assert clean.centre.count == 32 and len(kept) == 1   # the plan's 16 grasps, each as it is and swapped
     body_q = base.encode_context([s.surface], poses[body:body + 1], s.widths[body:body + 1])
     torch.testing.assert_close(kept.feat, body_q.feat, atol=1e-4, rtol=0)
 

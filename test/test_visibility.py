@@ -35,7 +35,8 @@ def test_view_direction_of_one_view_points_at_its_camera_on_the_side_of_up(seed)
     view = seen_from(d)
     up = d + 0.5 * np.cross(d, [1.0, 0.0, 0.0])       # any normal on the camera's side
     assert np.degrees(np.arccos(view_direction(view, up) @ d)) < 15
-    np.testing.assert_allclose(view_direction(view, -up), -view_direction(view, up))   # the sign is up's
+    below = view_direction(view, -up)                  # a camera under the table: searched there, on up's side
+    assert below is None or below @ -up > 0
 
 
 def test_a_fused_cloud_has_no_view_direction():
