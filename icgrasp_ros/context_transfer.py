@@ -379,13 +379,12 @@ def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] 
     R, t = _take(R, t, _score(target.field, src[:, :COARSE[0]], local[:, :COARSE[1]], R, t).argsort(-1)[:, :COARSE[2]])
     R, t = _take(R, t, _score(target.field, src, local, R, t).argsort(-1)[:, :REFINE_KEEP])
     icp_src = torch.stack([s.icp for s in sources])
-    R, t = _icp(target.field.pairs, icp_src, R, t, ICP[1], local)
-    R, t = _icp(target.exact, icp_src, R, t, ICP[2], local)
+    R, t = _refine(target, icp_src, R, t, local)
     order = _score(target.field, src, local, R, t).argsort(-1)
     kept = [_distinct(R[e], t[e], order[e]) for e in range(len(sources))]
     if keeps is not None:
         R0, t0 = _stay(target, sources)
-        R1, t1 = _icp(target.exact, icp_src, *_icp(target.field.pairs, icp_src, R0, t0, ICP[1], local), ICP[2], local)
+        R1, t1 = _refine(target, icp_src, R0, t0, local)
         kept = [(torch.cat([Re, R0[e], R1[e]]), torch.cat([te, t0[e], t1[e]])) for e, (Re, te) in enumerate(kept)]
     scores, focus = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
     regs = [_registration(target, s, Re, te, score, f) for s, (Re, te), score, f in zip(sources, kept, scores, focus)]
@@ -399,6 +398,14 @@ def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] 
             regs[e] = _registration(target, sources[e], torch.cat([kept[e][0], Rw]), torch.cat([kept[e][1], tw]),
                                     torch.cat([scores[e], torch.maximum(b, scores[e].min())]), torch.cat([focus[e], f]))
     return regs
+
+
+def _refine(target: _Target, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, local: torch.Tensor
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``_icp`` of the candidates: ICP[1] iterations with pairs from the target's distance field,
+    then ICP[2] with exact pairs."""
+    R, t = _icp(target.field.pairs, src, R, t, ICP[1], local)
+    return _icp(target.exact, src, R, t, ICP[2], local)
 
 
 def _stay(target: _Target, sources: list[_Source]) -> tuple[torch.Tensor, torch.Tensor]:
