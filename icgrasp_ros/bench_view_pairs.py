@@ -6,7 +6,10 @@ region above the table (the grasp a user would show); then a fresh view of the s
 new resting pose (*moved*). The grasp is carried from the first view onto each (``transfer_grasps``
 on a support, with registration seed 0; the planner passes its plan's seed and stores at most
 2048 points of a cloud, the views here are used whole) and judged by the sim's truth: the share
-of carried grasps on the region, and on it and turnable off the table. With ``visibility`` off
+of carried grasps on the region, and on it and turnable off the table; and the share of pairs
+whose grasp, carried by the true motion, is turnable off the table at all (*allowed*: a handle
+grasp shown from one side may point into the table in the new pose, and no registration can
+carry it anywhere useful), with the on-region-off-table share over those. With ``visibility`` off
 the support's normal is not given, so points one view could not see count against a motion as
 before. The poses are seeded by (seed, the object's place in ``names``, pose index), so another
 object list draws other poses.
@@ -72,15 +75,25 @@ def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: s
 
     feasible = lambda P, W: turnable_above_plane(P, W, TABLE)
     up = TABLE[:3] if visibility else None
-    rows: dict[str, list[tuple[float, float]]] = {}
+    rows: dict[str, list[tuple[float, float, bool]]] = {}
     for index, name in enumerate(tqdm(names, desc="view pairs", unit="object", disable=not progress)):
         for surface, in_region, grasp, width, first, views_now in _pose_pairs(
                 name, index, poses, views, region, Path(dataset_dir), seed):
+            shown = views_now[0][2]    # the unmoved view's pose is the one the grasp was shown in
             for tag, cloud, pose in views_now:
                 carried, widths = transfer_grasps(cloud, [first], grasp[None], np.array([width]), 0, feasible, up)
                 hit = grasp_hits(surface, in_region, np.linalg.inv(pose) @ carried, widths)
+                allowed = bool(feasible((pose @ np.linalg.inv(shown) @ grasp)[None], np.array([width]))[0])
                 rows.setdefault(f"{object_family(name)} {tag}", []).append(
-                    (float(hit.mean()), float((hit & feasible(carried, widths)).mean())))
-    pairs = {key: {"count": len(v), "on_region": float(np.mean([a for a, _ in v])),
-                   "on_region_off_table": float(np.mean([b for _, b in v]))} for key, v in sorted(rows.items())}
-    return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility, "pairs": pairs}
+                    (float(hit.mean()), float((hit & feasible(carried, widths)).mean()), allowed))
+    return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility,
+            "pairs": {key: _figures(v) for key, v in sorted(rows.items())}}
+
+
+def _figures(rows: list[tuple[float, float, bool]]) -> dict:
+    """One family's and pair kind's figures (module docstring) from its pairs' (on region, on
+    region and turnable off the table, allowed)."""
+    on, off, allowed = (np.array(c) for c in zip(*rows))
+    return {"count": len(rows), "on_region": float(on.mean()), "on_region_off_table": float(off.mean()),
+            "allowed": float(allowed.mean()),
+            "on_region_off_table_allowed": float(off[allowed].mean()) if allowed.any() else None}

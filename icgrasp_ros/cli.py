@@ -197,7 +197,12 @@ def _cmd_bench_view_pairs(args: argparse.Namespace) -> int:
                               args.region, args.dataset, args.seed, not args.no_visibility, not args.no_progress)
     return _report(result, args.json, "\n".join(
         f"{key}: {r['count']} pairs, on the {result['region']} {r['on_region']:.2f}, and turnable off the table "
-        f"{r['on_region_off_table']:.2f}" for key, r in result["pairs"].items()))
+        f"{r['on_region_off_table']:.2f}; the true motion allows the grasp in {r['allowed']:.2f}, "
+        f"of those {_share(r['on_region_off_table_allowed'])}" for key, r in result["pairs"].items()))
+
+
+def _share(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}"
 
 
 def _registration_bench_args(parser: argparse.ArgumentParser, seed: int) -> None:
@@ -384,7 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
     _registration_bench_args(bt, seed=0)
     bt.set_defaults(func=_cmd_bench_transfer)
     bv = bench_sub.add_parser("view-pairs", help="context transfer between single camera views on the sim's table: "
-                              "a region grasp carried onto a fresh view of the unmoved object and onto a new pose")
+                              "a region grasp carried onto a fresh view of the unmoved object and onto a new pose, "
+                              "and the share of pairs whose true motion leaves that grasp executable at all")
     bv.add_argument("--objects", default=None, help="object selection (see dataset build); "
                     "default the 10 mugs, hammers and dumbbells")
     bv.add_argument("--poses", type=int, default=6, help="seeded resting poses per object")

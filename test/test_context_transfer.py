@@ -370,5 +370,19 @@ def test_bench_view_pairs_carries_a_handle_grasp_onto_a_fresh_view_of_the_unmove
     assert set(pairs) == {"mug unmoved", "mug moved"} and result["visibility"]
     assert pairs["mug unmoved"]["count"] == pairs["mug moved"]["count"] >= 1
     assert pairs["mug unmoved"]["on_region"] == 1.0                 # the grasp stays on the handle
+    assert pairs["mug unmoved"]["allowed"] == 1.0                   # the shown grasp was above the table
     for r in pairs.values():
         assert 0.0 <= r["on_region_off_table"] <= r["on_region"] <= 1.0
+        allowed = r["on_region_off_table_allowed"]
+        assert (allowed is None) == (r["allowed"] == 0.0)
+        # the pairs the true motion does not allow count at most 1 each (a twin may still land one)
+        assert allowed is None or r["on_region_off_table"] <= r["allowed"] * allowed + 1.0 - r["allowed"] + 1e-9
+
+
+def test_view_pair_figures_judge_the_allowed_pairs_apart():
+    from icgrasp_ros.bench_view_pairs import _figures
+
+    fig = _figures([(1.0, 1.0, True), (1.0, 0.0, False), (1.0, 0.0, True), (0.0, 0.0, True)])
+    assert fig["count"] == 4 and fig["on_region"] == 0.75 and fig["on_region_off_table"] == 0.25
+    assert fig["allowed"] == 0.75 and abs(fig["on_region_off_table_allowed"] - 1 / 3) < 1e-12
+    assert _figures([(0.0, 0.0, False)])["on_region_off_table_allowed"] is None
