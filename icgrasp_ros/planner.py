@@ -33,8 +33,10 @@ planned grasps that agree with it (fingertip centre within 2 cm, approach and ja
 well-supported mode; contact is the number of cloud points between the pads relative to the
 plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
 similarity to the context's successes; aversion is the same similarity to the newest stored
-failures. While the planner explores (failures stored, no success yet) the grasps least like
-what failed rank first, and a clear one whose fingertip centre lies within 3 cm of a
+failures. While the planner explores (failures stored, no success yet) it samples
+``explore_factor`` times as many grasps (a small part is rare among the flow's samples: a mug's
+handle got 0-13 of 128 on 19 resting poses, so a plan of 32 published a clear grasp on it in a
+quarter of them), the grasps least like what failed rank first, and a clear one whose fingertip centre lies within 3 cm of a
 better-ranked clear grasp's (itself not halved) has its score halved (``spread_out``), so the
 executed grasps move on over the object and lie apart (a hammer's handle after its head held
 but missed the task) instead of repeating one mode. With a context the context says where to
@@ -76,6 +78,7 @@ TOPUP_BATCHES = 3                   # default of the more flow batches while few
 TOPUP_SEED_STRIDE = 1_000_003       # between the flow seeds of those batches
 FALLBACK_T = 0.5                    # flow start on the carried grasps when no turn gets one off the support plane
 SPREAD_RADIUS = 0.03                # m between fingertip centres of grasps executed apart while exploring
+EXPLORE_FACTOR = 4                  # default of how many times num_grasps the flow samples while exploring
 AVERSION_FAILURES = 16              # newest stored failures the ranking moves away from while no success is stored
 HELD_TOLERANCE = (1e-4, 1e-3)       # m, and largest |R - R'| entry: this close to its stored pose, a grasp did not move
 
@@ -201,14 +204,16 @@ class GraspPlanner:
     context encoder) and, with ``rank_by_context``, the ranking; with ``transfer_t`` > 0 the
     flow starts at that time on the paths to the chosen successes carried onto the cloud
     (``context_transfer``; 0: from pure noise); ``topup``: the most flow batches added while a
-    support plane leaves too few (``sample_above_plane``)."""
+    support plane leaves too few (``sample_above_plane``); ``explore_factor``: how many times
+    the asked number of grasps the flow samples while the planner explores (module docstring)."""
 
     def __init__(self, policy, store: ContextStore, history: int = 16, context_size: int = 16,
                  selection: str = "diverse", rank_by_context: bool = True, transfer_t: float = TRANSFER_T,
-                 topup: int = TOPUP_BATCHES):
+                 topup: int = TOPUP_BATCHES, explore_factor: int = EXPLORE_FACTOR):
         self.policy = policy
         self.transfer_t = transfer_t
         self.topup = topup
+        self.explore_factor = explore_factor
         self.store = store
         self.context_size = context_size
         self.selection = selection
@@ -234,17 +239,18 @@ class GraspPlanner:
         through the support plane (if given) about their jaw axis or drop those no turn clears
         (``sample_above_plane``, which samples more while too few are left), rank by the success
         scorer, or consensus and contact (with a context: and affinity to it), and return the best
-        ``num_grasps``."""
+        ``num_grasps`` (of ``explore_factor`` times as many sampled while exploring)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()
         steer = context if self.policy.context_encoder is not None else None
         encoded = self.policy.encode_cloud(pts, seed)   # once, for the flow and the affinity
         start_grasps, start_t = self._start(pts, chosen, seed, support_plane)
-        sample = lambda s: self.policy.plan(pts, num_grasps, seed=s, steps=steps, context=steer, encoded=encoded,
-                                            start=start_grasps, start_t=start_t)
-        poses, widths, dropped = sample_above_plane(pts, sample, num_grasps, seed, support_plane, self.topup)
         exploring = self._exploring(chosen)
+        sampled = num_grasps * (self.explore_factor if exploring else 1)
+        sample = lambda s: self.policy.plan(pts, sampled, seed=s, steps=steps, context=steer, encoded=encoded,
+                                            start=start_grasps, start_t=start_t)
+        poses, widths, dropped = sample_above_plane(pts, sample, sampled, seed, support_plane, self.topup)
         held_poses, held_widths = self._held(start_grasps, chosen, support_plane)
         poses, widths = np.concatenate([held_poses, poses]), np.concatenate([held_widths, widths])
         held = np.arange(len(poses)) < len(held_poses)

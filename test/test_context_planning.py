@@ -115,7 +115,7 @@ def test_spread_out_halves_a_grasp_next_to_a_better_one():
 
 
 def test_the_planner_explores_away_from_failures_until_a_success_is_stored(policy, cloud):
-    explore = stored_planner(policy, cloud, 0, failures=3)
+    explore = stored_planner(policy, cloud, 0, failures=3, explore_factor=1)
     assert explore._exploring([]) and not stored_planner(policy, cloud, 0)._exploring([])
     assert not stored_planner(policy, cloud, 0, failures=3, context_size=0)._exploring([])
     with_success = stored_planner(policy, cloud, 1, failures=3)
@@ -125,6 +125,16 @@ def test_the_planner_explores_away_from_failures_until_a_success_is_stored(polic
     np.testing.assert_allclose(np.sort(none.widths), np.sort(away.widths))   # the same grasps,
     assert not np.allclose(none.poses, away.poses)                          # ranked away from the failures
     assert np.all(np.diff(away.scores) <= 0)
+
+
+def test_an_exploring_planner_samples_more_and_publishes_as_many_as_asked(policy, cloud, monkeypatch):
+    asked = []
+    original = policy.plan
+    monkeypatch.setattr(policy, "plan", lambda pts, n, **kw: asked.append(n) or original(pts, n, **kw))
+    explore = stored_planner(policy, cloud, 0, failures=3, explore_factor=3)
+    assert len(explore.plan(cloud, 8, steps=2, seed=0).poses) == 8 and asked == [24]
+    with_success = stored_planner(policy, cloud, 1, failures=3, explore_factor=3)
+    assert len(with_success.plan(cloud, 8, steps=2, seed=0).poses) == 8 and asked == [24, 8]
 
 
 def test_descriptors_are_invariant_and_know_the_jaw_symmetry(policy, cloud):

@@ -232,7 +232,7 @@ def test_non_unit_quaternion_is_normalised_and_stored(rig):
 def test_parameters_out_of_range_are_refused(rig):
     planner, _, _ = rig
     for name, value in (("num_grasps", 0), ("flow_steps", 1000), ("context_size", 65), ("checkpoint", "/nope.pt"),
-                        ("support_plane", [0.0, 1.0]), ("plane_topup", 17)):
+                        ("support_plane", [0.0, 1.0]), ("plane_topup", 17), ("explore_factor", 0)):
         (res,) = planner.set_parameters([Parameter(name, value=value)])
         assert not res.successful and res.reason, name
     (res,) = planner.set_parameters([Parameter("num_grasps", value=3)])
@@ -240,6 +240,8 @@ def test_parameters_out_of_range_are_refused(rig):
     for topup in (0, 3):   # reaches the planner
         assert planner.set_parameters([Parameter("plane_topup", value=topup)])[0].successful
         assert planner.planner.topup == topup
+    assert planner.set_parameters([Parameter("explore_factor", value=2)])[0].successful
+    assert planner.planner.explore_factor == 2
 
 
 def test_services_plan_on_request_and_clear_context(rig):

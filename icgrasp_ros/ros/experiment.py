@@ -26,6 +26,7 @@ from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.dataset import file_for, load_object_grasps
 from icgrasp_ros.grasp_refinement import above_plane
 from icgrasp_ros.objects import BrokenMeshError, load_object, resolve_objects
+from icgrasp_ros.planner import EXPLORE_FACTOR
 from icgrasp_ros.regions import grasp_hits
 from icgrasp_ros.ros.closed_loop import TABLE_PLANE, ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
@@ -47,6 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="planner context_size; 0 is the control run (outcomes stored, never used)")
     parser.add_argument("--transfer-t", type=float, default=TRANSFER_T,
                         help="planner context_transfer (0: the learned context encoder alone)")
+    parser.add_argument("--explore-factor", type=int, default=EXPLORE_FACTOR,
+                        help="planner explore_factor: times num_grasps sampled while only failures are stored "
+                             "(1: as many as asked)")
     parser.add_argument("--dataset", default="data/grasps", help="verified grasps for --demonstrations")
     add_loop_arguments(parser)
     parser.add_argument("--json", nargs="?", const="-", default=None,
@@ -137,7 +141,7 @@ def self_improve(args: argparse.Namespace) -> dict:
     names = draw_objects(args.objects, args.num_objects, args.seed)
     planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
                "context_selection": args.selection, "context_size": args.context_size,
-               "context_transfer": args.transfer_t}
+               "context_transfer": args.transfer_t, "explore_factor": args.explore_factor}
     sim = sim_parameters(args, names[0])
     per_object: list[list[EpisodeRow]] = []
     if not args.quiet:
@@ -193,7 +197,8 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
     worst = np.argsort(first, kind="stable")[:max(1, int(round(WORST_FRACTION * len(per_object))))]
     return {"seed": args.seed, "set": args.objects, "objects": [obj[0].object for obj in per_object],
             "task_region": args.task, "demonstrations": args.demonstrations, "selection": args.selection,
-            "context_size": args.context_size, "context_transfer": args.transfer_t, "camera_views": args.camera_views,
+            "context_size": args.context_size, "context_transfer": args.transfer_t,
+            "explore_factor": args.explore_factor, "camera_views": args.camera_views,
             "execute_top_k": args.execute_top_k, "rounds": _round_means(per_object, args.rounds),
             "worst": {"objects": [per_object[i][0].object for i in worst],
                       "rounds": _round_means([per_object[i] for i in worst], args.rounds)},

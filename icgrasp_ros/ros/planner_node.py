@@ -23,7 +23,7 @@ from icgrasp_ros import gripper
 from icgrasp_ros.context_selection import SELECTIONS
 from icgrasp_ros.context_store import ContextStore, default_db_path
 from icgrasp_ros.context_transfer import TRANSFER_T
-from icgrasp_ros.planner import TOPUP_BATCHES, GraspPlanner
+from icgrasp_ros.planner import EXPLORE_FACTOR, TOPUP_BATCHES, GraspPlanner
 from icgrasp_ros.policy import GraspPolicy
 from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import (cloud_to_xyz, floats, gripper_markers, pose_to_matrix, poses_to_array,
@@ -67,6 +67,9 @@ PARAMETERS = {
         read_only=True)),
     "plane_topup": (TOPUP_BATCHES, _int("more flow batches (new seeds) sampled while the support plane leaves fewer "
                                         "than half of num_grasps; 0: none (faster on a table, fewer grasps to rank)", 0, 16)),
+    "explore_factor": (EXPLORE_FACTOR, _int("while only failures are stored (exploring), the flow samples this many "
+                                            "times num_grasps, so that a small part (a mug's handle) is among them; "
+                                            "1: as many as asked (faster)", 1, 16)),
     "support_plane": ([0.0, 0.0, 0.0, 0.0], ParameterDescriptor(
         description="a,b,c,d of a plane in the cloud frame the gripper must stay above (a·x+b·y+c·z+d ≥ 0); "
                     "a grasp crossing it is turned about its jaw axis until it clears, or dropped; all zero = no plane")),
@@ -88,7 +91,8 @@ class PlannerNode(Node):
         self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store(),
                                     context_size=self._p("context_size"), selection=self._p("context_selection"),
                                     rank_by_context=self._p("context_ranking"),
-                                    transfer_t=self._p("context_transfer"), topup=self._p("plane_topup"))
+                                    transfer_t=self._p("context_transfer"), topup=self._p("plane_topup"),
+                                    explore_factor=self._p("explore_factor"))
         self.add_on_set_parameters_callback(self._on_set)
         reliability = self._p("reliability")
         if reliability not in RELIABILITIES:
@@ -148,6 +152,8 @@ class PlannerNode(Node):
                 self.planner.transfer_t = float(p.value)
             elif p.name == "plane_topup":
                 self.planner.topup = p.value
+            elif p.name == "explore_factor":
+                self.planner.explore_factor = p.value
             elif p.name == "support_plane" and len(p.value) != 4:
                 return SetParametersResult(successful=False, reason="support_plane needs 4 numbers a,b,c,d")
         return SetParametersResult(successful=True)
