@@ -36,14 +36,13 @@ similarity to the context's successes; aversion is the same similarity to the ne
 failures. While the planner explores (failures stored, no success yet) it samples
 ``explore_factor`` times as many grasps (a small part is rare among the flow's samples: a mug's
 handle got 0-13 of 128 on 19 resting poses, so a plan of 32 published a clear grasp on it in a
-quarter of them), the grasps least like what failed rank first, and a clear one whose fingertip centre lies within 3 cm of a
-better-ranked clear grasp's (itself not halved) has its score halved (``spread_out``), so the
-executed grasps move on over the object and lie apart (a hammer's handle after its head held
-but missed the task) instead of repeating one mode. With a context the context says where to
-grasp, and
-contact favours the bulky parts of an object (a mug's body, a hammer's head): with it in that
-score, handle hits fell by 7–10 points; the scorer in consensus' place kept them and lifted
-success (README).
+quarter of them), the grasps least like what failed rank first, and a clear one whose
+fingertip centre lies within 3 cm of a better-ranked clear grasp's (itself not halved) has its
+score halved (``spread_out``), so the executed grasps move on over the object and lie apart (a
+hammer's handle after its head held but missed the task) instead of repeating one mode. With a
+context the context says where to grasp, and contact favours the bulky parts of an object (a
+mug's body, a hammer's head): with it in that score, handle hits fell by 7–10 points; the
+scorer in consensus' place kept them and lifted success (README).
 """
 
 from __future__ import annotations
