@@ -25,13 +25,13 @@ import numpy as np
 from icgrasp_ros.camera import DepthCamera, capture_cloud
 from icgrasp_ros.context_transfer import transfer_grasps
 from icgrasp_ros.dataset import file_for, load_object_grasps
-from icgrasp_ros.executor import GraspExecutor, Scene, settle_on_table
+from icgrasp_ros.executor import TABLE_PLANE, GraspExecutor, Scene, settle_on_table
 from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.grasp_refinement import above_plane, turnable_above_plane
 from icgrasp_ros.objects import load_object, object_family
 from icgrasp_ros.regions import grasp_hits, task_region_mask
 
-TABLE = np.array([0.0, 0.0, 1.0, 0.0])   # the sim's table top, z = 0
+TABLE = np.array(TABLE_PLANE)
 NOISE = 0.001                            # m, depth noise of the views
 SURFACE_POINTS = 2048                    # object-frame samples the region and the hits are judged on
 TASK_OBJECTS = ",".join(f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell") for i in range(10))

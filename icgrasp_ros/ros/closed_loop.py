@@ -20,11 +20,11 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
+from icgrasp_ros.executor import TABLE_PLANE
 from icgrasp_ros.ros.conversions import matrix_to_pose
 from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import FRAME, SimNode
 
-TABLE_PLANE = [0.0, 0.0, 1.0, 0.0]   # the sim's table top, z = 0 in frame world
 REPUBLISH_AFTER = 15.0               # s without grasps after which a received cloud is published again
 
 
@@ -45,7 +45,7 @@ class ClosedLoop:
     """Context manager owning an rclpy context, both nodes and an executor."""
 
     def __init__(self, planner_params: dict, sim_params: dict, timeout: float = 60.0):
-        self.planner_params = {"support_plane": TABLE_PLANE, "context_db": "", **planner_params}
+        self.planner_params = {"support_plane": list(TABLE_PLANE), "context_db": "", **planner_params}
         self.sim_params = sim_params
         self.timeout = timeout
 

@@ -24,11 +24,12 @@ import numpy as np
 
 from icgrasp_ros.context_transfer import TRANSFER_T
 from icgrasp_ros.dataset import file_for, load_object_grasps
+from icgrasp_ros.executor import TABLE_PLANE
 from icgrasp_ros.grasp_refinement import above_plane
 from icgrasp_ros.objects import BrokenMeshError, load_object, resolve_objects
 from icgrasp_ros.planner import EXPLORE_FACTOR
 from icgrasp_ros.regions import grasp_hits
-from icgrasp_ros.ros.closed_loop import TABLE_PLANE, ClosedLoop, EpisodeRow
+from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
 
 WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
