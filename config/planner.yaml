@@ -15,6 +15,6 @@ icgrasp_planner:
     seed: 0                 # seed of the flow's initial noise (each plan adds the plan count)
     plan_on_cloud: true     # plan on every cloud; false: only on the ~/plan service
     reliability: best_effort  # points subscription QoS: best_effort (sensor data) or reliable (read-only)
-    plane_topup: 3          # more flow batches while the support plane leaves under half of num_grasps (0..16; 0: none)
-    explore_factor: 4       # while only failures are stored, the flow samples this many times num_grasps (1..16; 1: as asked)
+    plane_topup: 3          # more flow batches while the support plane leaves under half of a batch (0..16; 0: none)
+    explore_factor: 4       # batch while only failures are stored: this many times num_grasps (1..16; 1: as asked)
     support_plane: [0.0, 0.0, 0.0, 0.0]  # a,b,c,d: gripper stays where a*x+b*y+c*z+d >= 0 (all zero: off)

@@ -8,8 +8,9 @@ on a support, with registration seed 0; the planner passes its plan's seed and s
 2048 points of a cloud, the views here are used whole) and judged by the sim's truth: the share
 of carried grasps on the region, and on it and turnable off the table; and the share of pairs
 whose grasp, carried by the true motion, is turnable off the table at all (*allowed*: a handle
-grasp shown from one side may point into the table in the new pose, and no registration can
-carry it anywhere useful), with the on-region-off-table share over those. With ``visibility`` off
+grasp shown from one side may point into the table in the new pose), with the on-region-off-table
+share over those (a symmetric object's twin of a grasp the true motion does not allow may still
+be executable, so the share over all pairs can be the higher). With ``visibility`` off
 the support's normal is not given, so points one view could not see count against a motion as
 before. The poses are seeded by (seed, the object's place in ``names``, pose index), so another
 object list draws other poses.
@@ -18,7 +19,7 @@ object list draws other poses.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -31,7 +32,6 @@ from icgrasp_ros.grasp_refinement import above_plane, turnable_above_plane
 from icgrasp_ros.objects import load_object, object_family
 from icgrasp_ros.regions import grasp_hits, task_region_mask
 
-TABLE = np.array(TABLE_PLANE)
 NOISE = 0.001                            # m, depth noise of the views
 SURFACE_POINTS = 2048                    # object-frame samples the region and the hits are judged on
 TASK_OBJECTS = ",".join(f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell") for i in range(10))
@@ -40,10 +40,23 @@ TASK_OBJECTS = ",".join(f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell
 Pair = tuple[str, np.ndarray, np.ndarray]   # kind, cloud (world frame), the object's pose in it
 
 
+class Shown(NamedTuple):
+    """A region grasp shown on one resting pose, and the views it is carried onto."""
+
+    surface: np.ndarray      # object-frame samples the region and the hits are judged on
+    in_region: np.ndarray    # their region mask
+    grasp: np.ndarray        # (4, 4) the grasp, object frame
+    width: float
+    pose: np.ndarray         # the object's pose it was shown on
+    view: np.ndarray         # the first view of that pose (world frame)
+    pairs: tuple[Pair, Pair]   # the unmoved and the moved view
+
+
 def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, dataset_dir: Path, seed: int
-                ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, tuple[Pair, Pair]]]:
-    """For each seeded resting pose of ``name`` with a region grasp above the table: the grasp,
-    its width, the first view, and (tag, cloud, object pose) for the unmoved and moved views."""
+                ) -> Iterator[Shown]:
+    """For each seeded resting pose of ``name`` with a region grasp above the table, the first
+    such grasp shown (``Shown``). The new pose is drawn from the rng the views drew from, so runs
+    with another number of views move the object to other poses."""
     obj = load_object(name)
     surface, _ = obj.sample_surface(SURFACE_POINTS, np.random.default_rng([seed]))
     in_region = task_region_mask(obj, surface, region)
@@ -54,7 +67,7 @@ def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, data
         rng = np.random.default_rng([seed, index, k])
         pose = settle_on_table(obj, random_rotations(1, rng)[0])
         world = pose @ grasps.poses[on]
-        above = np.flatnonzero(above_plane(world, grasps.widths[on], TABLE))
+        above = np.flatnonzero(above_plane(world, grasps.widths[on], TABLE_PLANE))
         if not len(above):
             continue
         scene = GraspExecutor(Scene(obj, pose, table=True))
@@ -62,28 +75,29 @@ def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, data
         unmoved = capture_cloud(scene, views, rng, camera)
         new_pose = settle_on_table(obj, random_rotations(1, rng)[0])
         moved = capture_cloud(GraspExecutor(Scene(obj, new_pose, table=True)), views, rng, camera)
-        yield (surface, in_region, world[above[0]], float(grasps.widths[on][above[0]]), first,
-               (("unmoved", unmoved, pose), ("moved", moved, new_pose)))
+        yield Shown(surface, in_region, grasps.poses[on][above[0]], float(grasps.widths[on][above[0]]), pose, first,
+                    (("unmoved", unmoved, pose), ("moved", moved, new_pose)))
 
 
 def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: str = "handle",
                      dataset_dir: str | Path = "data/grasps", seed: int = 7, visibility: bool = True,
                      progress: bool = True) -> dict:
     """Figures per family and pair kind (module docstring): pairs, on-region share, on-region
-    and turnable-off-the-table share."""
+    and turnable-off-the-table share, the share the true motion allows and the on-region and
+    turnable share over those."""
     from tqdm import tqdm
 
-    feasible = lambda P, W: turnable_above_plane(P, W, TABLE)
-    up = TABLE[:3] if visibility else None
+    feasible = lambda P, W: turnable_above_plane(P, W, TABLE_PLANE)
+    up = np.array(TABLE_PLANE[:3]) if visibility else None
     rows: dict[str, list[tuple[float, float, bool]]] = {}
     for index, name in enumerate(tqdm(names, desc="view pairs", unit="object", disable=not progress)):
-        for surface, in_region, grasp, width, first, views_now in _pose_pairs(
-                name, index, poses, views, region, Path(dataset_dir), seed):
-            shown = views_now[0][2]    # the unmoved view's pose is the one the grasp was shown in
-            for tag, cloud, pose in views_now:
-                carried, widths = transfer_grasps(cloud, [first], grasp[None], np.array([width]), 0, feasible, up)
-                hit = grasp_hits(surface, in_region, np.linalg.inv(pose) @ carried, widths)
-                allowed = bool(feasible((pose @ np.linalg.inv(shown) @ grasp)[None], np.array([width]))[0])
+        for shown in _pose_pairs(name, index, poses, views, region, Path(dataset_dir), seed):
+            width = np.array([shown.width])
+            for tag, cloud, pose in shown.pairs:
+                carried, widths = transfer_grasps(cloud, [shown.view], (shown.pose @ shown.grasp)[None], width, 0,
+                                                  feasible, up)
+                hit = grasp_hits(shown.surface, shown.in_region, np.linalg.inv(pose) @ carried, widths)
+                allowed = bool(feasible((pose @ shown.grasp)[None], width)[0])
                 rows.setdefault(f"{object_family(name)} {tag}", []).append(
                     (float(hit.mean()), float((hit & feasible(carried, widths)).mean()), allowed))
     return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility,

@@ -30,7 +30,7 @@ from icgrasp_ros.objects import GraspObject
 
 REASONS = ("ok", "collision", "no_contact", "dropped_lift", "dropped_shake")
 TABLE_HALF = (0.6, 0.6, 0.02)
-TABLE_PLANE = (0.0, 0.0, 1.0, 0.0)   # a, b, c, d of the table's top (z = 0, world frame): a·x+b·y+c·z+d ≥ 0 above it
+TABLE_PLANE = (0.0, 0.0, 1.0, 0.0)   # a, b, c, d of the table's top, world frame: a·x+b·y+c·z+d ≥ 0 above it
 
 
 @dataclass(frozen=True)

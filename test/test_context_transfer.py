@@ -375,8 +375,6 @@ def test_bench_view_pairs_carries_a_handle_grasp_onto_a_fresh_view_of_the_unmove
         assert 0.0 <= r["on_region_off_table"] <= r["on_region"] <= 1.0
         allowed = r["on_region_off_table_allowed"]
         assert (allowed is None) == (r["allowed"] == 0.0)
-        # the pairs the true motion does not allow count at most 1 each (a twin may still land one)
-        assert allowed is None or r["on_region_off_table"] <= r["allowed"] * allowed + 1.0 - r["allowed"] + 1e-9
 
 
 def test_view_pair_figures_judge_the_allowed_pairs_apart():

@@ -66,7 +66,8 @@ PARAMETERS = {
         description="QoS reliability of the points subscription: best_effort (sensor data) or reliable",
         read_only=True)),
     "plane_topup": (TOPUP_BATCHES, _int("more flow batches (new seeds) sampled while the support plane leaves fewer "
-                                        "than half of num_grasps; 0: none (faster on a table, fewer grasps to rank)", 0, 16)),
+                                        "than half of a batch (num_grasps, or explore_factor times it while "
+                                        "exploring); 0: none (faster on a table, fewer grasps to rank)", 0, 16)),
     "explore_factor": (EXPLORE_FACTOR, _int("while only failures are stored (exploring), the flow samples this many "
                                             "times num_grasps, so that a small part (a mug's handle) is among them; "
                                             "1: as many as asked (faster)", 1, 16)),
