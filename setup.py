@@ -42,7 +42,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "icgrasp = icgrasp_ros.cli:main",
+            "icgrasp = icgrasp_ros.cli.main:main",
             "planner = icgrasp_ros.ros.planner_node:main",
             "sim = icgrasp_ros.ros.sim_node:main",
         ],

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from icgrasp_ros.objects import GraspObject
+from icgrasp_ros.sim.objects import GraspObject
 
 BOX_SIZE = (0.05, 0.12, 0.08)
 

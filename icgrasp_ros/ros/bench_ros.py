@@ -21,7 +21,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
-from icgrasp_ros.objects import load_object
+from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.ros.conversions import xyz_to_cloud
 from icgrasp_ros.ros.planner_node import PlannerNode
 

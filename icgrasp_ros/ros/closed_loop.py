@@ -20,7 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
-from icgrasp_ros.executor import TABLE_PLANE
+from icgrasp_ros.sim.executor import TABLE_PLANE
 from icgrasp_ros.ros.conversions import matrix_to_pose
 from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import FRAME, SimNode

@@ -8,7 +8,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Float32MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from icgrasp_ros import gripper
+from icgrasp_ros.geometry import gripper
 from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
 
 _NUMPY_TYPES = {PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2", PointField.UINT16: "u2",

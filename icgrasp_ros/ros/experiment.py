@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from icgrasp_ros.context_transfer import TRANSFER_T
-from icgrasp_ros.dataset import file_for, load_object_grasps
-from icgrasp_ros.executor import TABLE_PLANE
-from icgrasp_ros.grasp_refinement import above_plane
-from icgrasp_ros.objects import BrokenMeshError, load_object, resolve_objects
-from icgrasp_ros.planner import EXPLORE_FACTOR
-from icgrasp_ros.regions import grasp_hits
+from icgrasp_ros.planning.context_transfer import TRANSFER_T
+from icgrasp_ros.sim.dataset import file_for, load_object_grasps
+from icgrasp_ros.sim.executor import TABLE_PLANE
+from icgrasp_ros.planning.refinement import above_plane
+from icgrasp_ros.sim.objects import BrokenMeshError, load_object, resolve_objects
+from icgrasp_ros.planning.planner import EXPLORE_FACTOR
+from icgrasp_ros.sim.regions import grasp_hits
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
 

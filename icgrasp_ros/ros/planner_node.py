@@ -1,6 +1,6 @@
 """ROS 2 planner node ``icgrasp_planner``: PointCloud2 in, ranked grasps out, outcomes in as context.
 
-A thin shell over ``icgrasp_ros.planner.GraspPlanner``: it converts messages, declares and
+A thin shell over ``icgrasp_ros.planning.planner.GraspPlanner``: it converts messages, declares and
 validates parameters, and logs why it rejects an input. No input can stop it.
 """
 
@@ -19,12 +19,12 @@ from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from icgrasp_ros import gripper
-from icgrasp_ros.context_selection import SELECTIONS
-from icgrasp_ros.context_store import ContextStore, default_db_path
-from icgrasp_ros.context_transfer import TRANSFER_T
-from icgrasp_ros.planner import EXPLORE_FACTOR, TOPUP_BATCHES, GraspPlanner
-from icgrasp_ros.policy import GraspPolicy
+from icgrasp_ros.geometry import gripper
+from icgrasp_ros.planning.context_selection import SELECTIONS
+from icgrasp_ros.planning.context_store import ContextStore, default_db_path
+from icgrasp_ros.planning.context_transfer import TRANSFER_T
+from icgrasp_ros.planning.planner import EXPLORE_FACTOR, TOPUP_BATCHES, GraspPlanner
+from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import (cloud_to_xyz, floats, gripper_markers, pose_to_matrix, poses_to_array,
                                          quaternion_norm)

@@ -23,11 +23,11 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray, Header
 from std_srvs.srv import Trigger
 
-from icgrasp_ros.camera import DepthCamera, capture_cloud
-from icgrasp_ros.executor import GraspExecutor, GraspResult, Scene, settle_on_table
+from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
+from icgrasp_ros.sim.executor import GraspExecutor, GraspResult, Scene, settle_on_table
 from icgrasp_ros.geometry import random_rotations
-from icgrasp_ros.objects import BrokenMeshError, load_object
-from icgrasp_ros.regions import grasp_hits, task_region_mask
+from icgrasp_ros.sim.objects import BrokenMeshError, load_object
+from icgrasp_ros.sim.regions import grasp_hits, task_region_mask
 from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.conversions import matrix_to_pose, pose_to_matrix, xyz_to_cloud
 

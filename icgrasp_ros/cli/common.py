@@ -1,0 +1,36 @@
+"""What the ``icgrasp`` subcommands share: JSON output, benchmark reports, loading a policy."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+DEFAULT_DATASET = "data/grasps"
+JSON_HELP = "print the result as one JSON line last (and write it to the file if one is given)"
+
+
+def emit_json(result: dict, path: str | None) -> None:
+    """DESIGN §6: one JSON object as the last line on stdout, and in the file when given
+    (``-`` means stdout only)."""
+    line = json.dumps(result)
+    if path and path != "-":
+        Path(path).write_text(line + "\n")
+    print(line)
+
+
+def report(result: dict, path: str | None, summary: str) -> int:
+    """A benchmark's figures: the human summary, or with ``--json`` the JSON line (and file)."""
+    if path:
+        emit_json(result, path)
+    else:
+        print(summary)
+    return 0
+
+
+def load_policy(name: str, threads: int):
+    import torch
+
+    from icgrasp_ros.model.policy import GraspPolicy
+
+    torch.set_num_threads(threads)
+    return GraspPolicy.load(name)

@@ -1,0 +1,61 @@
+"""Context transfer: context grasps carried into the current scene by registering their clouds.
+
+A context entry is a grasp that held on the same object seen in another pose, so the rigid
+motion that maps the entry's cloud onto the current cloud (``registration``) maps its grasp onto
+the current object, at the same place. The planner starts the flow late on the paths to those
+transferred grasps (``GraspPolicy.plan(start=...)``): the learned flow (with the context
+encoder) finishes them on the current cloud. Symmetric objects stay ambiguous, as for any shape
+matching; with several entries, the transferred grasps vote (``carry_grasps``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icgrasp_ros.geometry import gripper
+from icgrasp_ros.planning.registration import Feasible, Registration, feasible_choice, register_entries
+
+TRANSFER_T = 0.99     # flow time the transferred grasps start at (docs/results/context.md)
+MAX_ENTRIES = 8       # entries transferred per plan (the newest; each costs one registration)
+RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
+VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
+
+
+def transferred_entries(count: int) -> range:
+    """Indices of the entries a transfer registers, of ``count``: the newest MAX_ENTRIES."""
+    return range(max(0, count - MAX_ENTRIES), count)
+
+
+def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray, feasible: Feasible | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The grasps (B, 4, 4) and widths (B,) of registered entries carried by their motions
+    (``regs``, one each; with ``feasible``, each its ``feasible_choice``): those that fit about
+    as well as the best one kept; of three or more, only those with the most others within
+    VOTE_RADIUS (fingertip centres), since a registration that mistook a symmetric object's side
+    lands alone."""
+    if feasible is not None:
+        regs = [feasible_choice(r, P, float(w), feasible) for r, P, w in zip(regs, poses, widths)]
+    best = min(r.residual for r in regs)
+    keep = [i for i, r in enumerate(regs) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
+    P, W = np.stack([regs[i].T @ poses[i] for i in keep]), widths[keep]
+    if len(P) > 2:
+        tcp = gripper.tcp_positions(P)
+        support = (np.linalg.norm(tcp[:, None] - tcp[None], axis=-1) < VOTE_RADIUS).sum(1)
+        agree = support >= support.max()
+        P, W = P[agree], W[agree]
+    return P, W
+
+
+def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
+                    seed: int = 0, feasible: Feasible | None = None, up: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
+    ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``
+    and ``up``, as on a support) and carried (``carry_grasps``, with ``feasible`` if given).
+    Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
+    chosen = list(transferred_entries(len(entry_clouds)))
+    if not chosen:
+        return np.zeros((0, 4, 4)), np.zeros(0)
+    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen,
+                            np.asarray(widths)[chosen], feasible, up)
+    return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)

@@ -1,0 +1,135 @@
+"""Clearance against the observed cloud: the last step between the flow and the robot.
+
+The flow lands within millimetres of a grasp, but a parallel jaw has no slack: a pad a few
+millimetres too narrow or a palm a few millimetres too deep collides. For each planned grasp
+this tries, in order of the smallest change, a wider opening and a short retreat along the
+approach axis, and keeps the first variant whose palm and fingers (opened as the executor
+opens them) contain no cloud point and whose pads still enclose some. Only the input cloud
+is used; what the camera did not see can still collide.
+
+With a support plane (the table), a grasp through it is turned about its jaw axis, through
+the fingertip centre, so the pads close on the same contacts from another side
+(``turn_above_plane``): the flow was trained on floating objects and sends most grasps of an
+object lying on a table through the table.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from icgrasp_ros.geometry import gripper
+from icgrasp_ros.geometry.point_cloud import downsample
+
+OPEN_MARGIN = 0.01                                  # the executor opens to width + this
+EXTRA_WIDTHS = (0.0, 0.01, 0.02, 0.03)              # m added to the opening, tried in order
+RETREATS = (0.0, 0.005, 0.01, 0.015)                # m backed off along -approach
+CLEARANCE = 0.002                                   # m the boxes are grown by in the check
+TURNS = np.radians([30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180])   # about the jaw axis, in order
+TURN_CHECK_POINTS = 512                             # cloud points the turned grasps are checked against
+
+
+@dataclass
+class Refined:
+    poses: np.ndarray
+    widths: np.ndarray
+    clear: np.ndarray       # (N,) a collision-free variant was found
+    enclosed: np.ndarray    # (N,) cloud points between the pads of the kept variant (0 if not clear)
+
+
+def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per grasp (local points (G, P, 3)): collision-free, and how many points lie between the pads."""
+    opening = np.minimum(widths + OPEN_MARGIN, gripper.MAX_WIDTH)
+    free = ~gripper.points_in_gripper(local, opening, CLEARANCE).any(-1)
+    enclosed = gripper.points_between_fingers(local, opening).sum(-1)
+    return free, enclosed
+
+
+def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray,
+                         plane: np.ndarray | None = None) -> Refined:
+    """Smallest opening/retreat change per grasp that clears the cloud (see module docstring)
+    and, with a ``plane``, stays above it; grasps with no clear variant are returned unchanged
+    with ``clear`` False."""
+    local = gripper.in_gripper_frames(cloud, poses)
+    out_poses, out_widths = poses.copy(), widths.copy()
+    done = np.zeros(len(poses), dtype=bool)
+    enclosed = np.zeros(len(poses), dtype=int)
+    for retreat in RETREATS:
+        for extra in EXTRA_WIDTHS:
+            todo = np.flatnonzero(~done)   # only grasps without a clear variant yet: most clear at once
+            if not len(todo):
+                break
+            backed = poses[todo].copy()
+            backed[:, :3, 3] -= retreat * backed[:, :3, 2]
+            w = np.minimum(widths[todo] + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
+            free, inside = _check(local[todo] + np.array([0.0, 0.0, retreat]), w)   # the hand moved back
+            new = free & (inside > 0)
+            if plane is not None and new.any():
+                new &= above_plane(backed, w, plane)
+            idx = todo[new]
+            out_widths[idx], out_poses[idx], enclosed[idx] = w[new], backed[new], inside[new]
+            done[idx] = True
+    return Refined(out_poses, out_widths, done, enclosed)
+
+
+def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Mask of grasps whose palm and fingers, opened as the executor opens them, stay on the
+    positive side of ``plane`` (a, b, c, d with a·x + b·y + c·z + d ≥ 0, (a, b, c) of any
+    length), e.g. a table under the object."""
+    n, d = np.asarray(plane[:3], float), float(plane[3])
+    norm = np.linalg.norm(n)
+    if norm == 0 or not len(poses):
+        return np.ones(len(poses), dtype=bool)
+    opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
+    corners = np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(opening)) + poses[:, None, :3, 3]
+    return np.all((corners @ n + d) / norm >= 0.0, axis=1)
+
+
+def turnable_above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Mask of grasps above ``plane`` as they are or after one of TURNS about their jaw axis (the
+    cloud is not checked: ``turn_above_plane`` does that)."""
+    ok = above_plane(poses, widths, plane)
+    for angle in TURNS:
+        ok |= above_plane(_turned(poses, angle), widths, plane)
+    return ok
+
+
+def _turned(poses: np.ndarray, angle: float) -> np.ndarray:
+    """Poses turned by ``angle`` about their jaw (x) axis through the fingertip centre."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = poses.copy()
+    out[:, :3, :3] = poses[:, :3, :3] @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    out[:, :3, 3] = gripper.tcp_positions(poses) - gripper.TCP_Z * out[:, :3, 2]
+    return out
+
+
+def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, plane: np.ndarray,
+                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Each grasp through ``plane`` turned by the first of TURNS that puts its palm and fingers
+    above the plane and clear of (a seeded subset of) ``cloud`` at its width (the clearance step
+    may still widen or retreat it, above the plane); grasps above it stay as they are. Returns
+    the poses and the mask of grasps that are above the plane now."""
+    out, ok = poses.copy(), above_plane(poses, widths, plane)
+    check = downsample(cloud, TURN_CHECK_POINTS, rng)
+    for angle in TURNS:
+        todo = np.flatnonzero(~ok)
+        if not len(todo):
+            break
+        turned = _turned(poses[todo], angle)
+        good = above_plane(turned, widths[todo], plane)
+        if good.any():
+            sub = todo[good]
+            free, _ = _check(gripper.in_gripper_frames(check, turned[good]), widths[sub])
+            out[sub[free]] = turned[good][free]
+            ok[sub[free]] = True
+    return out, ok
+
+
+def clearance_cues(planned: np.ndarray, planned_widths: np.ndarray, refined: Refined,
+                   consensus: np.ndarray) -> np.ndarray:
+    """(N, 6) cues of the clearance step, in the order of ``model.success_scorer.CUES``, for N planned grasps and their cleared variants."""
+    enclosed = refined.enclosed.astype(float)
+    retreat = np.einsum("gi,gi->g", planned[:, :3, 3] - refined.poses[:, :3, 3], planned[:, :3, 2])
+    return np.stack([enclosed / max(enclosed.max(initial=0.0), 1.0), enclosed, consensus, refined.widths,
+                     refined.widths - planned_widths, retreat], axis=1)

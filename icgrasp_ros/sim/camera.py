@@ -1,0 +1,74 @@
+"""A simulated depth camera: ray casting inside MuJoCo (mj_multiRay), no OpenGL needed.
+
+It returns the object's segmented point cloud in the world frame, from one viewpoint (a
+single-view partial cloud, what a real depth camera gives) or several (a fuller surface)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from icgrasp_ros.sim.executor import GraspExecutor
+
+
+@dataclass(frozen=True)
+class DepthCamera:
+    """A pinhole camera of ``width`` x ``height`` rays over ``fov_deg`` (vertical)."""
+
+    width: int = 160
+    height: int = 120
+    fov_deg: float = 45.0
+    noise_std: float = 0.0      # m, Gaussian depth noise along each ray
+    max_range: float = 3.0      # m
+
+    def ray_directions(self, eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """Unit ray directions (H*W, 3) in the world frame, looking from ``eye`` at ``target``."""
+        fwd = target - eye
+        fwd = fwd / np.linalg.norm(fwd)
+        up = np.array([0.0, 0.0, 1.0]) if abs(fwd[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+        right = np.cross(fwd, up)
+        right /= np.linalg.norm(right)
+        down = np.cross(fwd, right)
+        f = 0.5 * self.height / np.tan(np.radians(self.fov_deg) / 2)
+        u = np.arange(self.width) - (self.width - 1) / 2
+        v = np.arange(self.height) - (self.height - 1) / 2
+        uu, vv = np.meshgrid(u, v)
+        dirs = f * fwd + uu.reshape(-1, 1) * right + vv.reshape(-1, 1) * down
+        return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+
+    def capture(self, executor: GraspExecutor, eye: np.ndarray, target: np.ndarray,
+                rng: np.random.Generator | None = None) -> np.ndarray:
+        """Object points (N, 3, world frame) hit by rays from ``eye``; the gripper is parked."""
+        executor.park()
+        dirs = self.ray_directions(np.asarray(eye, float), np.asarray(target, float))
+        n = len(dirs)
+        geom = np.zeros(n, dtype=np.int32)
+        dist = np.zeros(n)
+        group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # object and table, not the gripper
+        mujoco.mj_multiRay(executor.model, executor.data, np.asarray(eye, float), dirs.ravel(), group, True, -1,
+                           geom, dist, None, n, self.max_range)
+        hit = np.isin(geom, list(executor.object_geoms))
+        depth = dist[hit]
+        if self.noise_std > 0:
+            depth = depth + (rng or np.random.default_rng(0)).normal(0.0, self.noise_std, depth.shape)
+        return eye + depth[:, None] * dirs[hit]
+
+
+def viewpoints(n: int, rng: np.random.Generator, center: np.ndarray, distance: float = 0.5,
+               min_elevation_deg: float = 20.0) -> np.ndarray:
+    """``n`` camera positions around ``center`` on the upper hemisphere (table scenes)."""
+    az = rng.uniform(0, 2 * np.pi, n)
+    el = np.radians(rng.uniform(min_elevation_deg, 75.0, n))
+    offs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
+    return center + distance * offs
+
+
+def capture_cloud(executor: GraspExecutor, num_views: int, rng: np.random.Generator,
+                  camera: DepthCamera | None = None) -> np.ndarray:
+    """The object's cloud from ``num_views`` random viewpoints (1 = single-view partial)."""
+    cam = camera or DepthCamera()
+    center = executor.scene.pose[:3, 3]
+    clouds = [cam.capture(executor, eye, center, rng) for eye in viewpoints(num_views, rng, center)]
+    return np.vstack(clouds)

@@ -1,0 +1,251 @@
+"""``icgrasp train``: seeded, resumable flow-matching training with logs, plots and validation.
+
+Runs on one process, or on several through torch.distributed (``torchrun --nproc_per_node N
+-m icgrasp_ros.training.train --config ...``; gloo on CPU, nccl on GPU), each rank drawing its own
+batches. Checkpoints (``last.pt`` policy + ``train_state.pt`` optimiser/step/RNG) are written
+atomically every ``checkpoint_every`` steps; ``--resume`` continues from them exactly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+from tqdm import tqdm
+
+from icgrasp_ros.evaluation.base import make_scenes, success_rate
+from icgrasp_ros.model.flow_matching import displacement, flow_loss, interpolate, nearest_symmetric, sample_prior, T_MAX
+from icgrasp_ros.sim.objects import resolve_objects
+from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.model.scene_encoder import build_scene_graph
+from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+
+
+@dataclass
+class TrainConfig:
+    dataset: str = "data/grasps"
+    objects: str = "id"
+    val_objects: str = "rand/0000-0799"
+    policy: dict = field(default_factory=dict)
+    steps: int = 20000
+    scenes_per_batch: int = 8
+    grasps_per_scene: int = 16
+    lr: float = 2e-3
+    lr_min: float = 1e-4
+    weight_decay: float = 1e-5
+    grad_clip: float = 1.0
+    partial_fraction: float = 0.5
+    max_context: int = 0            # > 0: region-steering batches with up to this many context grasps
+    context_lr_scale: float = 10.0  # learning-rate factor of the context encoder (it starts from scratch)
+    init_from: str = ""             # checkpoint whose matching weights start the run (e.g. base)
+    checkpoint_every: int = 250
+    val_every: int = 1000
+    val_scenes: int = 16
+    val_grasps: int = 8
+    threads: int = 2
+    seed: int = 0
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "TrainConfig":
+        data = yaml.safe_load(Path(path).read_text()) or {}
+        unknown = set(data) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"{path}: unknown training config keys {sorted(unknown)}")
+        return cls(**data)
+
+
+def _dist_info() -> tuple[int, int]:
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> torch.Tensor:
+    """Flow-matching loss of one batch (DESIGN §2.1), conditioned on the batch's context
+    when it has one (paper §III-B: trained end to end)."""
+    cfg = policy.config
+    scene = policy.encode_scene(build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes))
+    x1 = batch.x1
+    x0 = sample_prior(len(x1.w), gen, cfg.noise_std)
+    x1.R = nearest_symmetric(x0.R, x1.R)
+    t = torch.rand(len(x1.w), generator=gen) * T_MAX
+    xt = interpolate(x0, x1, t)
+    context = None
+    if batch.context_x is not None:
+        graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
+        context = policy.context_queries(graph, batch.context_x).per_scene(len(batch.clouds))
+    return flow_loss(policy.displacement(scene, xt, t, context, batch.context_mask), displacement(xt, x1), t)
+
+
+class Objective(torch.nn.Module):
+    """The loss as a module, so DistributedDataParallel can wrap it and all-reduce gradients."""
+
+    def __init__(self, policy: GraspPolicy):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, batch: Batch, gen: torch.Generator) -> torch.Tensor:
+        return training_loss(self.policy, batch, gen)
+
+
+def validate(policy: GraspPolicy, scenes, num_grasps: int, seed: int) -> float:
+    """Success rate in the executor of grasps planned on full clouds of ``scenes``."""
+    policy.eval()
+    results = []
+    for s in scenes:
+        ex = s.executor()
+        poses, widths = policy.plan(s.cloud("full", ex), num_grasps, seed=seed + s.seed)
+        results += ex.execute_many(poses, widths)
+    policy.train()
+    return success_rate(results)
+
+
+def lr_at(step: int, cfg: TrainConfig) -> float:
+    """Cosine decay from lr to lr_min after a short warm-up."""
+    warm = min(1.0, (step + 1) / 200)
+    cos = 0.5 * (1 + np.cos(np.pi * min(step / max(cfg.steps, 1), 1.0)))
+    return warm * (cfg.lr_min + (cfg.lr - cfg.lr_min) * cos)
+
+
+def plot_losses(log_path: Path, out_png: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(l) for l in log_path.read_text().splitlines() if l.strip()]
+    steps = [r["step"] for r in rows if "loss" in r]
+    loss = [r["loss"] for r in rows if "loss" in r]
+    val = [(r["step"], r["val_success"]) for r in rows if "val_success" in r]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    k = max(1, len(loss) // 100)
+    smooth = np.convolve(loss, np.ones(k) / k, mode="valid") if loss else []
+    ax.plot(steps[k - 1:], smooth, label="flow loss (smoothed)")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    if val:
+        ax2 = ax.twinx()
+        ax2.plot(*zip(*val), "o-", color="tab:green", label="val success")
+        ax2.set_ylim(0, 1)
+        ax2.set_ylabel("validation success")
+    ax.set_title(log_path.parent.name)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool = True,
+          stop_after: int | None = None) -> Path:
+    """Train and return the path of the checkpoint (``out_dir/last.pt``). ``stop_after`` ends
+    the run early at that step (checkpointed), e.g. to fit a time slot; resume continues it."""
+    rank, world = _dist_info()
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    torch.set_num_threads(max(1, cfg.threads // world))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(cfg.seed)
+    policy = GraspPolicy(PolicyConfig.from_dict(cfg.policy)).train()
+    if cfg.init_from and not resume:
+        missing = policy.load_state_dict(GraspPolicy.load(cfg.init_from).state_dict(), strict=False).missing_keys
+        print(f"initialised from {cfg.init_from}; new: {len(missing)} tensors (e.g. the context encoder)")
+    opt = torch.optim.AdamW(_param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    step, rng, gen = 0, np.random.default_rng([cfg.seed, rank]), torch.Generator().manual_seed(cfg.seed * 1000 + rank)
+    state_path, ckpt_path, log_path = out_dir / "train_state.pt", out_dir / "last.pt", out_dir / "log.jsonl"
+    if resume and state_path.exists():
+        policy.load_state_dict(GraspPolicy.load(ckpt_path).state_dict())
+        state = torch.load(state_path, map_location="cpu", weights_only=False)
+        opt.load_state_dict(state["optimizer"])
+        step, gen_state = state["step"], state["generator"]
+        rng.bit_generator.state = state["rng"]
+        gen.set_state(gen_state)
+    model = Objective(policy)
+    if world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(model)
+    samples = load_samples(Path(cfg.dataset), resolve_objects(cfg.objects), cfg.seed, progress and rank == 0)
+    if not samples:
+        raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")
+    val_scenes = make_scenes(resolve_objects(cfg.val_objects), cfg.val_scenes, cfg.seed + 7)
+    pc = policy.config
+    bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or rank)
+    start = time.time()
+    end = min(cfg.steps, stop_after or cfg.steps)
+    while step < end:
+        for g in opt.param_groups:
+            g["lr"] = lr_at(step, cfg) * g["scale"]
+        batch = draw_batch(samples, cfg.scenes_per_batch, cfg.grasps_per_scene, pc.num_points, pc.pos_scale,
+                           cfg.partial_fraction, rng, cfg.max_context)
+        loss = model(batch, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
+        opt.step()
+        step += 1
+        bar.update()
+        bar.set_postfix(loss=f"{loss.item():.3f}")
+        if rank:
+            continue
+        row = {"step": step, "loss": loss.item(), "lr": lr_at(step, cfg), "elapsed_s": time.time() - start}
+        if step % cfg.val_every == 0 or step == cfg.steps:
+            row["val_success"] = validate(policy, val_scenes, cfg.val_grasps, cfg.seed)
+            tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
+        with log_path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        if step % cfg.checkpoint_every == 0 or step == end:
+            _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path)
+            plot_losses(log_path, out_dir / "loss.png")
+    bar.close()
+    if world > 1:
+        torch.distributed.barrier()
+    return ckpt_path
+
+
+def _param_groups(policy: GraspPolicy, context_scale: float) -> list[dict]:
+    """The context encoder in its own group (learning rate times ``context_scale``)."""
+    ctx = list(policy.context_encoder.parameters()) if policy.context_encoder is not None else []
+    ids = {id(p) for p in ctx}
+    groups = [{"params": [p for p in policy.parameters() if id(p) not in ids], "scale": 1.0}]
+    return groups + ([{"params": ctx, "scale": context_scale}] if ctx else [])
+
+
+def _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path) -> None:
+    policy.save(ckpt_path, meta={"step": step, "train_config": asdict(cfg)})
+    tmp = state_path.with_suffix(".tmp")
+    torch.save({"optimizer": opt.state_dict(), "step": step, "rng": rng.bit_generator.state,
+                "generator": gen.get_state()}, tmp)
+    tmp.replace(state_path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="icgrasp train", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    return run(args)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", required=True, help="YAML training config (see config/train_base.yaml)")
+    parser.add_argument("--out", required=True, help="output folder: last.pt, train_state.pt, log.jsonl, loss.png")
+    parser.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    parser.add_argument("--steps", type=int, default=None, help="override the config's number of steps")
+    parser.add_argument("--stop-after", type=int, default=None,
+                        help="stop (with a checkpoint) at this step; --resume continues the same schedule")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = TrainConfig.from_file(args.config)
+    if args.steps is not None:
+        cfg.steps = args.steps
+    path = train(cfg, Path(args.out), resume=args.resume, progress=not args.no_progress, stop_after=args.stop_after)
+    if _dist_info()[0] == 0:
+        print(f"checkpoint: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
