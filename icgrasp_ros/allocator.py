@@ -13,9 +13,9 @@ import ctypes
 import ctypes.util
 import logging
 
-M_TRIM_THRESHOLD = -1   # mallopt parameters (malloc.h)
+M_TRIM_THRESHOLD = -1  # mallopt parameters (malloc.h)
 M_MMAP_THRESHOLD = -3
-KEEP_BELOW = 1 << 30    # bytes: blocks under 1 GiB come from the heap and stay there when freed
+KEEP_BELOW = 1 << 30  # bytes: blocks under 1 GiB come from the heap and stay there when freed
 
 _log = logging.getLogger(__name__)
 

@@ -10,7 +10,9 @@ BOX_SIZE = (0.05, 0.12, 0.08)
 
 def box_object(size=BOX_SIZE, mass=0.2) -> GraspObject:
     hx, hy, hz = (s / 2 for s in size)
-    corners = np.array([[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    corners = np.array(
+        [[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    )
     return GraspObject("test/box", [corners], mass)
 
 

@@ -13,12 +13,24 @@ from std_msgs.msg import Header
 
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
 
-TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
-                    k_query_coarse=4, query_layers=1, heads=2, flow_steps=4)
+TINY = PolicyConfig(
+    channels=8,
+    num_points=128,
+    level_sizes=(32, 8),
+    k_points=8,
+    k_nodes=4,
+    k_query=8,
+    k_query_coarse=4,
+    query_layers=1,
+    heads=2,
+    flow_steps=4,
+)
 
 
 def init_context() -> rclpy.context.Context:
-    os.environ["ROS_DOMAIN_ID"] = str(random.Random(os.getpid() ^ int(time.time())).randint(1, 100))
+    os.environ["ROS_DOMAIN_ID"] = str(
+        random.Random(os.getpid() ^ int(time.time())).randint(1, 100)
+    )
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     return ctx

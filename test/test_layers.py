@@ -8,8 +8,18 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "icgrasp_ros"
 # lowest first; a module may import its own layer and those before it
-LAYERS = ["allocator", "geometry", "sim", "model", "planning", "evaluation", "training", "bench",
-          "ros", "cli"]
+LAYERS = [
+    "allocator",
+    "geometry",
+    "sim",
+    "model",
+    "planning",
+    "evaluation",
+    "training",
+    "bench",
+    "ros",
+    "cli",
+]
 RANK = {name: (0 if name in ("allocator", "geometry") else i) for i, name in enumerate(LAYERS)}
 MAX_LINES = 400
 
@@ -46,15 +56,21 @@ def _own_layer(path: Path) -> str | None:
 def test_no_import_from_a_higher_layer(path):
     own = _own_layer(path)
     if own is None:
-        return      # the package's own __init__
-    higher = sorted(name for name in _imports(path)
-                    if (layer := _layer(name.split(".")[1:])) and RANK[layer] > RANK[own])
+        return  # the package's own __init__
+    higher = sorted(
+        name
+        for name in _imports(path)
+        if (layer := _layer(name.split(".")[1:])) and RANK[layer] > RANK[own]
+    )
     assert not higher, f"{path.name} ({own}) imports from a higher layer: {higher}"
 
 
 def test_every_module_belongs_to_a_layer():
-    stray = [p.name for p in _modules() if p.parent == PACKAGE and p.stem not in RANK
-             and p.name != "__init__.py"]
+    stray = [
+        p.name
+        for p in _modules()
+        if p.parent == PACKAGE and p.stem not in RANK and p.name != "__init__.py"
+    ]
     assert not stray
 
 

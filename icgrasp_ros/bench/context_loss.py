@@ -14,30 +14,66 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from icgrasp_ros.training.train import training_loss
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+from icgrasp_ros.training.train import training_loss
 
 
 def _losses(policy, batches: list[Batch], seed: int) -> list[float]:
-    return [float(training_loss(policy, b, torch.Generator().manual_seed(seed + i))) for i, b in enumerate(batches)]
+    return [
+        float(training_loss(policy, b, torch.Generator().manual_seed(seed + i)))
+        for i, b in enumerate(batches)
+    ]
 
 
 @torch.no_grad()
-def context_loss(policies: dict, dataset: Path, names: list[str], num_batches: int = 20, scenes: int = 8,
-                 grasps: int = 16, max_context: int = 16, partial_fraction: float = 0.5, seed: int = 0) -> dict:
+def context_loss(
+    policies: dict,
+    dataset: Path,
+    names: list[str],
+    num_batches: int = 20,
+    scenes: int = 8,
+    grasps: int = 16,
+    max_context: int = 16,
+    partial_fraction: float = 0.5,
+    seed: int = 0,
+) -> dict:
     """Mean loss with and without context per named policy, on the same batches."""
     samples = load_samples(dataset, names, seed, progress=False)
     if not samples:
         raise ValueError(f"no objects with grasps in {dataset}")
     cfg = next(iter(policies.values())).config
     rng = np.random.default_rng(seed)
-    batches = [draw_batch(samples, scenes, grasps, cfg.num_points, cfg.pos_scale, partial_fraction, rng, max_context)
-               for _ in range(num_batches)]
+    batches = [
+        draw_batch(
+            samples,
+            scenes,
+            grasps,
+            cfg.num_points,
+            cfg.pos_scale,
+            partial_fraction,
+            rng,
+            max_context,
+        )
+        for _ in range(num_batches)
+    ]
     masked = [replace(b, context_mask=torch.zeros_like(b.context_mask)) for b in batches]
     rows = {}
     for name, policy in policies.items():
-        with_ctx, without = np.mean(_losses(policy, batches, seed)), np.mean(_losses(policy, masked, seed))
-        rows[name] = {"loss_context": float(with_ctx), "loss_no_context": float(without),
-                      "ratio": float(with_ctx / without)}
-    return {"seed": seed, "objects": len(samples), "batches": num_batches, "scenes_per_batch": scenes,
-            "grasps_per_scene": grasps, "max_context": max_context, "policies": rows}
+        with_ctx, without = (
+            np.mean(_losses(policy, batches, seed)),
+            np.mean(_losses(policy, masked, seed)),
+        )
+        rows[name] = {
+            "loss_context": float(with_ctx),
+            "loss_no_context": float(without),
+            "ratio": float(with_ctx / without),
+        }
+    return {
+        "seed": seed,
+        "objects": len(samples),
+        "batches": num_batches,
+        "scenes_per_batch": scenes,
+        "grasps_per_scene": grasps,
+        "max_context": max_context,
+        "policies": rows,
+    }

@@ -10,8 +10,8 @@ import torch
 from e3nn import o3
 from torch import nn
 
-from icgrasp_ros.model.layers import SO2Convolution, edge_geometry, sinusoidal_encoding
 from icgrasp_ros.model.irreps import num_components
+from icgrasp_ros.model.layers import SO2Convolution, edge_geometry, sinusoidal_encoding
 from icgrasp_ros.model.wigner import safe_norm
 
 _L_MAX = 2
@@ -30,13 +30,18 @@ class E3nnConvolution(nn.Module):
     def __init__(self, irreps: o3.Irreps) -> None:
         super().__init__()
         self.sh_irreps = o3.Irreps.spherical_harmonics(_L_MAX)
-        self.tp = o3.FullyConnectedTensorProduct(irreps, self.sh_irreps, irreps,
-                                                 shared_weights=False, internal_weights=False)
-        self.radial = nn.Sequential(nn.Linear(_NUM_RADIAL, _RADIAL_HIDDEN), nn.SiLU(),
-                                    nn.Linear(_RADIAL_HIDDEN, self.tp.weight_numel))
+        self.tp = o3.FullyConnectedTensorProduct(
+            irreps, self.sh_irreps, irreps, shared_weights=False, internal_weights=False
+        )
+        self.radial = nn.Sequential(
+            nn.Linear(_NUM_RADIAL, _RADIAL_HIDDEN),
+            nn.SiLU(),
+            nn.Linear(_RADIAL_HIDDEN, self.tp.weight_numel),
+        )
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor,
-                edge_index: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, pos: torch.Tensor, edge_index: torch.Tensor
+    ) -> torch.Tensor:
         """Features ``(N, irreps.dim)`` in e3nn's layout -> ``(N, irreps.dim)``."""
         src, dst = edge_index
         vec = pos[src] - pos[dst]
@@ -59,6 +64,7 @@ def _median_ms(step: Callable[[], None], repeats: int) -> float:
 
 def _fwd_and_fwdbwd_ms(forward: Callable[[], torch.Tensor], repeats: int) -> tuple[float, float]:
     """(forward without autograd, forward + backward of sum(out^2)) median times in ms."""
+
     def fwd() -> None:
         with torch.no_grad():
             forward()
@@ -69,8 +75,14 @@ def _fwd_and_fwdbwd_ms(forward: Callable[[], torch.Tensor], repeats: int) -> tup
     return _median_ms(fwd, repeats), _median_ms(fwdbwd, repeats)
 
 
-def bench_layers(edges: int = 8192, channels: int = 32, repeats: int = 5, threads: int = 1,
-                 nodes: int | None = None, seed: int = 0) -> dict:
+def bench_layers(
+    edges: int = 8192,
+    channels: int = 32,
+    repeats: int = 5,
+    threads: int = 1,
+    nodes: int | None = None,
+    seed: int = 0,
+) -> dict:
     """Time one SO2Convolution layer against e3nn's FullyConnectedTensorProduct convolution.
 
     Both map ``channels``x0e + ``channels``x1o + ``channels``x2e node features to the same
@@ -92,12 +104,19 @@ def bench_layers(edges: int = 8192, channels: int = 32, repeats: int = 5, thread
         edge_index = torch.randint(0, n, (2, edges), generator=gen)
         irreps = o3.Irreps(f"{channels}x0e+{channels}x1o+{channels}x2e")
 
-        ours = SO2Convolution(channels, channels, l_max=_L_MAX, use_dst=False,
-                              num_radial=_NUM_RADIAL, max_dist=_MAX_DIST,
-                              radial_hidden=_RADIAL_HIDDEN)
+        ours = SO2Convolution(
+            channels,
+            channels,
+            l_max=_L_MAX,
+            use_dst=False,
+            num_radial=_NUM_RADIAL,
+            max_dist=_MAX_DIST,
+            radial_hidden=_RADIAL_HIDDEN,
+        )
         x_ours = torch.randn(n, num_components(_L_MAX), channels, generator=gen)
         ours_ms = _fwd_and_fwdbwd_ms(
-            lambda: ours(x_ours, edge_geometry(pos, edge_index, _L_MAX)), repeats)
+            lambda: ours(x_ours, edge_geometry(pos, edge_index, _L_MAX)), repeats
+        )
 
         theirs = E3nnConvolution(irreps)
         x_theirs = torch.randn(n, irreps.dim, generator=gen)

@@ -7,11 +7,11 @@ import time
 import numpy as np
 import torch
 
+from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.context_transfer import transfer_grasps
-from icgrasp_ros.geometry import make_pose, random_rotations
-from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.planning.planner import GraspPlanner
+from icgrasp_ros.sim.objects import load_object
 
 
 def bench_context(policy, obj, size: int, seed: int):
@@ -32,9 +32,18 @@ def bench_context(policy, obj, size: int, seed: int):
     return policy.encode_context(clouds, poses, widths), (clouds, poses, widths)
 
 
-def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple[int, ...] = (512, 1024, 4096),
-               steps: int = 20, repeats: int = 10, obj: str = "proc/mug_000", seed: int = 0,
-               context_sizes: tuple[int, ...] = (0,), transfer_t: float = 0.0, ranked: bool = False) -> dict:
+def bench_plan(
+    policy,
+    num_grasps: tuple[int, ...] = (8, 32, 128),
+    points: tuple[int, ...] = (512, 1024, 4096),
+    steps: int = 20,
+    repeats: int = 10,
+    obj: str = "proc/mug_000",
+    seed: int = 0,
+    context_sizes: tuple[int, ...] = (0,),
+    transfer_t: float = 0.0,
+    ranked: bool = False,
+) -> dict:
     """p50/p95 wall time of ``policy.plan`` per (context size, grasps, cloud size), after one
     warm-up call each. The cloud is a seeded surface sample of ``obj``; each repeat uses another
     flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped);
@@ -51,18 +60,23 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
         context = bench_context(policy, o, size, seed)
         if not size or (context is not None and not ranked):
             contexts[size] = context or (None, None)
-    scorers = [policy.success_scorer] + ([None] if ranked and policy.success_scorer is not None else [])
+    scorers = [policy.success_scorer] + (
+        [None] if ranked and policy.success_scorer is not None else []
+    )
     configs = []
     for n_pts in points:
         cloud, _ = o.sample_surface(n_pts, np.random.default_rng(seed))
         for n in num_grasps:
+
             def plan(size: int, s: int, n: int = n) -> None:
                 if planner is not None:
                     planner.plan(cloud, n, steps, s)
                     return
                 queries, entries = contexts[size]
                 start = transfer_grasps(cloud, *entries, s) if entries and transfer_t else None
-                policy.plan(cloud, n, seed=s, steps=steps, context=queries, start=start, start_t=transfer_t)
+                policy.plan(
+                    cloud, n, seed=s, steps=steps, context=queries, start=start, start_t=transfer_t
+                )
 
             variants = [(size, sc) for size in contexts for sc in range(len(scorers))]
             times = {v: [] for v in variants}
@@ -76,12 +90,18 @@ def bench_plan(policy, num_grasps: tuple[int, ...] = (8, 32, 128), points: tuple
                     times[(size, sc)].append(1000 * (time.perf_counter() - start))
             policy.success_scorer = scorers[0]
             for size in contexts:
-                row = {"num_grasps": n, "points": n_pts, "context": size, "steps": steps,
-                       "transfer_t": transfer_t if size else 0.0, "ranked": ranked,
-                       "p50_ms": float(np.percentile(times[(size, 0)], 50)),
-                       "p95_ms": float(np.percentile(times[(size, 0)], 95))}
+                row = {
+                    "num_grasps": n,
+                    "points": n_pts,
+                    "context": size,
+                    "steps": steps,
+                    "transfer_t": transfer_t if size else 0.0,
+                    "ranked": ranked,
+                    "p50_ms": float(np.percentile(times[(size, 0)], 50)),
+                    "p95_ms": float(np.percentile(times[(size, 0)], 95)),
+                }
                 if len(scorers) > 1:
                     row["p50_ms_without_scorer"] = float(np.percentile(times[(size, 1)], 50))
                 configs.append(row)
-    configs.sort(key=lambda c: list(contexts).index(c["context"]))   # stable: by size, then as run
+    configs.sort(key=lambda c: list(contexts).index(c["context"]))  # stable: by size, then as run
     return {"threads": torch.get_num_threads(), "device": "cpu", "configs": configs}

@@ -18,7 +18,9 @@ PROTOCOL_VARIANTS = {
 }
 
 
-def bench_sim(names: list[str], grasps_per_object: int = 100, seed: int = 0, variants: bool = False) -> dict:
+def bench_sim(
+    names: list[str], grasps_per_object: int = 100, seed: int = 0, variants: bool = False
+) -> dict:
     """Execute ``grasps_per_object`` antipodal candidates on each object (floating, the
     dataset's setting) in this one process; only the execution is timed, not the sampling
     or model compilation. Returns {"grasps_per_s", "objects", "grasps", "success_rate"}, with
@@ -44,7 +46,14 @@ def bench_sim(names: list[str], grasps_per_object: int = 100, seed: int = 0, var
         used += 1
         for key in variant_successes:
             other = GraspExecutor(Scene(obj, np.eye(4), table=False), PROTOCOL_VARIANTS[key])
-            variant_successes[key] += sum(r.success for r in other.execute_many(cand.poses, cand.widths))
-    return {"grasps_per_s": executed / max(seconds, 1e-9), "objects": used, "grasps": executed,
-            "success_rate": successes / max(executed, 1), "seed": seed,
-            **{f"success_rate_{k}": v / max(executed, 1) for k, v in variant_successes.items()}}
+            variant_successes[key] += sum(
+                r.success for r in other.execute_many(cand.poses, cand.widths)
+            )
+    return {
+        "grasps_per_s": executed / max(seconds, 1e-9),
+        "objects": used,
+        "grasps": executed,
+        "success_rate": successes / max(executed, 1),
+        "seed": seed,
+        **{f"success_rate_{k}": v / max(executed, 1) for k, v in variant_successes.items()},
+    }

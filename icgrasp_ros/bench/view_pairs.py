@@ -23,37 +23,41 @@ from typing import Iterator, NamedTuple
 
 import numpy as np
 
-from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
+from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.planning.context_transfer import transfer_grasps
+from icgrasp_ros.planning.refinement import above_plane, turnable_above_plane
+from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import TABLE_PLANE, GraspExecutor, Scene, settle_on_table
-from icgrasp_ros.geometry import random_rotations
-from icgrasp_ros.planning.refinement import above_plane, turnable_above_plane
 from icgrasp_ros.sim.objects import load_object, object_family
 from icgrasp_ros.sim.regions import grasp_hits, task_region_mask
 
-NOISE = 0.001                            # m, depth noise of the views
-SURFACE_POINTS = 2048                    # object-frame samples the region and the hits are judged on
-TASK_OBJECTS = ",".join(f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell") for i in range(10))
+NOISE = 0.001  # m, depth noise of the views
+# object-frame samples the region and the hits are judged on
+SURFACE_POINTS = 2048
+TASK_OBJECTS = ",".join(
+    f"proc/{f}_{i:03d}" for f in ("mug", "hammer", "dumbbell") for i in range(10)
+)
 
 
-Pair = tuple[str, np.ndarray, np.ndarray]   # kind, cloud (world frame), the object's pose in it
+Pair = tuple[str, np.ndarray, np.ndarray]  # kind, cloud (world frame), the object's pose in it
 
 
 class Shown(NamedTuple):
     """A region grasp shown on one resting pose, and the views it is carried onto."""
 
-    surface: np.ndarray      # object-frame samples the region and the hits are judged on
-    in_region: np.ndarray    # their region mask
-    grasp: np.ndarray        # (4, 4) the grasp, object frame
+    surface: np.ndarray  # object-frame samples the region and the hits are judged on
+    in_region: np.ndarray  # their region mask
+    grasp: np.ndarray  # (4, 4) the grasp, object frame
     width: float
-    pose: np.ndarray         # the object's pose it was shown on
-    view: np.ndarray         # the first view of that pose (world frame)
-    pairs: tuple[Pair, Pair]   # the unmoved and the moved view
+    pose: np.ndarray  # the object's pose it was shown on
+    view: np.ndarray  # the first view of that pose (world frame)
+    pairs: tuple[Pair, Pair]  # the unmoved and the moved view
 
 
-def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, dataset_dir: Path, seed: int
-                ) -> Iterator[Shown]:
+def _pose_pairs(
+    name: str, index: int, poses: int, views: int, region: str, dataset_dir: Path, seed: int
+) -> Iterator[Shown]:
     """For each seeded resting pose of ``name`` with a region grasp above the table, the first
     such grasp shown (``Shown``). The new pose is drawn from the rng the views drew from, so runs
     with another number of views move the object to other poses."""
@@ -75,13 +79,27 @@ def _pose_pairs(name: str, index: int, poses: int, views: int, region: str, data
         unmoved = capture_cloud(scene, views, rng, camera)
         new_pose = settle_on_table(obj, random_rotations(1, rng)[0])
         moved = capture_cloud(GraspExecutor(Scene(obj, new_pose, table=True)), views, rng, camera)
-        yield Shown(surface, in_region, grasps.poses[on][above[0]], float(grasps.widths[on][above[0]]), pose, first,
-                    (("unmoved", unmoved, pose), ("moved", moved, new_pose)))
+        yield Shown(
+            surface,
+            in_region,
+            grasps.poses[on][above[0]],
+            float(grasps.widths[on][above[0]]),
+            pose,
+            first,
+            (("unmoved", unmoved, pose), ("moved", moved, new_pose)),
+        )
 
 
-def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: str = "handle",
-                     dataset_dir: str | Path = "data/grasps", seed: int = 7, visibility: bool = True,
-                     progress: bool = True) -> dict:
+def bench_view_pairs(
+    names: list[str],
+    poses: int = 6,
+    views: int = 1,
+    region: str = "handle",
+    dataset_dir: str | Path = "data/grasps",
+    seed: int = 7,
+    visibility: bool = True,
+    progress: bool = True,
+) -> dict:
     """Figures per family and pair kind (module docstring): pairs, on-region share, on-region
     and turnable-off-the-table share, the share the true motion allows and the on-region and
     turnable share over those."""
@@ -90,24 +108,40 @@ def bench_view_pairs(names: list[str], poses: int = 6, views: int = 1, region: s
     feasible = lambda P, W: turnable_above_plane(P, W, TABLE_PLANE)
     up = np.array(TABLE_PLANE[:3]) if visibility else None
     rows: dict[str, list[tuple[float, float, bool]]] = {}
-    for index, name in enumerate(tqdm(names, desc="view pairs", unit="object", disable=not progress)):
+    for index, name in enumerate(
+        tqdm(names, desc="view pairs", unit="object", disable=not progress)
+    ):
         for shown in _pose_pairs(name, index, poses, views, region, Path(dataset_dir), seed):
             width = np.array([shown.width])
             for tag, cloud, pose in shown.pairs:
-                carried, widths = transfer_grasps(cloud, [shown.view], (shown.pose @ shown.grasp)[None], width, 0,
-                                                  feasible, up)
-                hit = grasp_hits(shown.surface, shown.in_region, np.linalg.inv(pose) @ carried, widths)
+                carried, widths = transfer_grasps(
+                    cloud, [shown.view], (shown.pose @ shown.grasp)[None], width, 0, feasible, up
+                )
+                hit = grasp_hits(
+                    shown.surface, shown.in_region, np.linalg.inv(pose) @ carried, widths
+                )
                 allowed = bool(feasible((pose @ shown.grasp)[None], width)[0])
                 rows.setdefault(f"{object_family(name)} {tag}", []).append(
-                    (float(hit.mean()), float((hit & feasible(carried, widths)).mean()), allowed))
-    return {"seed": seed, "poses": poses, "views": views, "region": region, "visibility": visibility,
-            "pairs": {key: _figures(v) for key, v in sorted(rows.items())}}
+                    (float(hit.mean()), float((hit & feasible(carried, widths)).mean()), allowed)
+                )
+    return {
+        "seed": seed,
+        "poses": poses,
+        "views": views,
+        "region": region,
+        "visibility": visibility,
+        "pairs": {key: _figures(v) for key, v in sorted(rows.items())},
+    }
 
 
 def _figures(rows: list[tuple[float, float, bool]]) -> dict:
     """One family's and pair kind's figures (module docstring) from its pairs' (on region, on
     region and turnable off the table, allowed)."""
     on, off, allowed = (np.array(c) for c in zip(*rows))
-    return {"count": len(rows), "on_region": float(on.mean()), "on_region_off_table": float(off.mean()),
-            "allowed": float(allowed.mean()),
-            "on_region_off_table_allowed": float(off[allowed].mean()) if allowed.any() else None}
+    return {
+        "count": len(rows),
+        "on_region": float(on.mean()),
+        "on_region_off_table": float(off.mean()),
+        "allowed": float(allowed.mean()),
+        "on_region_off_table_allowed": float(off[allowed].mean()) if allowed.any() else None,
+    }

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from icgrasp_ros.allocator import keep_freed_memory
 from icgrasp_ros.cli.bench import add_bench_parser
-from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json, load_policy, report
+from icgrasp_ros.cli.common import DEFAULT_DATASET, emit_json, load_policy
 
 
 def _cmd_dataset_build(args: argparse.Namespace) -> int:
@@ -17,8 +16,12 @@ def _cmd_dataset_build(args: argparse.Namespace) -> int:
     from icgrasp_ros.sim.objects import resolve_objects
 
     names = dataset.shard(resolve_objects(args.objects), args.shard)
-    cfg = dataset.BuildConfig(max_grasps=args.max_grasps, max_candidates=args.max_candidates, seed=args.seed)
-    rows = dataset.build(names, Path(args.out), cfg, workers=args.workers, progress=not args.no_progress)
+    cfg = dataset.BuildConfig(
+        max_grasps=args.max_grasps, max_candidates=args.max_candidates, seed=args.seed
+    )
+    rows = dataset.build(
+        names, Path(args.out), cfg, workers=args.workers, progress=not args.no_progress
+    )
     for r in rows:
         if r["error"]:
             print(f"rejected {r['error']}", file=sys.stderr)
@@ -48,9 +51,12 @@ def _cmd_train_scorer(args: argparse.Namespace) -> int:
     from icgrasp_ros.training.scorer import run
 
     result = run(args)
-    print(f"success scorer fitted on {result['grasps']} grasps of {result['plans']} plans (success rate "
-          f"{result['success_rate']:.3f}): within-plan AUROC {result['fit_auroc']:.3f}, best 4 by score "
-          f"{result['fit_top4_success']:.3f}; wrote {result['out']}", file=sys.stderr)
+    print(
+        f"success scorer fitted on {result['grasps']} grasps of {result['plans']} plans (success rate "
+        f"{result['success_rate']:.3f}): within-plan AUROC {result['fit_auroc']:.3f}, best 4 by score "
+        f"{result['fit_top4_success']:.3f}; wrote {result['out']}",
+        file=sys.stderr,
+    )
     emit_json(result, args.json)
     return 0
 
@@ -67,14 +73,27 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         kinds = tuple(args.clouds.split(","))
         result["hold_time"] = args.hold_time
         for spec in args.objects.split(";"):
-            result["sets"][spec] = evaluate_base(policy, resolve_objects(spec), args.scenes, args.grasps, args.seed,
-                                                 kinds, args.dataset, progress=not args.no_progress,
-                                                 protocol=Protocol(hold_time=args.hold_time))
+            result["sets"][spec] = evaluate_base(
+                policy,
+                resolve_objects(spec),
+                args.scenes,
+                args.grasps,
+                args.seed,
+                kinds,
+                args.dataset,
+                progress=not args.no_progress,
+                protocol=Protocol(hold_time=args.hold_time),
+            )
             for kind, r in result["sets"][spec]["clouds"].items():
-                print(f"{spec:>8s} {kind:>7s}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
-                      file=sys.stderr)
+                print(
+                    f"{spec:>8s} {kind:>7s}: "
+                    + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
+                    file=sys.stderr,
+                )
     elif args.hold_time:
-        raise SystemExit("--hold-time applies to a checkpoint without a context encoder (the issue-3 evaluation)")
+        raise SystemExit(
+            "--hold-time applies to a checkpoint without a context encoder (the issue-3 evaluation)"
+        )
     else:
         _eval_context(policy, args, result)
     emit_json(result, args.json)
@@ -85,23 +104,36 @@ def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
     """Tables I and II (``context_evaluation``), the curves and, if asked, the Fig. 1-like view."""
     from icgrasp_ros.evaluation.context import evaluate_context, make_region_tasks, tables_markdown
     from icgrasp_ros.evaluation.figures import plot_curves, plot_examples
-    from icgrasp_ros.sim.objects import resolve_objects
     from icgrasp_ros.model.policy import GraspPolicy
+    from icgrasp_ros.sim.objects import resolve_objects
 
     sizes = tuple(int(b) for b in args.context_sizes.split(","))
     baseline = GraspPolicy.load(args.baseline) if args.baseline else None
     for spec in args.objects.split(";"):
-        result["sets"][spec] = evaluate_context(policy, baseline, resolve_objects(spec), sizes, args.scenes,
-                                                args.grasps, args.seed, args.dataset, not args.no_progress,
-                                                transfer_t=args.transfer_t)
+        result["sets"][spec] = evaluate_context(
+            policy,
+            baseline,
+            resolve_objects(spec),
+            sizes,
+            args.scenes,
+            args.grasps,
+            args.seed,
+            args.dataset,
+            not args.no_progress,
+            transfer_t=args.transfer_t,
+        )
     result["transfer_t"] = args.transfer_t
     print(tables_markdown(result), file=sys.stderr)
     if args.plot:
         plot_curves(result, args.plot)
     if args.examples:
         spec = args.objects.split(";")[0]
-        tasks = make_region_tasks(resolve_objects(spec), args.scenes, args.seed, args.dataset, max(sizes))
-        columns = [(0, 0.0), (max(sizes), 0.0)] + ([(max(sizes), args.transfer_t)] if args.transfer_t > 0 else [])
+        tasks = make_region_tasks(
+            resolve_objects(spec), args.scenes, args.seed, args.dataset, max(sizes)
+        )
+        columns = [(0, 0.0), (max(sizes), 0.0)] + (
+            [(max(sizes), args.transfer_t)] if args.transfer_t > 0 else []
+        )
         plot_examples(policy, tasks[:3], columns, args.grasps, args.examples)
 
 
@@ -122,88 +154,176 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     rows = run_demo(args)
     executed = sum(r["executed"] for r in rows)
     rate = lambda key: sum(r[key] * r["executed"] for r in rows) / max(executed, 1)
-    task = f", task hit {rate('task_hit'):.2f}, task success {rate('task_success'):.2f}" if args.task else ""
-    print(f"{len(rows)} episodes, {executed} grasps executed, lift success {rate('lift_success'):.2f}{task}, "
-          f"median latency {np.median([r['latency_ms'] for r in rows]):.0f} ms")
+    task = (
+        f", task hit {rate('task_hit'):.2f}, task success {rate('task_success'):.2f}"
+        if args.task
+        else ""
+    )
+    print(
+        f"{len(rows)} episodes, {executed} grasps executed, lift success {rate('lift_success'):.2f}{task}, "
+        f"median latency {np.median([r['latency_ms'] for r in rows]):.0f} ms"
+    )
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="icgrasp", description="icgrasp_ros: equivariant in-context grasp planning.")
-    parser.add_argument("--default-allocator", action="store_true",
-                        help="leave glibc's allocator as it is (by default freed memory is kept in the heap, which "
-                             "made planning 1.3-1.6x faster here; this flag is for comparing)")
+    parser = argparse.ArgumentParser(
+        prog="icgrasp", description="icgrasp_ros: equivariant in-context grasp planning."
+    )
+    parser.add_argument(
+        "--default-allocator",
+        action="store_true",
+        help="leave glibc's allocator as it is (by default freed memory is kept in the heap, which "
+        "made planning 1.3-1.6x faster here; this flag is for comparing)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     ds = sub.add_parser("dataset", help="build or summarise the verified grasp dataset")
     ds_sub = ds.add_subparsers(dest="action", required=True, metavar="ACTION")
-    b = ds_sub.add_parser("build", help="sample antipodal grasps, verify them in MuJoCo, store per object (resumable)")
-    b.add_argument("--objects", default="id,ood", help="selection: id, ood, proc, rand, proc:N, proc:A-B, rand/A-B, names or mesh paths (comma-separated)")
-    b.add_argument("--out", default=DEFAULT_DATASET, help="dataset folder (objects already there are skipped)")
+    b = ds_sub.add_parser(
+        "build",
+        help="sample antipodal grasps, verify them in MuJoCo, store per object (resumable)",
+    )
+    b.add_argument(
+        "--objects",
+        default="id,ood",
+        help="selection: id, ood, proc, rand, proc:N, proc:A-B, rand/A-B, names or mesh paths (comma-separated)",
+    )
+    b.add_argument(
+        "--out", default=DEFAULT_DATASET, help="dataset folder (objects already there are skipped)"
+    )
     b.add_argument("--workers", type=int, default=2, help="parallel worker processes")
-    b.add_argument("--shard", default=None, help="i/n: build only every n-th object starting at i (for batch schedulers)")
+    b.add_argument(
+        "--shard",
+        default=None,
+        help="i/n: build only every n-th object starting at i (for batch schedulers)",
+    )
     b.add_argument("--max-grasps", type=int, default=256, help="verified grasps kept per object")
-    b.add_argument("--max-candidates", type=int, default=1500, help="candidates executed per object at most")
-    b.add_argument("--seed", type=int, default=0, help="base seed (each object's seed also depends on its name)")
+    b.add_argument(
+        "--max-candidates", type=int, default=1500, help="candidates executed per object at most"
+    )
+    b.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="base seed (each object's seed also depends on its name)",
+    )
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
     b.set_defaults(func=_cmd_dataset_build)
-    s = ds_sub.add_parser("stats", help="per-family table of a built dataset (writes summary.json)")
+    s = ds_sub.add_parser(
+        "stats", help="per-family table of a built dataset (writes summary.json)"
+    )
     s.add_argument("--out", default=DEFAULT_DATASET, help="dataset folder")
     s.add_argument("--json", action="store_true", help="also print the stats as one JSON line")
     s.set_defaults(func=_cmd_dataset_stats)
 
-    tr = sub.add_parser("train", help="train a policy (resumable, logged, plotted; torchrun for several processes)")
+    tr = sub.add_parser(
+        "train", help="train a policy (resumable, logged, plotted; torchrun for several processes)"
+    )
     from icgrasp_ros.training.train import add_arguments
+
     add_arguments(tr)
     tr.set_defaults(func=_cmd_train)
 
-    ts = sub.add_parser("train-scorer", help="fit the success scorer that ranks grasps, on outcomes the executor "
-                        "reports (resumable collection), and save it with the policy")
+    ts = sub.add_parser(
+        "train-scorer",
+        help="fit the success scorer that ranks grasps, on outcomes the executor "
+        "reports (resumable collection), and save it with the policy",
+    )
     from icgrasp_ros.training.scorer import add_arguments as scorer_arguments
+
     scorer_arguments(ts)
     ts.set_defaults(func=_cmd_train_scorer)
 
     from icgrasp_ros.planning.context_transfer import TRANSFER_T
-    ev = sub.add_parser("eval", help="success and coverage beside the antipodal baseline; with a context encoder, "
-                         "the paper's Tables I and II by context size")
-    ev.add_argument("--checkpoint", default="incontext", help="shipped name (incontext, base) or path")
-    ev.add_argument("--objects", default="id;ood", help="object sets separated by ';' (each a selection as in dataset build)")
-    ev.add_argument("--scenes", type=int, default=200, help="scenes per set (objects cycle, each scene a new random pose)")
-    ev.add_argument("--context-sizes", default="0,2,4,10,20,40",
-                    help="context sizes for a checkpoint with a context encoder (Tables I and II)")
-    ev.add_argument("--baseline", default="base",
-                    help="checkpoint without a context encoder for the `wo` column ('' to skip)")
-    ev.add_argument("--transfer-t", type=float, default=TRANSFER_T,
-                    help="context transfer: flow time at which planning starts near the context grasps carried onto "
-                         "the cloud, as the planner node does (0: pure noise, the learned context encoder alone)")
+
+    ev = sub.add_parser(
+        "eval",
+        help="success and coverage beside the antipodal baseline; with a context encoder, "
+        "the paper's Tables I and II by context size",
+    )
+    ev.add_argument(
+        "--checkpoint", default="incontext", help="shipped name (incontext, base) or path"
+    )
+    ev.add_argument(
+        "--objects",
+        default="id;ood",
+        help="object sets separated by ';' (each a selection as in dataset build)",
+    )
+    ev.add_argument(
+        "--scenes",
+        type=int,
+        default=200,
+        help="scenes per set (objects cycle, each scene a new random pose)",
+    )
+    ev.add_argument(
+        "--context-sizes",
+        default="0,2,4,10,20,40",
+        help="context sizes for a checkpoint with a context encoder (Tables I and II)",
+    )
+    ev.add_argument(
+        "--baseline",
+        default="base",
+        help="checkpoint without a context encoder for the `wo` column ('' to skip)",
+    )
+    ev.add_argument(
+        "--transfer-t",
+        type=float,
+        default=TRANSFER_T,
+        help="context transfer: flow time at which planning starts near the context grasps carried onto "
+        "the cloud, as the planner node does (0: pure noise, the learned context encoder alone)",
+    )
     ev.add_argument("--plot", default=None, help="PNG of hit rate and success by context size")
-    ev.add_argument("--examples", default=None,
-                    help="PNG of three scenes of the first set: grasps at context 0, and at the largest size "
-                         "without and with transfer")
+    ev.add_argument(
+        "--examples",
+        default=None,
+        help="PNG of three scenes of the first set: grasps at context 0, and at the largest size "
+        "without and with transfer",
+    )
     ev.add_argument("--grasps", type=int, default=32, help="grasps planned and executed per scene")
-    ev.add_argument("--clouds", default="full,partial", help="cloud kinds: full (surface samples), partial (one camera view)")
-    ev.add_argument("--dataset", default=DEFAULT_DATASET,
-                    help="dataset folder: coverage reference, and the verified grasps the context is drawn from")
+    ev.add_argument(
+        "--clouds",
+        default="full,partial",
+        help="cloud kinds: full (surface samples), partial (one camera view)",
+    )
+    ev.add_argument(
+        "--dataset",
+        default=DEFAULT_DATASET,
+        help="dataset folder: coverage reference, and the verified grasps the context is drawn from",
+    )
     ev.add_argument("--threads", type=int, default=2, help="torch threads")
-    ev.add_argument("--hold-time", type=float, default=0.0,
-                    help="s the executor holds still after the shake before its last check: a stricter protocol "
-                         "than the documented one (0), for checkpoints without a context encoder")
+    ev.add_argument(
+        "--hold-time",
+        type=float,
+        default=0.0,
+        help="s the executor holds still after the shake before its last check: a stricter protocol "
+        "than the documented one (0), for checkpoints without a context encoder",
+    )
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--json", default=None, help="write the JSON result to this file too")
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(func=_cmd_eval)
 
-    de = sub.add_parser("demo", help="closed loop: planner + MuJoCo sim nodes in one process, a table per episode")
+    de = sub.add_parser(
+        "demo", help="closed loop: planner + MuJoCo sim nodes in one process, a table per episode"
+    )
     from icgrasp_ros.ros.demo import add_arguments as demo_arguments
+
     demo_arguments(de)
     de.set_defaults(func=_cmd_demo)
 
     exp = sub.add_parser("experiment", help="closed-loop experiments through the real nodes")
     exp_sub = exp.add_subparsers(dest="experiment", required=True, metavar="EXPERIMENT")
     from icgrasp_ros.ros import experiment
-    si = exp_sub.add_parser("self-improve", help="rounds of plan, execute, feed back per object: does success climb?",
-                            description=experiment.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    si = exp_sub.add_parser(
+        "self-improve",
+        help="rounds of plan, execute, feed back per object: does success climb?",
+        description=experiment.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     from icgrasp_ros.ros.experiment import add_arguments as experiment_arguments
+
     experiment_arguments(si)
     si.set_defaults(func=_cmd_experiment)
 

@@ -7,6 +7,10 @@ from icgrasp_ros.evaluation.base import evaluate_base, make_scenes, success_rate
 from icgrasp_ros.evaluation.context import evaluate_context, make_region_tasks, tables_markdown
 
 __all__ = [
-    "evaluate_base", "evaluate_context", "make_region_tasks", "make_scenes", "success_rate",
+    "evaluate_base",
+    "evaluate_context",
+    "make_region_tasks",
+    "make_scenes",
+    "success_rate",
     "tables_markdown",
 ]

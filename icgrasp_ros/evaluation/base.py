@@ -15,24 +15,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.geometry.gripper import tcp_positions
+from icgrasp_ros.model.policy import EncodedCloud
 from icgrasp_ros.sim.antipodal import sample_antipodal
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.executor import GraspExecutor, GraspResult, Protocol, Scene
-from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.sim.objects import BrokenMeshError, GraspObject, load_object
-from icgrasp_ros.geometry.gripper import tcp_positions
-from icgrasp_ros.model.policy import EncodedCloud
 
-COVERAGE_RADIUS = 0.02   # m between fingertip centres for a reference grasp to count as covered
+COVERAGE_RADIUS = 0.02  # m between fingertip centres for a reference grasp to count as covered
 CLOUD_KINDS = ("full", "partial")
 
 
 @dataclass
 class EvalScene:
     obj: GraspObject
-    pose: np.ndarray         # 4x4 object-to-world
+    pose: np.ndarray  # 4x4 object-to-world
     seed: int
-    protocol: Protocol | None = None   # the executor's; None = the documented default
+    protocol: Protocol | None = None  # the executor's; None = the documented default
 
     def executor(self) -> GraspExecutor:
         return GraspExecutor(Scene(self.obj, self.pose, table=False), self.protocol)
@@ -48,8 +48,9 @@ class EvalScene:
         raise ValueError(f"cloud kind must be one of {CLOUD_KINDS}, got {kind!r}")
 
 
-def encode_or_skip(policy, cloud: np.ndarray, scene: EvalScene, kind: str,
-                   warn: Callable[[str], object]) -> EncodedCloud | None:
+def encode_or_skip(
+    policy, cloud: np.ndarray, scene: EvalScene, kind: str, warn: Callable[[str], object]
+) -> EncodedCloud | None:
     """``policy.encode_cloud`` of a scene's cloud, or None after ``warn(message)`` if the policy
     cannot use it (e.g. a view that sees the object edge-on, too few points)."""
     try:
@@ -59,7 +60,9 @@ def encode_or_skip(policy, cloud: np.ndarray, scene: EvalScene, kind: str,
         return None
 
 
-def make_scenes(names: list[str], num_scenes: int, seed: int, protocol: Protocol | None = None) -> list[EvalScene]:
+def make_scenes(
+    names: list[str], num_scenes: int, seed: int, protocol: Protocol | None = None
+) -> list[EvalScene]:
     """``num_scenes`` scenes cycling over the loadable objects, each in a seeded random pose,
     executed with ``protocol`` (None: the executor's default)."""
     objs = []
@@ -75,11 +78,15 @@ def make_scenes(names: list[str], num_scenes: int, seed: int, protocol: Protocol
         s = zlib.crc32(f"{seed}:{k}".encode())
         rng = np.random.default_rng(s)
         R = random_rotations(1, rng)[0]
-        scenes.append(EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s, protocol))
+        scenes.append(
+            EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s, protocol)
+        )
     return scenes
 
 
-def coverage(planned_tcp: np.ndarray, reference_tcp: np.ndarray, radius: float = COVERAGE_RADIUS) -> float:
+def coverage(
+    planned_tcp: np.ndarray, reference_tcp: np.ndarray, radius: float = COVERAGE_RADIUS
+) -> float:
     """Fraction of reference grasps (the object's verified dataset grasps, same frame) with a
     planned grasp whose fingertip centre lies within ``radius``: low values show mode collapse."""
     if not len(reference_tcp):
@@ -115,9 +122,18 @@ def reference_tcp(dataset_dir: str | None, scene: EvalScene) -> np.ndarray:
     return tcp_positions(scene.pose @ load_object_grasps(path).grasps.poses)
 
 
-def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, seed: int,
-                  cloud_kinds: tuple[str, ...] = CLOUD_KINDS, dataset_dir: str | None = "data/grasps",
-                  progress: bool = True, top_k: int = 4, protocol: Protocol | None = None) -> dict:
+def evaluate_base(
+    policy,
+    names: list[str],
+    num_scenes: int,
+    num_grasps: int,
+    seed: int,
+    cloud_kinds: tuple[str, ...] = CLOUD_KINDS,
+    dataset_dir: str | None = "data/grasps",
+    progress: bool = True,
+    top_k: int = 4,
+    protocol: Protocol | None = None,
+) -> dict:
     """Issue 3's protocol on the same scenes and grasp counts, per cloud kind: the policy's raw
     grasps; the same after clearance against the cloud (``grasp_refinement``, what the planner
     node publishes) with the share found clear and the success among the top ``top_k`` by the
@@ -130,8 +146,19 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
     from icgrasp_ros.planning.planner import rank_against_cloud, scorer_of
 
     scenes = make_scenes(names, num_scenes, seed, protocol)
-    keys = ("raw", "refined", "clear", "clear_success", "top_k", "oracle", "scored", "antipodal", "cov",
-            "cov_antipodal", "skipped")
+    keys = (
+        "raw",
+        "refined",
+        "clear",
+        "clear_success",
+        "top_k",
+        "oracle",
+        "scored",
+        "antipodal",
+        "cov",
+        "cov_antipodal",
+        "skipped",
+    )
     acc = {k: {key: [] for key in keys} for k in cloud_kinds}
     for scene in tqdm(scenes, desc="eval", unit="scene", disable=not progress):
         ex = scene.executor()
@@ -146,8 +173,9 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
                 continue
             poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed, encoded=encoded)
             raw_ok = np.array([r.success for r in ex.execute_many(poses, widths)], bool)
-            ranked, ranked_widths, scores, clear = rank_against_cloud(cloud, poses, widths, scene.seed,
-                                                                      success_of=scorer_of(policy, encoded))
+            ranked, ranked_widths, scores, clear = rank_against_cloud(
+                cloud, poses, widths, scene.seed, success_of=scorer_of(policy, encoded)
+            )
             ok = np.array([r.success for r in ex.execute_many(ranked, ranked_widths)], bool)
             a = acc[kind]
             a["raw"] += list(raw_ok)
@@ -163,13 +191,25 @@ def evaluate_base(policy, names: list[str], num_scenes: int, num_grasps: int, se
     out = {}
     for kind, a in acc.items():
         mean = lambda xs: float(np.mean(xs)) if len(xs) else None
-        out[kind] = {"success": mean(a["refined"]), "raw_success": mean(a["raw"]), "clear_fraction": mean(a["clear"]),
-                     "clear_success": mean(a["clear_success"]), f"top{top_k}_success": mean(a["top_k"]),
-                     f"top{top_k}_oracle": mean(a["oracle"]), "score_auroc": score_auroc(a["scored"]),
-                     "antipodal_success": mean(a["antipodal"]), "coverage": _nanmean(a["cov"]),
-                     "antipodal_coverage": _nanmean(a["cov_antipodal"]), "skipped": len(a["skipped"])}
-    return {"scenes": len(scenes), "grasps_per_scene": num_grasps, "clouds": out,
-            "context_sizes": {"0": {"success": out[cloud_kinds[0]]["success"]}}}
+        out[kind] = {
+            "success": mean(a["refined"]),
+            "raw_success": mean(a["raw"]),
+            "clear_fraction": mean(a["clear"]),
+            "clear_success": mean(a["clear_success"]),
+            f"top{top_k}_success": mean(a["top_k"]),
+            f"top{top_k}_oracle": mean(a["oracle"]),
+            "score_auroc": score_auroc(a["scored"]),
+            "antipodal_success": mean(a["antipodal"]),
+            "coverage": _nanmean(a["cov"]),
+            "antipodal_coverage": _nanmean(a["cov_antipodal"]),
+            "skipped": len(a["skipped"]),
+        }
+    return {
+        "scenes": len(scenes),
+        "grasps_per_scene": num_grasps,
+        "clouds": out,
+        "context_sizes": {"0": {"success": out[cloud_kinds[0]]["success"]}},
+    }
 
 
 def score_auroc(scored: list[tuple[np.ndarray, np.ndarray]]) -> float | None:

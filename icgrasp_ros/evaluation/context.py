@@ -23,29 +23,31 @@ from pathlib import Path
 
 import numpy as np
 
-from icgrasp_ros.planning.context_affinity import entry_shapes, grasp_affinity
-from icgrasp_ros.model.context_encoder import ContextQueries
-from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.evaluation.base import EvalScene, make_scenes
 from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.model.context_encoder import ContextQueries
+from icgrasp_ros.planning.context_affinity import entry_shapes, grasp_affinity
 from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.planner import rank_against_cloud, scorer_of
+from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.regions import grasp_hits, sample_region
 
 SURFACE_POINTS = 2048
 REGION_TRIES = 20
 DEFAULT_SIZES = (0, 2, 4, 10, 20, 40)
-PAPER_HIT = {"id": {0: 0.66, 2: 0.83, 4: 0.84, 10: 0.86, 20: 0.88, 40: 0.90},
-             "ood": {0: 0.63, 2: 0.90, 4: 0.89, 10: 0.90, 20: 0.90, 40: 0.90}}
+PAPER_HIT = {
+    "id": {0: 0.66, 2: 0.83, 4: 0.84, 10: 0.86, 20: 0.88, 40: 0.90},
+    "ood": {0: 0.63, 2: 0.90, 4: 0.89, 10: 0.90, 20: 0.90, 40: 0.90},
+}
 
 
 @dataclass
 class RegionTask:
     scene: EvalScene
-    surface: np.ndarray        # (P, 3) object frame
-    region: np.ndarray         # (P,) target-region mask
-    grasp_poses: np.ndarray    # (H, 4, 4) verified grasps hitting the region, object frame
-    grasp_widths: np.ndarray   # (H,)
+    surface: np.ndarray  # (P, 3) object frame
+    region: np.ndarray  # (P,) target-region mask
+    grasp_poses: np.ndarray  # (H, 4, 4) verified grasps hitting the region, object frame
+    grasp_widths: np.ndarray  # (H,)
 
     def world_cloud(self) -> np.ndarray:
         P = self.scene.pose
@@ -78,19 +80,24 @@ class RegionTask:
     def true_motions(self, size: int) -> np.ndarray:
         """(size, 4, 4): the rigid motion taking each context entry's cloud onto this scene's
         (what registration estimates; ``bench transfer`` measures it against them)."""
-        return np.array([self.scene.pose @ np.linalg.inv(self._entry_pose(k)[0]) for k in range(size)]).reshape(-1, 4, 4)
+        return np.array(
+            [self.scene.pose @ np.linalg.inv(self._entry_pose(k)[0]) for k in range(size)]
+        ).reshape(-1, 4, 4)
 
 
-def make_region_tasks(names: list[str], num_scenes: int, seed: int, dataset_dir: str | Path,
-                      min_hits: int = 40) -> list[RegionTask]:
+def make_region_tasks(
+    names: list[str], num_scenes: int, seed: int, dataset_dir: str | Path, min_hits: int = 40
+) -> list[RegionTask]:
     """Scenes as ``evaluation.make_scenes`` over a seeded permutation of ``names`` (so a set's
     first objects do not dominate), each with a seeded target region: the first of up to
     REGION_TRIES random regions with at least ``min_hits`` hitting grasps, else the one with
     the most. Scenes whose object has no dataset grasps or fewer than two hitting grasps in
     every try are skipped, and further scenes are drawn until there are ``num_scenes``."""
     tasks, cache = [], {}
-    names = list(np.random.default_rng(seed).permutation(names))   # a seeded draw over the whole set
-    for scene in make_scenes(names, 2 * num_scenes, seed):   # more than needed: some objects are skipped
+    # a seeded draw over the whole set
+    names = list(np.random.default_rng(seed).permutation(names))
+    # more than needed: some objects are skipped
+    for scene in make_scenes(names, 2 * num_scenes, seed):
         if len(tasks) == num_scenes:
             break
         name = scene.obj.name
@@ -122,25 +129,41 @@ class EncodedContext:
     """A task's context entries with their cached queries and shape descriptors."""
 
     queries: ContextQueries  # (B, ...)
-    shapes: np.ndarray       # (B, D)
+    shapes: np.ndarray  # (B, D)
     clouds: list[np.ndarray]
-    poses: np.ndarray        # (B, 4, 4) in their clouds' frames
-    widths: np.ndarray       # (B,)
+    poses: np.ndarray  # (B, 4, 4) in their clouds' frames
+    widths: np.ndarray  # (B,)
 
     def first(self, size: int) -> "EncodedContext":
-        return EncodedContext(self.queries.select(slice(size)), self.shapes[:size], self.clouds[:size],
-                              self.poses[:size], self.widths[:size])
+        return EncodedContext(
+            self.queries.select(slice(size)),
+            self.shapes[:size],
+            self.clouds[:size],
+            self.poses[:size],
+            self.widths[:size],
+        )
 
 
 def encode_task_context(policy, task: RegionTask, size: int) -> EncodedContext:
     """The first ``size`` context entries of ``task``, encoded once (the sizes are nested)."""
     clouds, poses, widths = task.context(size)
-    return EncodedContext(policy.encode_context(clouds, poses, widths), entry_shapes(clouds, poses), clouds, poses,
-                          widths)
+    return EncodedContext(
+        policy.encode_context(clouds, poses, widths),
+        entry_shapes(clouds, poses),
+        clouds,
+        poses,
+        widths,
+    )
 
 
-def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: EncodedContext | None = None,
-             transfer_t: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def run_task(
+    policy,
+    task: RegionTask,
+    size: int,
+    num_grasps: int,
+    encoded: EncodedContext | None = None,
+    transfer_t: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Published grasps (poses, widths; ranked as the planner does, ``planner.rank_against_cloud``:
     by the success scorer, or consensus, with the affinity to the context centred on this
     plan's grasps), their hit mask and their success.
@@ -153,21 +176,40 @@ def run_task(policy, task: RegionTask, size: int, num_grasps: int, encoded: Enco
     start = None
     if ctx is not None and transfer_t is not None:
         start = transfer_grasps(cloud, ctx.clouds, ctx.poses, ctx.widths, seed)
-    poses, widths = policy.plan(cloud, num_grasps, seed=seed, context=steer, encoded=encoded, start=start,
-                                start_t=transfer_t or 0.0)
+    poses, widths = policy.plan(
+        cloud,
+        num_grasps,
+        seed=seed,
+        context=steer,
+        encoded=encoded,
+        start=start,
+        start_t=transfer_t or 0.0,
+    )
     affinity_of = None
     if ctx is not None:
-        affinity_of = lambda P, W: grasp_affinity(policy, cloud, encoded, P, W, seed, ctx.queries, ctx.shapes,
-                                                  None)[0]
-    poses, widths, _, _ = rank_against_cloud(cloud, poses, widths, seed, affinity_of,
-                                             success_of=scorer_of(policy, encoded))
+        affinity_of = lambda P, W: grasp_affinity(
+            policy, cloud, encoded, P, W, seed, ctx.queries, ctx.shapes, None
+        )[0]
+    poses, widths, _, _ = rank_against_cloud(
+        cloud, poses, widths, seed, affinity_of, success_of=scorer_of(policy, encoded)
+    )
     ok = np.array([r.success for r in task.scene.executor().execute_many(poses, widths)], bool)
     return poses, widths, task.hits(poses, widths), ok
 
 
-def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...], num_scenes: int, num_grasps: int,
-                     seed: int, dataset_dir: str | Path, progress: bool = True, top_k: int = 4,
-                     transfer_t: float = 0.0) -> dict:
+def evaluate_context(
+    policy,
+    baseline,
+    names: list[str],
+    sizes: tuple[int, ...],
+    num_scenes: int,
+    num_grasps: int,
+    seed: int,
+    dataset_dir: str | Path,
+    progress: bool = True,
+    top_k: int = 4,
+    transfer_t: float = 0.0,
+) -> dict:
     """Table I (hit rate mean/std over scenes) and Table II (success over all grasps) for one
     object set, with the ``wo`` column from ``baseline`` (no context encoder) when given; also
     hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs), and
@@ -186,17 +228,32 @@ def evaluate_context(policy, baseline, names: list[str], sizes: tuple[int, ...],
             ok[b] += list(s)
             top_hit[b] += list(h[:top_k])
             top_ok[b] += list(s[:top_k])
-        per_scene.append({"object": task.scene.obj.name, "seed": task.scene.seed,
-                          "hit": {str(b): round(float(hit[b][-1]), 4) for b in sizes}})
+        per_scene.append(
+            {
+                "object": task.scene.obj.name,
+                "seed": task.scene.seed,
+                "hit": {str(b): round(float(hit[b][-1]), 4) for b in sizes},
+            }
+        )
         if baseline is not None:
             _, _, h, s = run_task(baseline, task, 0, num_grasps)
             wo_hit.append(h.mean() if len(h) else 0.0)
             wo_ok += list(s)
     mean = lambda xs: float(np.mean(xs)) if len(xs) else None
-    out = {"scenes": len(tasks), "grasps_per_scene": num_grasps,
-           "context_sizes": {str(b): {"hit_mean": mean(hit[b]), "hit_std": float(np.std(hit[b])) if hit[b] else None,
-                                      "success": mean(ok[b]), f"top{top_k}_hit": mean(top_hit[b]),
-                                      f"top{top_k}_success": mean(top_ok[b])} for b in sizes}}
+    out = {
+        "scenes": len(tasks),
+        "grasps_per_scene": num_grasps,
+        "context_sizes": {
+            str(b): {
+                "hit_mean": mean(hit[b]),
+                "hit_std": float(np.std(hit[b])) if hit[b] else None,
+                "success": mean(ok[b]),
+                f"top{top_k}_hit": mean(top_hit[b]),
+                f"top{top_k}_success": mean(top_ok[b]),
+            }
+            for b in sizes
+        },
+    }
     if baseline is not None:
         out["wo_success"], out["wo_hit_mean"] = mean(wo_ok), mean(wo_hit)
     out["per_scene"] = per_scene
@@ -210,22 +267,38 @@ def tables_markdown(result: dict) -> str:
     head = "| set | scenes | " + " | ".join(sizes) + " |\n|---|---|" + "---|" * len(sizes) + "\n"
     t1 = "Target-region hit rate, mean (std) over scenes, by context size:\n\n" + head
     t2 = "Grasp success rate by context size, and without a context encoder (`wo`, the base checkpoint):\n\n"
-    t2 += "| set | scenes | " + " | ".join(sizes) + " | wo |\n|---|---|" + "---|" * (len(sizes) + 1) + "\n"
+    t2 += (
+        "| set | scenes | "
+        + " | ".join(sizes)
+        + " | wo |\n|---|---|"
+        + "---|" * (len(sizes) + 1)
+        + "\n"
+    )
     fmt = lambda v: "–" if v is None else f"{v:.2f}"
     for name, r in sets.items():
         cs = r["context_sizes"]
-        t1 += f"| {name} | {r['scenes']} | " + " | ".join(f"{fmt(cs[b]['hit_mean'])} ({fmt(cs[b]['hit_std'])})"
-                                                          for b in sizes) + " |\n"
+        t1 += (
+            f"| {name} | {r['scenes']} | "
+            + " | ".join(f"{fmt(cs[b]['hit_mean'])} ({fmt(cs[b]['hit_std'])})" for b in sizes)
+            + " |\n"
+        )
         t2 += f"| {name} | {r['scenes']} | " + " | ".join(fmt(cs[b]["success"]) for b in sizes)
         t2 += f" | {fmt(r.get('wo_success'))} |\n"
     t3 = ""
     top = [k for k in next(iter(sets.values()))["context_sizes"][sizes[0]] if k.endswith("_hit")]
     if top:
-        k = top[0][:-len("_hit")]
-        t3 = (f"\nHit rate / success of the best {k[3:]} by the planner's ranking (the success scorer or "
-              f"consensus, with the affinity to the context):\n\n" + head)
+        k = top[0][: -len("_hit")]
+        t3 = (
+            f"\nHit rate / success of the best {k[3:]} by the planner's ranking (the success scorer or "
+            f"consensus, with the affinity to the context):\n\n" + head
+        )
         for name, r in sets.items():
             cs = r["context_sizes"]
-            t3 += f"| {name} | {r['scenes']} | " + " | ".join(f"{fmt(cs[b][k + '_hit'])} / {fmt(cs[b][k + '_success'])}"
-                                                              for b in sizes) + " |\n"
+            t3 += (
+                f"| {name} | {r['scenes']} | "
+                + " | ".join(
+                    f"{fmt(cs[b][k + '_hit'])} / {fmt(cs[b][k + '_success'])}" for b in sizes
+                )
+                + " |\n"
+            )
     return t1 + "\n" + t2 + t3

@@ -7,14 +7,16 @@ from pathlib import Path
 
 import numpy as np
 
-from icgrasp_ros.geometry import gripper
 from icgrasp_ros.evaluation.context import PAPER_HIT, RegionTask, run_task
+from icgrasp_ros.geometry import gripper
 
 
 def _pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -31,10 +33,20 @@ def plot_curves(result: dict, out_png: str | Path) -> None:
         mean = np.array([c["hit_mean"] for c in cs])
         std = np.array([c["hit_std"] for c in cs])
         ax_hit.plot(x, mean, "o-", color=color, label=f"{name} (ours, {r['scenes']} scenes)")
-        ax_hit.fill_between(x, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), color=color, alpha=0.15)
+        ax_hit.fill_between(
+            x, np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1), color=color, alpha=0.15
+        )
         if name in PAPER_HIT:
-            ax_hit.plot(x, [PAPER_HIT[name].get(b, np.nan) for b in sizes], "--", color=color, label=f"{name} (paper)")
-        ax_ok.plot(x, [c["success"] for c in cs], "o-", color=color, label=f"{name} with context encoder")
+            ax_hit.plot(
+                x,
+                [PAPER_HIT[name].get(b, np.nan) for b in sizes],
+                "--",
+                color=color,
+                label=f"{name} (paper)",
+            )
+        ax_ok.plot(
+            x, [c["success"] for c in cs], "o-", color=color, label=f"{name} with context encoder"
+        )
         if r.get("wo_success") is not None:
             ax_ok.axhline(r["wo_success"], color=color, ls=":", label=f"{name} wo (base)")
     for ax, title in ((ax_hit, "target-region hit rate"), (ax_ok, "grasp success")):
@@ -43,23 +55,36 @@ def plot_curves(result: dict, out_png: str | Path) -> None:
         ax.set_ylim(0, 1.02)
         ax.set_title(title)
         ax.legend(fontsize=7)
-    how = f", context transfer from t = {result['transfer_t']:g}" if result.get("transfer_t") else ", learned encoder only"
+    how = (
+        f", context transfer from t = {result['transfer_t']:g}"
+        if result.get("transfer_t")
+        else ", learned encoder only"
+    )
     fig.suptitle(f"in-context steering ({result['checkpoint']}{how}), seed {result['seed']}")
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
 
 
-def _draw_grasps(ax, poses: np.ndarray, widths: np.ndarray, hits: np.ndarray, top_k: int = 4) -> None:
+def _draw_grasps(
+    ax, poses: np.ndarray, widths: np.ndarray, hits: np.ndarray, top_k: int = 4
+) -> None:
     """Grasps best first; the ``top_k`` a robot would run drawn bold."""
     for i, (T, w, h) in enumerate(zip(poses, widths, hits)):
         seg = gripper.skeleton_segments(w) @ T[:3, :3].T + T[:3, 3]
         for a, b in seg:
-            ax.plot(*zip(a, b), color="tab:green" if h else "tab:orange", lw=2.2 if i < top_k else 0.6)
+            ax.plot(
+                *zip(a, b), color="tab:green" if h else "tab:orange", lw=2.2 if i < top_k else 0.6
+            )
 
 
-def plot_examples(policy, tasks: list[RegionTask], columns: list[tuple[int, float]], num_grasps: int,
-                  out_png: str | Path) -> None:
+def plot_examples(
+    policy,
+    tasks: list[RegionTask],
+    columns: list[tuple[int, float]],
+    num_grasps: int,
+    out_png: str | Path,
+) -> None:
     """One row per task: the object's cloud (target region red) with the published grasps for
     each column (context size, transfer time; 0: learned encoder alone) (green: hits the
     region, orange: misses; the best 4 bold)."""
@@ -68,18 +93,25 @@ def plot_examples(policy, tasks: list[RegionTask], columns: list[tuple[int, floa
     for row, task in enumerate(tasks):
         cloud = task.world_cloud()
         for col, (size, transfer_t) in enumerate(columns):
-            ax = fig.add_subplot(len(tasks), len(columns), row * len(columns) + col + 1, projection="3d")
+            ax = fig.add_subplot(
+                len(tasks), len(columns), row * len(columns) + col + 1, projection="3d"
+            )
             ax.scatter(*cloud[~task.region].T, s=1, c="0.6")
             ax.scatter(*cloud[task.region].T, s=2, c="tab:red")
-            poses, widths, hits, _ = run_task(policy, task, size, num_grasps, transfer_t=transfer_t or None)
+            poses, widths, hits, _ = run_task(
+                policy, task, size, num_grasps, transfer_t=transfer_t or None
+            )
             _draw_grasps(ax, poses, widths, hits)
             centre, span = cloud.mean(0), 0.12
             for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
                 setlim(c - span, c + span)
             ax.set_axis_off()
             how = f", transfer {transfer_t:g}" if size and transfer_t else ""
-            ax.set_title(f"{task.scene.obj.name}, context {size}{how}:\nhit {hits.mean():.2f}, "
-                         f"top 4 {hits[:4].mean():.2f}", fontsize=9)
+            ax.set_title(
+                f"{task.scene.obj.name}, context {size}{how}:\nhit {hits.mean():.2f}, "
+                f"top 4 {hits[:4].mean():.2f}",
+                fontsize=9,
+            )
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
     plt.close(fig)

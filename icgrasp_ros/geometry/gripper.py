@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import numpy as np
 
-TCP_Z = 0.1034          # fingertip centre along the approach axis (m)
-MAX_WIDTH = 0.08        # maximum finger opening (m)
+TCP_Z = 0.1034  # fingertip centre along the approach axis (m)
+MAX_WIDTH = 0.08  # maximum finger opening (m)
 # Palm: a box spanning the base up to where the fingers start.
 PALM_HALF = np.array([0.1025, 0.0300, 0.0292])
 PALM_CENTER = np.array([0.0, 0.0, 0.0292])
 FINGER_BASE_Z = 0.0584  # fingers start at the palm's face
-FINGER_TIP_Z = 0.1122   # and end just past the TCP
-FINGER_THICK = 0.010    # along x (closing direction)
-FINGER_DEPTH = 0.020    # along y
+FINGER_TIP_Z = 0.1122  # and end just past the TCP
+FINGER_THICK = 0.010  # along x (closing direction)
+FINGER_DEPTH = 0.020  # along y
 FINGER_HALF = np.array([FINGER_THICK / 2, FINGER_DEPTH / 2, (FINGER_TIP_Z - FINGER_BASE_Z) / 2])
 FINGER_CENTER_Z = (FINGER_BASE_Z + FINGER_TIP_Z) / 2
 # Gripper joints modelled by the policy (DESIGN §1): left and right pad, so D_g = 2.
@@ -53,13 +53,17 @@ def query_positions(width: np.ndarray | float) -> np.ndarray:
     return np.concatenate([pads, origin], axis=-2)
 
 
-def points_in_gripper(points_gripper: np.ndarray, width: np.ndarray | float, margin: float = 0.0) -> np.ndarray:
+def points_in_gripper(
+    points_gripper: np.ndarray, width: np.ndarray | float, margin: float = 0.0
+) -> np.ndarray:
     """Mask (..., N) of points (..., N, 3, gripper frame) inside the palm or a finger opened to
     ``width`` (a scalar or one per leading index), boxes grown by ``margin``."""
     p = np.asarray(points_gripper)
     half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)[..., None]
     palm = np.all(np.abs(p - PALM_CENTER) <= PALM_HALF + margin, axis=-1)
-    along = (np.abs(p[..., 1]) <= FINGER_HALF[1] + margin) & (np.abs(p[..., 2] - FINGER_CENTER_Z) <= FINGER_HALF[2] + margin)
+    along = (np.abs(p[..., 1]) <= FINGER_HALF[1] + margin) & (
+        np.abs(p[..., 2] - FINGER_CENTER_Z) <= FINGER_HALF[2] + margin
+    )
     x_finger = half_w + FINGER_THICK / 2
     fingers = (np.abs(np.abs(p[..., 0]) - x_finger) <= FINGER_HALF[0] + margin) & along
     return palm | fingers
@@ -113,16 +117,26 @@ def gripper_mjcf(name: str = "gripper") -> str:
 def skeleton_segments(width: float) -> np.ndarray:
     """Line segments (4, 2, 3) drawing the gripper in its frame: approach stem, palm, two fingers."""
     h, zb, zt = 0.5 * float(width), FINGER_BASE_Z, FINGER_TIP_Z
-    return np.array([((0, 0, 0), (0, 0, zb)), ((-h, 0, zb), (h, 0, zb)), ((h, 0, zb), (h, 0, zt)),
-                     ((-h, 0, zb), (-h, 0, zt))], dtype=float)
+    return np.array(
+        [
+            ((0, 0, 0), (0, 0, zb)),
+            ((-h, 0, zb), (h, 0, zb)),
+            ((h, 0, zb), (h, 0, zt)),
+            ((-h, 0, zb), (-h, 0, zt)),
+        ],
+        dtype=float,
+    )
 
 
 def box_corners(width: np.ndarray | float) -> np.ndarray:
     """Corners (..., 24, 3) of the palm and both fingers opened to ``width`` (a scalar or one per
     leading index), gripper frame."""
-    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+    signs = np.array(
+        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float
+    )
     half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)
-    finger = np.array([0.0, 0.0, FINGER_CENTER_Z]) + signs * FINGER_HALF                      # (8, 3) at x = 0
+    # (8, 3) at x = 0
+    finger = np.array([0.0, 0.0, FINGER_CENTER_Z]) + signs * FINGER_HALF
     shift = np.zeros(half_w.shape + (1, 3))
     shift[..., 0, 0] = half_w + FINGER_THICK / 2
     palm = np.broadcast_to(PALM_CENTER + signs * PALM_HALF, half_w.shape + (8, 3))

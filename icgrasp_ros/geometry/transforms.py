@@ -298,4 +298,3 @@ def orthonormalize(R: np.ndarray) -> np.ndarray:
     # where() rather than sign(): a singular input must not zero a column.
     U[..., :, -1] *= np.where(np.linalg.det(U @ Vt) < 0, -1.0, 1.0)[..., None]
     return U @ Vt
-

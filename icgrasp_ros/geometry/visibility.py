@@ -24,16 +24,19 @@ from collections import OrderedDict
 import numpy as np
 from scipy.ndimage import grey_dilation
 
-DIRECTIONS = 150          # candidate view directions over a hemisphere (the sign is decided apart)
-SAMPLE = 768              # points the direction is searched with
-CHUNK = 30                # directions imaged at once
-CELL = 0.003              # m, image cell (at CAMERA_DISTANCE) of the search and of the depth map
-CAMERA_DISTANCE = 0.5     # m from the cloud's centroid the camera is assumed at (a tabletop camera)
-LAYER_GAP = 0.006         # m: a cell whose points spread more than this along a direction holds two layers
-SINGLE_VIEW = 0.06        # at most this share of points in two-layer cells: a single view
-BEHIND = 0.005            # m behind the seen surface a point must lie to count as hidden
-MIN_ELEVATION = np.sin(np.radians(15.0))   # a direction closer to the support's plane has no trusted side
-CACHED = 64               # directions remembered (``view_direction``)
+DIRECTIONS = 150  # candidate view directions over a hemisphere (the sign is decided apart)
+SAMPLE = 768  # points the direction is searched with
+CHUNK = 30  # directions imaged at once
+CELL = 0.003  # m, image cell (at CAMERA_DISTANCE) of the search and of the depth map
+# m from the cloud's centroid the camera is assumed at (a tabletop camera)
+CAMERA_DISTANCE = 0.5
+# m: a cell whose points spread more than this along a direction holds two layers
+LAYER_GAP = 0.006
+SINGLE_VIEW = 0.06  # at most this share of points in two-layer cells: a single view
+BEHIND = 0.005  # m behind the seen surface a point must lie to count as hidden
+# a direction closer to the support's plane has no trusted side
+MIN_ELEVATION = np.sin(np.radians(15.0))
+CACHED = 64  # directions remembered (``view_direction``)
 
 _directions: OrderedDict[bytes, np.ndarray | None] = OrderedDict()
 
@@ -43,7 +46,7 @@ def _hemisphere(n: int) -> np.ndarray:
     i = np.arange(n) + 0.5
     z = i / n
     r = np.sqrt(1.0 - z * z)
-    a = np.pi * (1.0 + 5 ** 0.5) * i
+    a = np.pi * (1.0 + 5**0.5) * i
     return np.stack([r * np.cos(a), r * np.sin(a), z], axis=1)
 
 
@@ -58,30 +61,41 @@ def _image_axes(d: np.ndarray) -> np.ndarray:
 CANDIDATES = _hemisphere(DIRECTIONS)
 
 
-def _image(points: np.ndarray, eye: np.ndarray, direction: np.ndarray, axes: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray]:
+def _image(
+    points: np.ndarray, eye: np.ndarray, direction: np.ndarray, axes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Pinhole image of points (N, 3) from each ``eye`` (D, 3) looking along -``direction``
     (D, 3) with image ``axes`` (D, 2, 3): cells (D, N, 2) of CELL at CAMERA_DISTANCE and depths
     (D, N), with matmuls for all cameras at once (an einsum took 4x as long)."""
     depth = (eye * direction).sum(1)[:, None] - direction @ points.T
     plane = (axes.reshape(-1, 3) @ points.T).reshape(len(eye), 2, -1) - (axes @ eye[:, :, None])
-    return np.floor(plane.transpose(0, 2, 1) / np.maximum(depth, 1e-6)[..., None] * (CAMERA_DISTANCE / CELL)
-                    ).astype(np.int64), depth
+    return np.floor(
+        plane.transpose(0, 2, 1) / np.maximum(depth, 1e-6)[..., None] * (CAMERA_DISTANCE / CELL)
+    ).astype(np.int64), depth
 
 
 def _layered_share(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """(D,): per direction (D, 3), with the camera CAMERA_DISTANCE from the centroid along it,
     the share of ``points`` in image cells whose depths spread more than LAYER_GAP; CHUNK
     directions at a time in one dense grid of cells (bounded memory for a wide cloud)."""
-    return np.concatenate([_layered_chunk(points, directions[i:i + CHUNK]) for i in range(0, len(directions), CHUNK)])
+    return np.concatenate(
+        [
+            _layered_chunk(points, directions[i : i + CHUNK])
+            for i in range(0, len(directions), CHUNK)
+        ]
+    )
 
 
 def _layered_chunk(points: np.ndarray, directions: np.ndarray) -> np.ndarray:
     """``_layered_share`` for a few directions at once."""
-    cells, depth = _image(points, points.mean(0) + CAMERA_DISTANCE * directions, directions, _image_axes(directions))
+    cells, depth = _image(
+        points, points.mean(0) + CAMERA_DISTANCE * directions, directions, _image_axes(directions)
+    )
     cells -= cells.min(axis=1, keepdims=True)
     shape = cells.max(axis=(0, 1)) + 1
-    flat = (np.arange(len(directions))[:, None] * shape[0] + cells[..., 0]) * shape[1] + cells[..., 1]
+    flat = (np.arange(len(directions))[:, None] * shape[0] + cells[..., 0]) * shape[1] + cells[
+        ..., 1
+    ]
     lo = np.full(len(directions) * shape[0] * shape[1], np.inf)
     hi = np.full_like(lo, -np.inf)
     np.minimum.at(lo, flat.ravel(), depth.ravel())
@@ -111,7 +125,9 @@ def view_direction(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
 
 def _key(points: np.ndarray, up: np.ndarray) -> bytes:
     """A cloud's and a normal's digest, by their bytes."""
-    return hashlib.blake2b(np.ascontiguousarray(points, float).tobytes() + np.asarray(up, float).tobytes()).digest()
+    return hashlib.blake2b(
+        np.ascontiguousarray(points, float).tobytes() + np.asarray(up, float).tobytes()
+    ).digest()
 
 
 def _search(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
@@ -119,9 +135,12 @@ def _search(points: np.ndarray, up: np.ndarray) -> np.ndarray | None:
     if np.linalg.norm(points - points.mean(0), axis=1).max() > CAMERA_DISTANCE / 2:
         return None
     rng = np.random.default_rng(0)
-    sample = points[rng.choice(len(points), SAMPLE, replace=False)] if len(points) > SAMPLE else points
+    sample = (
+        points[rng.choice(len(points), SAMPLE, replace=False)] if len(points) > SAMPLE else points
+    )
     toward = up / max(np.linalg.norm(up), 1e-12)
-    above = CANDIDATES * np.where(CANDIDATES @ toward < 0, -1.0, 1.0)[:, None]   # the cameras on the support's side
+    # the cameras on the support's side
+    above = CANDIDATES * np.where(CANDIDATES @ toward < 0, -1.0, 1.0)[:, None]
     share = _layered_share(sample, above)
     best = int(share.argmin())
     if share[best] > SINGLE_VIEW or above[best] @ toward < MIN_ELEVATION:

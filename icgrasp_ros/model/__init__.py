@@ -14,6 +14,12 @@ from icgrasp_ros.model.policy import EncodedCloud, GraspPolicy, PolicyConfig, re
 from icgrasp_ros.model.success_scorer import SuccessScorer
 
 __all__ = [
-    "ContextEncoder", "ContextQueries", "EncodedCloud", "FlowState", "GraspPolicy",
-    "PolicyConfig", "SuccessScorer", "resolve_checkpoint",
+    "ContextEncoder",
+    "ContextQueries",
+    "EncodedCloud",
+    "FlowState",
+    "GraspPolicy",
+    "PolicyConfig",
+    "SuccessScorer",
+    "resolve_checkpoint",
 ]

@@ -13,19 +13,24 @@ from dataclasses import dataclass
 
 import torch
 
-from icgrasp_ros.geometry import gripper
-from icgrasp_ros.geometry import geodesic_interpolate_torch, random_rotations_torch, so3_exp_torch, so3_log_torch
+from icgrasp_ros.geometry import (
+    geodesic_interpolate_torch,
+    gripper,
+    random_rotations_torch,
+    so3_exp_torch,
+    so3_log_torch,
+)
 
-T_MAX = 0.99          # t ~ U[0, T_MAX)
-WEIGHT_CLIP = 0.1     # 1 / max(1 - t, WEIGHT_CLIP)
+T_MAX = 0.99  # t ~ U[0, T_MAX)
+WEIGHT_CLIP = 0.1  # 1 / max(1 - t, WEIGHT_CLIP)
 ROT_Z_PI = torch.diag(torch.tensor([-1.0, -1.0, 1.0]))  # the jaw's symmetry: fingers swapped
 
 
 @dataclass
 class FlowState:
-    R: torch.Tensor   # (G, 3, 3)
-    p: torch.Tensor   # (G, 3)
-    w: torch.Tensor   # (G,)
+    R: torch.Tensor  # (G, 3, 3)
+    p: torch.Tensor  # (G, 3)
+    w: torch.Tensor  # (G,)
 
 
 def sample_prior(n: int, generator: torch.Generator, noise_std: float) -> FlowState:
@@ -39,7 +44,8 @@ def nearest_symmetric(R0: torch.Tensor, R1: torch.Tensor) -> torch.Tensor:
     """R1 or R1·Rz(π), whichever is closer to R0: both close the jaw on the same contacts, and
     the nearer one gives the shorter, easier flow path (an invariant choice)."""
     flipped = R1 @ ROT_Z_PI.to(R1)
-    closer = (R0 * flipped).sum((-1, -2)) > (R0 * R1).sum((-1, -2))   # larger trace = smaller angle
+    # larger trace = smaller angle
+    closer = (R0 * flipped).sum((-1, -2)) > (R0 * R1).sum((-1, -2))
     return torch.where(closer[:, None, None], flipped, R1)
 
 
@@ -53,10 +59,15 @@ def displacement(xt: FlowState, x1: FlowState) -> tuple[torch.Tensor, torch.Tens
     return so3_log_torch(x1.R @ xt.R.transpose(-1, -2)), x1.p - xt.p, x1.w - xt.w
 
 
-def flow_loss(pred: tuple, target: tuple, t: torch.Tensor, width_weight: float = 100.0) -> torch.Tensor:
+def flow_loss(
+    pred: tuple, target: tuple, t: torch.Tensor, width_weight: float = 100.0
+) -> torch.Tensor:
     """Weighted squared displacement error; the width (metres, ≤ 0.08) is scaled to matter."""
-    err = ((pred[0] - target[0]) ** 2).sum(-1) + ((pred[1] - target[1]) ** 2).sum(-1) \
+    err = (
+        ((pred[0] - target[0]) ** 2).sum(-1)
+        + ((pred[1] - target[1]) ** 2).sum(-1)
         + width_weight * (pred[2] - target[2]) ** 2
+    )
     return (err / (1 - t).clamp_min(WEIGHT_CLIP)).mean()
 
 

@@ -53,11 +53,13 @@ def constant_cache(build: Callable[..., torch.Tensor]) -> Callable[..., torch.Te
     policy plans under ``torch.inference_mode`` (less overhead per op), and a constant first
     needed there must still serve training in the same process (inference tensors cannot be
     saved for backward)."""
+
     @lru_cache(maxsize=None)
     @wraps(build)
     def cached(*args):
         with torch.inference_mode(False):
             return build(*args)
+
     return cached
 
 

@@ -21,8 +21,9 @@ from icgrasp_ros.model.irreps import (
 from icgrasp_ros.model.wigner import EDGE_EPS, edge_alignment_rotation, safe_norm, wigner_D
 
 
-def sinusoidal_encoding(d: torch.Tensor, num: int, max_dist: float,
-                        max_ratio: float = 16.0) -> torch.Tensor:
+def sinusoidal_encoding(
+    d: torch.Tensor, num: int, max_dist: float, max_ratio: float = 16.0
+) -> torch.Tensor:
     """Transformer-style sinusoidal encoding (Vaswani et al. 2017) of distances or flow time.
 
     ``num / 2`` angular frequencies spaced geometrically from pi / max_dist (half a period
@@ -121,8 +122,12 @@ class EdgeGeometry:
     wigner: torch.Tensor
 
 
-def edge_geometry(pos: torch.Tensor, edge_index: torch.Tensor, l_max: int = 2,
-                  pos_dst: torch.Tensor | None = None) -> EdgeGeometry:
+def edge_geometry(
+    pos: torch.Tensor,
+    edge_index: torch.Tensor,
+    l_max: int = 2,
+    pos_dst: torch.Tensor | None = None,
+) -> EdgeGeometry:
     """Edge frames of a graph with edges ``edge_index = (src, dst)``, shape (2, E).
 
     ``pos`` (N_src, 3) are the source positions, ``pos_dst`` (N_dst, 3) the destination
@@ -131,13 +136,15 @@ def edge_geometry(pos: torch.Tensor, edge_index: torch.Tensor, l_max: int = 2,
     """
     pos_dst = pos if pos_dst is None else pos_dst
     src, dst = edge_index
-    vec = pos.index_select(0, src) - pos_dst.index_select(0, dst)  # aten::index is far slower on CPU
+    # aten::index is far slower on CPU
+    vec = pos.index_select(0, src) - pos_dst.index_select(0, dst)
     directed = ((vec * vec).sum(-1) >= EDGE_EPS * EDGE_EPS).to(vec.dtype)[:, None, None]
     # D is a polynomial in R with constant part diag(1, 0, ..): R = 0 keeps only l = 0
     rot = edge_alignment_rotation(vec) * directed
     wigner = wigner_D(rot, check_l_max(l_max), rows=m_major_order(l_max))
-    return EdgeGeometry(src=src, dst=dst, num_dst=pos_dst.shape[0], length=safe_norm(vec),
-                        wigner=wigner)
+    return EdgeGeometry(
+        src=src, dst=dst, num_dst=pos_dst.shape[0], length=safe_norm(vec), wigner=wigner
+    )
 
 
 def _uniform_fan_in(shape: tuple[int, int]) -> nn.Parameter:
@@ -182,9 +189,9 @@ class SO2Linear(nn.Module):
         row, col = degrees, degrees * self.c_in
         for a, b in zip(self.real, self.imag):
             degrees -= 1  # l = m..l_max
-            xm = x[:, row:row + 2 * degrees].reshape(e, 2, -1)  # (-m rows, +m rows)
+            xm = x[:, row : row + 2 * degrees].reshape(e, 2, -1)  # (-m rows, +m rows)
             if scale is not None:
-                xm = xm * scale[:, None, col:col + degrees * self.c_in]
+                xm = xm * scale[:, None, col : col + degrees * self.c_in]
             w = torch.cat([torch.cat([a, b], 1), torch.cat([-b, a], 1)], 0)
             out.append((xm.reshape(e, -1) @ w).view(e, 2 * degrees, self.c_out))
             row, col = row + 2 * degrees, col + degrees * self.c_in
@@ -203,9 +210,17 @@ class SO2Convolution(nn.Module):
     Output at dst: sum (or mean) of incoming messages.
     """
 
-    def __init__(self, c_in: int, c_out: int, l_max: int = 2, use_dst: bool = True,
-                 num_radial: int = 16, max_dist: float = 1.0, radial_hidden: int = 64,
-                 aggregate: str = "sum") -> None:
+    def __init__(
+        self,
+        c_in: int,
+        c_out: int,
+        l_max: int = 2,
+        use_dst: bool = True,
+        num_radial: int = 16,
+        max_dist: float = 1.0,
+        radial_hidden: int = 64,
+        aggregate: str = "sum",
+    ) -> None:
         super().__init__()
         if aggregate not in ("sum", "mean"):
             raise ValueError(f"aggregate must be 'sum' or 'mean', got {aggregate!r}")
@@ -213,12 +228,16 @@ class SO2Convolution(nn.Module):
         self.use_dst, self.aggregate = use_dst, aggregate
         self.num_radial, self.max_dist = num_radial, max_dist
         c_msg = 2 * c_in if use_dst else c_in
-        self.radial = nn.Sequential(nn.Linear(num_radial, radial_hidden), nn.SiLU(),
-                                    nn.Linear(radial_hidden, SO2Linear.num_scales(l_max) * c_msg))
+        self.radial = nn.Sequential(
+            nn.Linear(num_radial, radial_hidden),
+            nn.SiLU(),
+            nn.Linear(radial_hidden, SO2Linear.num_scales(l_max) * c_msg),
+        )
         self.so2 = SO2Linear(c_msg, c_out, l_max)
 
-    def forward(self, x: torch.Tensor, geometry: EdgeGeometry,
-                x_dst: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, geometry: EdgeGeometry, x_dst: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Node features ``(N_src, n, c_in)`` -> ``(N_dst, n, c_out)``, n = (l_max+1)**2.
 
         ``x_dst`` are the destination features for ``use_dst`` (default: ``x``, same node set).

@@ -15,14 +15,25 @@ import numpy as np
 import torch
 from torch import nn
 
+from icgrasp_ros.geometry import make_pose
+from icgrasp_ros.geometry.point_cloud import validate_cloud
 from icgrasp_ros.model.context_encoder import ContextEncoder, ContextQueries, to_gripper_frame
 from icgrasp_ros.model.flow_head import FlowHead
-from icgrasp_ros.model.flow_matching import FlowState, euler_step, interpolate, nearest_symmetric, sample_prior
-from icgrasp_ros.geometry import make_pose
+from icgrasp_ros.model.flow_matching import (
+    FlowState,
+    euler_step,
+    interpolate,
+    nearest_symmetric,
+    sample_prior,
+)
 from icgrasp_ros.model.gripper_encoder import GripperSceneEncoder, JointQueries
 from icgrasp_ros.model.irreps import num_components
-from icgrasp_ros.geometry.point_cloud import validate_cloud
-from icgrasp_ros.model.scene_encoder import EncodedScene, SceneEncoder, SceneGraph, build_scene_graph
+from icgrasp_ros.model.scene_encoder import (
+    EncodedScene,
+    SceneEncoder,
+    SceneGraph,
+    build_scene_graph,
+)
 from icgrasp_ros.model.success_scorer import SuccessScorer, feature_dim, grasp_features
 
 FORMAT_VERSION = 1
@@ -35,19 +46,19 @@ class PolicyConfig:
 
     l_max: int = 2
     channels: int = 16
-    num_points: int = 512           # points fed to the encoder (a seeded random subset)
+    num_points: int = 512  # points fed to the encoder (a seeded random subset)
     level_sizes: tuple[int, int] = (128, 32)
-    k_points: int = 16              # points gathered per level-1 node
-    k_nodes: int = 8                # neighbours within a level and from the level below
-    k_query: int = 12               # level-1 nodes gathered per joint query
-    k_query_coarse: int = 4         # level-2 nodes gathered per joint query
+    k_points: int = 16  # points gathered per level-1 node
+    k_nodes: int = 8  # neighbours within a level and from the level below
+    k_query: int = 12  # level-1 nodes gathered per joint query
+    k_query_coarse: int = 4  # level-2 nodes gathered per joint query
     query_layers: int = 1
     heads: int = 4
-    pos_scale: float = 0.1          # metres per network unit
-    noise_std: float = 1.0          # prior position std, network units
+    pos_scale: float = 0.1  # metres per network unit
+    noise_std: float = 1.0  # prior position std, network units
     flow_steps: int = 20
-    context: bool = False           # with the context encoder (paper §III-A)
-    success_scorer: bool = False    # with a fitted success scorer for the ranking (success_scorer)
+    context: bool = False  # with the context encoder (paper §III-A)
+    success_scorer: bool = False  # with a fitted success scorer for the ranking (success_scorer)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
@@ -64,7 +75,7 @@ class PreparedScene:
     """A cloud ready for the network: its graph and the frame shift back to the input frame."""
 
     graph: SceneGraph
-    centroid: np.ndarray    # (3,) metres, input frame
+    centroid: np.ndarray  # (3,) metres, input frame
 
 
 @dataclass
@@ -73,7 +84,7 @@ class EncodedCloud:
     its frame: what ``plan`` and ``grasp_queries`` share when both run on the same cloud."""
 
     scene: EncodedScene
-    centroid: np.ndarray    # (3,) metres, input frame
+    centroid: np.ndarray  # (3,) metres, input frame
 
 
 class GraspPolicy(nn.Module):
@@ -81,19 +92,34 @@ class GraspPolicy(nn.Module):
         super().__init__()
         self.config = cfg = config or PolicyConfig()
         self.scene_encoder = SceneEncoder(cfg.channels, cfg.l_max, cfg.k_points, cfg.k_nodes)
-        self.gripper_encoder = GripperSceneEncoder(cfg.channels, cfg.l_max, cfg.query_layers, cfg.heads,
-                                                   cfg.k_query, cfg.k_query_coarse, cfg.pos_scale)
+        self.gripper_encoder = GripperSceneEncoder(
+            cfg.channels,
+            cfg.l_max,
+            cfg.query_layers,
+            cfg.heads,
+            cfg.k_query,
+            cfg.k_query_coarse,
+            cfg.pos_scale,
+        )
         self.flow_head = FlowHead(cfg.channels, cfg.l_max)
-        self.context_encoder = ContextEncoder(cfg.channels, cfg.l_max, cfg.heads) if cfg.context else None
-        self.success_scorer = SuccessScorer(feature_dim(cfg.channels, cfg.l_max)) if cfg.success_scorer else None
+        self.context_encoder = (
+            ContextEncoder(cfg.channels, cfg.l_max, cfg.heads) if cfg.context else None
+        )
+        self.success_scorer = (
+            SuccessScorer(feature_dim(cfg.channels, cfg.l_max)) if cfg.success_scorer else None
+        )
 
     # -- scenes -----------------------------------------------------------------------
     def prepare(self, points: np.ndarray, rng: np.random.Generator) -> PreparedScene:
         """Validate, subsample, centre and scale one cloud, and build its graph."""
         centred, centroid = self._normalise(points, rng)
-        return PreparedScene(build_scene_graph([centred], self.config.num_points, self.config.level_sizes), centroid)
+        return PreparedScene(
+            build_scene_graph([centred], self.config.num_points, self.config.level_sizes), centroid
+        )
 
-    def _normalise(self, points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def _normalise(
+        self, points: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Seeded random subset (order-based, so rigid motions commute with it), centred on its
         centroid and scaled to network units. ValueError on unusable clouds."""
         pts = validate_cloud(points)
@@ -106,14 +132,20 @@ class GraspPolicy(nn.Module):
         return self.scene_encoder(graph)
 
     @torch.inference_mode()
-    def encode_context(self, clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
+    def encode_context(
+        self, clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray
+    ) -> ContextQueries:
         """Context joint queries of successful grasps (pose 4x4 and width in the frame of its
         cloud), each in its own grasp frame: computed once per entry, then cached by callers."""
         cfg = self.config
         # each entry seeded alike, not by its position in the list
-        centred, centroids = zip(*(self._normalise(cloud, np.random.default_rng(0)) for cloud in clouds))
+        centred, centroids = zip(
+            *(self._normalise(cloud, np.random.default_rng(0)) for cloud in clouds)
+        )
         x = self._state(np.asarray(poses), widths, np.stack(centroids))
-        return self.context_queries(build_scene_graph(list(centred), cfg.num_points, cfg.level_sizes), x)
+        return self.context_queries(
+            build_scene_graph(list(centred), cfg.num_points, cfg.level_sizes), x
+        )
 
     @torch.inference_mode()
     def encode_cloud(self, points: np.ndarray, seed: int = 0) -> EncodedCloud:
@@ -122,17 +154,24 @@ class GraspPolicy(nn.Module):
         return EncodedCloud(self.encode_scene(prepared.graph), prepared.centroid)
 
     @torch.inference_mode()
-    def grasp_queries(self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray) -> ContextQueries:
+    def grasp_queries(
+        self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray
+    ) -> ContextQueries:
         """ϕ at given grasps (4x4 in the cloud's frame) on one encoded cloud, each in its own grasp
         frame, exactly as a context entry of that grasp would be encoded."""
-        return self._queries_in_grasp_frames(cloud.scene, self._state(poses, widths, cloud.centroid))
+        return self._queries_in_grasp_frames(
+            cloud.scene, self._state(poses, widths, cloud.centroid)
+        )
 
-    def success_probability(self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray,
-                            cues: np.ndarray) -> np.ndarray:
+    def success_probability(
+        self, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray, cues: np.ndarray
+    ) -> np.ndarray:
         """(N,) the fitted success scorer's chance that cleared grasps (4x4 in the cloud's frame)
         hold, given their clearance cues (``success_scorer``); ValueError without a scorer."""
         if self.success_scorer is None:
-            raise ValueError("this checkpoint has no success scorer (icgrasp train-scorer fits one)")
+            raise ValueError(
+                "this checkpoint has no success scorer (icgrasp train-scorer fits one)"
+            )
         return self.success_scorer.probability(grasp_features(self, cloud, poses, widths, cues))
 
     def attach_scorer(self, scorer: SuccessScorer) -> None:
@@ -144,8 +183,11 @@ class GraspPolicy(nn.Module):
         """Grasps (4x4 and widths in a cloud's frame) as a flow state about that cloud's centroid
         (3,), or each about its own cloud's (G, 3)."""
         as_t = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)
-        return FlowState(as_t(poses[:, :3, :3]), as_t((poses[:, :3, 3] - centroid) / self.config.pos_scale),
-                         as_t(widths))
+        return FlowState(
+            as_t(poses[:, :3, :3]),
+            as_t((poses[:, :3, 3] - centroid) / self.config.pos_scale),
+            as_t(widths),
+        )
 
     def context_queries(self, graph: SceneGraph, x: FlowState) -> ContextQueries:
         """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's frame."""
@@ -160,8 +202,14 @@ class GraspPolicy(nn.Module):
     def joint_queries(self, scene: EncodedScene, x: FlowState, t: torch.Tensor) -> JointQueries:
         return self.gripper_encoder(scene, x.R, x.p, x.w, t)
 
-    def displacement(self, scene: EncodedScene, x: FlowState, t: torch.Tensor,
-                     context: ContextQueries | None = None, mask: torch.Tensor | None = None) -> tuple:
+    def displacement(
+        self,
+        scene: EncodedScene,
+        x: FlowState,
+        t: torch.Tensor,
+        context: ContextQueries | None = None,
+        mask: torch.Tensor | None = None,
+    ) -> tuple:
         """Predicted remaining displacement to the grasp (ω, v, δw) at flow time t, grasps
         grouped by scene; with a context encoder the joint queries are first modulated
         (eq. 5) by ``context``: (B, ...) entries shared by all scenes, or (S, B, ...) per
@@ -172,8 +220,12 @@ class GraspPolicy(nn.Module):
             ctx = context if context is not None else self.empty_context()
             ctx = ctx if ctx.pos.dim() == 4 else ctx.expand(s)
             local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
-            by_scene = JointQueries(local.pos.unflatten(0, (s, -1)), local.feat.unflatten(0, (s, -1)))
-            w = self.context_encoder.weights(by_scene, ctx, t.unflatten(0, (s, -1)), mask).flatten(0, 1)
+            by_scene = JointQueries(
+                local.pos.unflatten(0, (s, -1)), local.feat.unflatten(0, (s, -1))
+            )
+            w = self.context_encoder.weights(by_scene, ctx, t.unflatten(0, (s, -1)), mask).flatten(
+                0, 1
+            )
             q = JointQueries(q.pos, ContextEncoder.modulate(q.feat, w, self.config.l_max))
         return self.flow_head(q)
 
@@ -183,20 +235,36 @@ class GraspPolicy(nn.Module):
 
     # -- sampling ---------------------------------------------------------------------
     @torch.inference_mode()
-    def sample(self, scene: EncodedScene, x0: FlowState, steps: int, context: ContextQueries | None = None,
-               t0: float = 0.0) -> FlowState:
+    def sample(
+        self,
+        scene: EncodedScene,
+        x0: FlowState,
+        steps: int,
+        context: ContextQueries | None = None,
+        t0: float = 0.0,
+    ) -> FlowState:
         """Euler integration in ``steps`` equal steps from x0 at ``t0`` (grasps grouped by scene) to t = 1."""
         x, dt = x0, (1.0 - t0) / steps
         for k in range(steps):
             t = t0 + k * dt
-            x = euler_step(x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt)
+            x = euler_step(
+                x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt
+            )
         return x
 
     @torch.inference_mode()
-    def plan(self, points: np.ndarray, num_grasps: int, seed: int = 0, steps: int | None = None,
-             noise: FlowState | None = None, context: ContextQueries | None = None,
-             encoded: EncodedCloud | None = None, start: tuple[np.ndarray, np.ndarray] | None = None,
-             start_t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def plan(
+        self,
+        points: np.ndarray,
+        num_grasps: int,
+        seed: int = 0,
+        steps: int | None = None,
+        noise: FlowState | None = None,
+        context: ContextQueries | None = None,
+        encoded: EncodedCloud | None = None,
+        start: tuple[np.ndarray, np.ndarray] | None = None,
+        start_t: float | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
         frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
         (network units about the centroid), which the equivariance tests use; ``context``
@@ -212,19 +280,30 @@ class GraspPolicy(nn.Module):
         if start is not None and start_t is None:
             raise ValueError("start grasps need start_t, the flow time the flow starts at")
         cloud = encoded or self.encode_cloud(points, seed)
-        x0 = noise or sample_prior(num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std)
+        x0 = noise or sample_prior(
+            num_grasps, torch.Generator().manual_seed(seed), self.config.noise_std
+        )
         steps = steps or self.config.flow_steps
         t0 = 0.0
         if start is not None and len(start[1]):
             t0 = float(np.clip(start_t, 0.0, 1.0))
-            steps = max(1, round((1.0 - t0) * steps))     # the remaining ones, at least the last jump
-            x0 = interpolate(x0, self._start_state(start, cloud.centroid, num_grasps, x0),
-                             torch.full((num_grasps,), t0))
+            # the remaining ones, at least the last jump
+            steps = max(1, round((1.0 - t0) * steps))
+            x0 = interpolate(
+                x0,
+                self._start_state(start, cloud.centroid, num_grasps, x0),
+                torch.full((num_grasps,), t0),
+            )
         x1 = self.sample(cloud.scene, x0, steps, context, t0)
         return self.to_poses(x1, cloud.centroid)
 
-    def _start_state(self, start: tuple[np.ndarray, np.ndarray], centroid: np.ndarray, num_grasps: int,
-                     x0: FlowState) -> FlowState:
+    def _start_state(
+        self,
+        start: tuple[np.ndarray, np.ndarray],
+        centroid: np.ndarray,
+        num_grasps: int,
+        x0: FlowState,
+    ) -> FlowState:
         """Grasps (cloud frame) as flow targets in network units, repeated to ``num_grasps``, each
         rotation as the jaw-symmetric twin nearer its noise sample (as in training)."""
         poses, widths = start
@@ -241,8 +320,13 @@ class GraspPolicy(nn.Module):
     def save(self, path: str | Path, meta: dict | None = None) -> None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        blob = {"format": FORMAT_VERSION, "kind": "icgrasp_policy", "config": dataclasses.asdict(self.config),
-                "state_dict": self.state_dict(), "meta": meta or {}}
+        blob = {
+            "format": FORMAT_VERSION,
+            "kind": "icgrasp_policy",
+            "config": dataclasses.asdict(self.config),
+            "state_dict": self.state_dict(),
+            "meta": meta or {},
+        }
         tmp = path.with_suffix(path.suffix + ".tmp")
         torch.save(blob, tmp)
         tmp.replace(path)
@@ -254,11 +338,15 @@ class GraspPolicy(nn.Module):
         try:
             blob = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as err:  # torch raises many types for truncated or foreign files
-            raise ValueError(f"{path}: not a readable checkpoint ({err.__class__.__name__}: {err})") from err
+            raise ValueError(
+                f"{path}: not a readable checkpoint ({err.__class__.__name__}: {err})"
+            ) from err
         if not isinstance(blob, dict) or blob.get("kind") != "icgrasp_policy":
             raise ValueError(f"{path}: not an icgrasp policy checkpoint")
         if blob.get("format") != FORMAT_VERSION:
-            raise ValueError(f"{path}: checkpoint format {blob.get('format')}, this version reads {FORMAT_VERSION}")
+            raise ValueError(
+                f"{path}: checkpoint format {blob.get('format')}, this version reads {FORMAT_VERSION}"
+            )
         policy = cls(PolicyConfig.from_dict(blob["config"]))
         try:
             policy.load_state_dict(blob["state_dict"])

@@ -13,18 +13,24 @@ import numpy as np
 import torch
 from torch import nn
 
-from icgrasp_ros.model.layers import EdgeGeometry, EquivariantRMSNorm, Gate, SO2Convolution, edge_geometry
-from icgrasp_ros.model.irreps import num_components
 from icgrasp_ros.geometry.point_cloud import farthest_point_sampling, knn
+from icgrasp_ros.model.irreps import num_components
+from icgrasp_ros.model.layers import (
+    EdgeGeometry,
+    EquivariantRMSNorm,
+    Gate,
+    SO2Convolution,
+    edge_geometry,
+)
 
 
 @dataclass
 class SceneGraph:
     """S scenes of equal sizes, positions in network units (centred, scaled)."""
 
-    points: torch.Tensor   # (S, P, 3)
-    level1: torch.Tensor   # (S, N1, 3)
-    level2: torch.Tensor   # (S, N2, 3)
+    points: torch.Tensor  # (S, P, 3)
+    level1: torch.Tensor  # (S, N1, 3)
+    level2: torch.Tensor  # (S, N2, 3)
 
     @property
     def num_scenes(self) -> int:
@@ -39,8 +45,8 @@ class EncodedScene:
     """Both pyramid levels, concatenated per scene (level 1 first), as the queries see them."""
 
     graph: SceneGraph
-    pos: torch.Tensor      # (S, N1 + N2, 3)
-    feat: torch.Tensor     # (S, N1 + N2, n, C)
+    pos: torch.Tensor  # (S, N1 + N2, 3)
+    feat: torch.Tensor  # (S, N1 + N2, n, C)
 
 
 def _cyclic(idx: np.ndarray, size: int) -> np.ndarray:
@@ -48,7 +54,9 @@ def _cyclic(idx: np.ndarray, size: int) -> np.ndarray:
     return np.resize(idx, size)
 
 
-def build_scene_graph(clouds: list[np.ndarray], num_points: int, level_sizes: tuple[int, int]) -> SceneGraph:
+def build_scene_graph(
+    clouds: list[np.ndarray], num_points: int, level_sizes: tuple[int, int]
+) -> SceneGraph:
     """Pyramid node positions for each cloud (centred, scaled, at most ``num_points`` each:
     the caller subsamples). FPS picks the level nodes; it depends only on distances, so the
     graph moves rigidly with the cloud."""
@@ -66,10 +74,12 @@ def build_scene_graph(clouds: list[np.ndarray], num_points: int, level_sizes: tu
     return SceneGraph(as_t(pts), as_t(l1), as_t(l2))
 
 
-def knn_edges(query: torch.Tensor, ref: torch.Tensor, k: int, skip_self: bool = False) -> torch.Tensor:
+def knn_edges(
+    query: torch.Tensor, ref: torch.Tensor, k: int, skip_self: bool = False
+) -> torch.Tensor:
     """Edges (2, S*Q*k) from the k nearest ``ref`` nodes (S, R, 3) to each ``query`` (S, Q, 3),
     as (src, dst) indices into the flattened (S*R) and (S*Q) node sets."""
-    idx = knn(query, ref, k + int(skip_self))[..., int(skip_self):]
+    idx = knn(query, ref, k + int(skip_self))[..., int(skip_self) :]
     return edges_from_index(idx, ref.shape[1])
 
 
@@ -87,11 +97,15 @@ class ConvBlock(nn.Module):
 
     def __init__(self, channels: int, l_max: int, use_dst: bool, max_dist: float):
         super().__init__()
-        self.conv = SO2Convolution(channels, channels, l_max, use_dst=use_dst, max_dist=max_dist, aggregate="mean")
+        self.conv = SO2Convolution(
+            channels, channels, l_max, use_dst=use_dst, max_dist=max_dist, aggregate="mean"
+        )
         self.norm = EquivariantRMSNorm(channels, l_max)
         self.gate = Gate(channels, l_max)
 
-    def forward(self, x_src: torch.Tensor, geo: EdgeGeometry, x_dst: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x_src: torch.Tensor, geo: EdgeGeometry, x_dst: torch.Tensor | None = None
+    ) -> torch.Tensor:
         msg = self.conv(x_src, geo, x_dst)
         out = msg if x_dst is None else x_dst + msg
         return self.gate(self.norm(out))
@@ -116,11 +130,19 @@ class SceneEncoder(nn.Module):
         flat = lambda x: x.reshape(-1, 3)
         x0 = graph.points.new_zeros(s * p, num_components(self.l_max), self.channels)
         x0[:, 0] = self.point_embedding
-        geo = lambda src, dst, edges: edge_geometry(flat(src), edges, self.l_max, pos_dst=flat(dst))
-        h1 = self.gather1(x0, geo(graph.points, graph.level1, knn_edges(graph.level1, graph.points, self.k_points)))
+        geo = lambda src, dst, edges: edge_geometry(
+            flat(src), edges, self.l_max, pos_dst=flat(dst)
+        )
+        h1 = self.gather1(
+            x0,
+            geo(graph.points, graph.level1, knn_edges(graph.level1, graph.points, self.k_points)),
+        )
         e11 = knn_edges(graph.level1, graph.level1, self.k_nodes, skip_self=True)
         h1 = self.mix1(h1, geo(graph.level1, graph.level1, e11), x_dst=h1)
-        h2 = self.gather2(h1, geo(graph.level1, graph.level2, knn_edges(graph.level2, graph.level1, self.k_nodes)))
+        h2 = self.gather2(
+            h1,
+            geo(graph.level1, graph.level2, knn_edges(graph.level2, graph.level1, self.k_nodes)),
+        )
         e22 = knn_edges(graph.level2, graph.level2, min(self.k_nodes, n2 - 1), skip_self=True)
         h2 = self.mix2(h2, geo(graph.level2, graph.level2, e22), x_dst=h2)
         feat = torch.cat([h1.view(s, n1, *h1.shape[1:]), h2.view(s, n2, *h2.shape[1:])], dim=1)

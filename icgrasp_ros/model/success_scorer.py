@@ -21,8 +21,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from icgrasp_ros.model.context_encoder import raw_descriptors
 from icgrasp_ros.geometry.gripper import NUM_QUERIES
+from icgrasp_ros.model.context_encoder import raw_descriptors
 from icgrasp_ros.model.irreps import num_components
 
 CUES = ("contact", "enclosed", "consensus", "width", "widened", "retreat")
@@ -32,10 +32,14 @@ def feature_dim(channels: int, l_max: int) -> int:
     return len(CUES) + NUM_QUERIES * num_components(l_max) * channels
 
 
-def grasp_features(policy, encoded, poses: np.ndarray, widths: np.ndarray, cues: np.ndarray) -> np.ndarray:
+def grasp_features(
+    policy, encoded, poses: np.ndarray, widths: np.ndarray, cues: np.ndarray
+) -> np.ndarray:
     """(N, feature_dim) scorer inputs of N grasps (4x4 and widths in the frame of the cloud that
     ``policy.encode_cloud`` gave ``encoded``): their cues, then ϕ's joint queries in each grasp's frame."""
-    return np.concatenate([cues, raw_descriptors(policy.grasp_queries(encoded, poses, widths))], axis=1)
+    return np.concatenate(
+        [cues, raw_descriptors(policy.grasp_queries(encoded, poses, widths))], axis=1
+    )
 
 
 class SuccessScorer(nn.Module):
@@ -54,7 +58,8 @@ class SuccessScorer(nn.Module):
     def probability(self, features: np.ndarray) -> np.ndarray:
         """(N,) success probabilities of (N, dim) features."""
         logits = self(torch.as_tensor(features, dtype=torch.float32)).double()
-        return torch.sigmoid(logits).numpy()   # in float64: below 1, so a collision's -1 still ranks last
+        # in float64: below 1, so a collision's -1 still ranks last
+        return torch.sigmoid(logits).numpy()
 
 
 def fit_scorer(features: np.ndarray, success: np.ndarray, l2: float = 1e-3) -> SuccessScorer:
@@ -63,13 +68,17 @@ def fit_scorer(features: np.ndarray, success: np.ndarray, l2: float = 1e-3) -> S
     x = torch.as_tensor(features, dtype=torch.float64)
     y = torch.as_tensor(success, dtype=torch.float64)
     if len(x) < 2 or y.min() == y.max():
-        raise ValueError(f"fitting needs both outcomes among at least 2 grasps, got {len(x)} grasps, "
-                         f"{int(y.sum())} successes")
+        raise ValueError(
+            f"fitting needs both outcomes among at least 2 grasps, got {len(x)} grasps, "
+            f"{int(y.sum())} successes"
+        )
     mean, std = x.mean(0), x.std(0) + 1e-6
     z = (x - mean) / std
     w = torch.zeros(x.shape[1], dtype=torch.float64, requires_grad=True)
     b = torch.zeros(1, dtype=torch.float64, requires_grad=True)
-    opt = torch.optim.LBFGS([w, b], max_iter=500, tolerance_grad=1e-9, line_search_fn="strong_wolfe")
+    opt = torch.optim.LBFGS(
+        [w, b], max_iter=500, tolerance_grad=1e-9, line_search_fn="strong_wolfe"
+    )
 
     def loss() -> torch.Tensor:
         opt.zero_grad()

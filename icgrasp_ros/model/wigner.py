@@ -76,8 +76,9 @@ def _monomials(rot: torch.Tensor, l_max: int) -> torch.Tensor:
 
 
 @constant_cache
-def _wigner_coefficients(l_max: int, rows: tuple[int, ...], dtype: torch.dtype,
-                         device: torch.device) -> torch.Tensor:
+def _wigner_coefficients(
+    l_max: int, rows: tuple[int, ...], dtype: torch.dtype, device: torch.device
+) -> torch.Tensor:
     """Constant T with D(R)[rows].flatten() = monomials(R) @ T.
 
     D^0 = 1, D^1 = R, D^2 = b (R x R) b^T / |B|^2 with b the flattened l = 2 basis.
@@ -127,8 +128,14 @@ def edge_alignment_rotation(vec: torch.Tensor, eps: float = EDGE_EPS) -> torch.T
     s = torch.where(c >= 0, 1.0, -1.0).to(vec.dtype)
     h = 1.0 / (1.0 + c.abs())
     rows = [
-        c.abs() + nz * nz * h, -s * nx, -nx * nz * h,
-        nx, c, nz,
-        -s * nx * nz * h, -nz, c + s * nx * nx * h,
+        c.abs() + nz * nz * h,
+        -s * nx,
+        -nx * nz * h,
+        nx,
+        c,
+        nz,
+        -s * nx * nz * h,
+        -nz,
+        c + s * nx * nx * h,
     ]
     return torch.stack(rows, dim=-1).reshape(*vec.shape[:-1], 3, 3)

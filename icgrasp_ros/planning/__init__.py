@@ -11,6 +11,13 @@ from icgrasp_ros.planning.planner import GraspPlanner, PlanResult
 from icgrasp_ros.planning.registration import Registration, register, register_entries
 
 __all__ = [
-    "ContextEntry", "ContextStore", "GraspPlanner", "PlanResult", "Registration", "carry_grasps",
-    "register", "register_entries", "transfer_grasps",
+    "ContextEntry",
+    "ContextStore",
+    "GraspPlanner",
+    "PlanResult",
+    "Registration",
+    "carry_grasps",
+    "register",
+    "register_entries",
+    "transfer_grasps",
 ]

@@ -18,33 +18,40 @@ from scipy.spatial import cKDTree
 
 from icgrasp_ros.geometry.point_cloud import downsample
 
+
 @dataclass(frozen=True)
 class RegistrationSettings:
     """Tuning of ``register`` (lengths in metres, angles in radians)."""
 
-    voxel: float = 0.004            # m, the target's distance field
-    margin: float = 0.03            # m of field around the target's bounding box
-    random_candidates: int = 3000   # seeded random rotations (principal frames) besides the 24 axis matches
-    coarse_points: int = 16         # source points of the first, cheap score
-    coarse_focus_points: int = 8    # focus points of the first score
-    coarse_keep: int = 256          # candidates the first score keeps
-    score_points: int = 64          # source points the kept candidates are scored with (plus the focus points)
-    focus_points: int = 32          # source points nearest the focus, never trimmed, scored on top
-    refine_keep: int = 12           # best candidates refined by ICP
-    decide_candidates: int = 4      # distinct refined candidates decided between
-    decide_points: int = 256        # points per direction they are scored with
+    voxel: float = 0.004  # m, the target's distance field
+    margin: float = 0.03  # m of field around the target's bounding box
+    # seeded random rotations (principal frames) besides the 24 axis matches
+    random_candidates: int = 3000
+    coarse_points: int = 16  # source points of the first, cheap score
+    coarse_focus_points: int = 8  # focus points of the first score
+    coarse_keep: int = 256  # candidates the first score keeps
+    # source points the kept candidates are scored with (plus the focus points)
+    score_points: int = 64
+    focus_points: int = 32  # source points nearest the focus, never trimmed, scored on top
+    refine_keep: int = 12  # best candidates refined by ICP
+    decide_candidates: int = 4  # distinct refined candidates decided between
+    decide_points: int = 256  # points per direction they are scored with
     distinct_angle: float = float(np.radians(3.0))  # rad: refined candidates closer than this
-    distinct_shift: float = 0.003   # m: and this are one
-    icp_points: int = 128           # source points paired by ICP
-    icp_field_iterations: int = 4   # ICP iterations with pairs from the distance field
-    icp_exact_iterations: int = 4   # then with exact pairs
-    exact_points: int = 2048        # target points the exact pairs are searched among (a seeded subset)
-    trim: float = 0.9               # share of nearest-neighbour pairs kept per ICP step (partial overlap)
-    cap: float = 0.02               # m, the most one source point adds to a candidate's score
-    symmetry_turn: int = 30         # degrees between the turns about each principal axis
-    symmetry_slack: float = 1.5     # alternatives whose focus fit is within this factor of the best's qualify
+    distinct_shift: float = 0.003  # m: and this are one
+    icp_points: int = 128  # source points paired by ICP
+    icp_field_iterations: int = 4  # ICP iterations with pairs from the distance field
+    icp_exact_iterations: int = 4  # then with exact pairs
+    # target points the exact pairs are searched among (a seeded subset)
+    exact_points: int = 2048
+    # share of nearest-neighbour pairs kept per ICP step (partial overlap)
+    trim: float = 0.9
+    cap: float = 0.02  # m, the most one source point adds to a candidate's score
+    symmetry_turn: int = 30  # degrees between the turns about each principal axis
+    # alternatives whose focus fit is within this factor of the best's qualify
+    symmetry_slack: float = 1.5
     focus_tolerance: float = 0.001  # m added to that bound (sensor noise)
-    hidden_cap: float = 0.002       # m: the most a point the other view could not have seen adds to a score
+    # m: the most a point the other view could not have seen adds to a score
+    hidden_cap: float = 0.002
 
     @property
     def symmetry_turns(self) -> np.ndarray:
@@ -53,7 +60,7 @@ class RegistrationSettings:
 
 
 SETTINGS = RegistrationSettings()
-S = SETTINGS   # short name inside the registration modules
+S = SETTINGS  # short name inside the registration modules
 
 
 def _proper_signed_permutations() -> torch.Tensor:
@@ -64,10 +71,11 @@ def _proper_signed_permutations() -> torch.Tensor:
             P[range(3), perm] = signs
             if np.linalg.det(P) > 0:
                 mats.append(P)
-    return torch.tensor(np.stack(mats), dtype=torch.float32)    # (24, 3, 3)
+    return torch.tensor(np.stack(mats), dtype=torch.float32)  # (24, 3, 3)
 
 
 CANDIDATES = _proper_signed_permutations()
+
 
 def principal_axes(x: torch.Tensor) -> torch.Tensor:
     """Principal axes of centred points as a rotation's columns (largest spread first), each
@@ -81,7 +89,9 @@ def principal_axes(x: torch.Tensor) -> torch.Tensor:
     return vecs
 
 
-def kabsch(src: torch.Tensor, dst: torch.Tensor, keep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def kabsch(
+    src: torch.Tensor, dst: torch.Tensor, keep: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Batched least-squares rotation and shift with R src + t ≈ dst over the kept pairs
     (src, dst (..., N, 3), keep (..., N))."""
     w = keep.to(src.dtype)[..., None]
@@ -108,24 +118,33 @@ class DistanceField:
     def __init__(self, points: np.ndarray):
         self.lo = torch.as_tensor(points.min(0) - S.margin, dtype=torch.float32)
         shape = np.ceil((points.max(0) + S.margin - self.lo.numpy()) / S.voxel).astype(int) + 1
-        voxels = np.ravel_multi_index(tuple(np.round((points - self.lo.numpy()) / S.voxel).astype(int).T), shape)
+        voxels = np.ravel_multi_index(
+            tuple(np.round((points - self.lo.numpy()) / S.voxel).astype(int).T), shape
+        )
         occupied = np.zeros(shape, dtype=bool)
         occupied.flat[voxels] = True
         dist, nearest = distance_transform_edt(~occupied, return_indices=True)
         owner = np.zeros(occupied.size, dtype=np.int64)
-        owner[voxels] = np.arange(len(points))          # one target point per occupied voxel
+        owner[voxels] = np.arange(len(points))  # one target point per occupied voxel
         # voxel indices in floats (exact below 2**24 in float32), one matmul to the flat index:
         # five times faster than integer clamps and sums on the first score's 24 points x 3024 candidates
-        index_type = torch.float32 if occupied.size < 2 ** 24 else torch.float64
+        index_type = torch.float32 if occupied.size < 2**24 else torch.float64
         self.top = torch.as_tensor(shape - 1, dtype=index_type)
         self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1], dtype=index_type)
         self.field = torch.as_tensor(dist * S.voxel, dtype=torch.float32).reshape(-1)
-        self.nearest = torch.as_tensor(owner[np.ravel_multi_index(tuple(nearest.reshape(3, -1)), shape)])
+        self.nearest = torch.as_tensor(
+            owner[np.ravel_multi_index(tuple(nearest.reshape(3, -1)), shape)]
+        )
         self.points = torch.as_tensor(points, dtype=torch.float32)
 
     def _voxel(self, pts: torch.Tensor) -> torch.Tensor:
         """Flat index of the voxel nearest each point (..., 3), clamped to the grid."""
-        i = ((pts - self.lo) / S.voxel).round_().to(self.top.dtype).clamp_(min=torch.zeros_like(self.top), max=self.top)
+        i = (
+            ((pts - self.lo) / S.voxel)
+            .round_()
+            .to(self.top.dtype)
+            .clamp_(min=torch.zeros_like(self.top), max=self.top)
+        )
         return (i @ self.strides).long()
 
     def __call__(self, pts: torch.Tensor) -> torch.Tensor:
@@ -144,8 +163,9 @@ def move_points(pts: torch.Tensor, R: torch.Tensor, t: torch.Tensor) -> torch.Te
     return pts @ R.transpose(-1, -2) + t[..., None, :]
 
 
-def field_score(field: DistanceField, src: torch.Tensor, local: torch.Tensor, R: torch.Tensor, t: torch.Tensor
-           ) -> torch.Tensor:
+def field_score(
+    field: DistanceField, src: torch.Tensor, local: torch.Tensor, R: torch.Tensor, t: torch.Tensor
+) -> torch.Tensor:
     """Mean distance of the moved source (E, N, 3) to the target, each capped (parts one view
     shows and the other does not), plus the uncapped mean of the focus points (E, L, 3), for
     every entry's candidates (R (E, K, 3, 3), t (E, K, 3)): (E, K)."""
@@ -154,6 +174,7 @@ def field_score(field: DistanceField, src: torch.Tensor, local: torch.Tensor, R:
 
 
 Pairs = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
 
 def exact_pairs(target: torch.Tensor) -> Pairs:
     """As ``DistanceField.pairs``, exact: a k-d tree over ``target`` (M, 3), built once per
@@ -165,21 +186,32 @@ def exact_pairs(target: torch.Tensor) -> Pairs:
         d, i = tree.query(pts.reshape(-1, 3).numpy())
         i = torch.as_tensor(i).reshape(pts.shape[:-1])
         return torch.as_tensor(d, dtype=torch.float32).reshape(pts.shape[:-1]), target[i]
+
     return pairs
 
 
-def take_candidates(R: torch.Tensor, t: torch.Tensor, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def take_candidates(
+    R: torch.Tensor, t: torch.Tensor, index: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Each entry's candidates (R (E, K, 3, 3), t (E, K, 3)) at ``index`` (E, J)."""
-    return (torch.take_along_dim(R, index[..., None, None], dim=1),
-            torch.take_along_dim(t, index[..., None], dim=1))
+    return (
+        torch.take_along_dim(R, index[..., None, None], dim=1),
+        torch.take_along_dim(t, index[..., None], dim=1),
+    )
 
 
-def icp(pairs: Pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, iterations: int,
-         local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def icp(
+    pairs: Pairs,
+    src: torch.Tensor,
+    R: torch.Tensor,
+    t: torch.Tensor,
+    iterations: int,
+    local: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Trimmed point-to-point ICP of every entry's candidates (R (E, K, 3, 3), t (E, K, 3)) at
     once, each entry's ``src`` (E, N, 3) paired with the nearest target points from ``pairs``,
     its ``local`` points (E, L, 3) always kept (trimming would drop exactly a misplaced handle)."""
-    pts = torch.cat([src, local], 1)[:, None].expand(-1, R.shape[1], -1, -1)   # (E, K, N + L, 3)
+    pts = torch.cat([src, local], 1)[:, None].expand(-1, R.shape[1], -1, -1)  # (E, K, N + L, 3)
     n, kept = src.shape[1], int(S.trim * src.shape[1])
     for _ in range(iterations):
         d, nearest = pairs(move_points(pts, R, t))
@@ -189,12 +221,16 @@ def icp(pairs: Pairs, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, itera
     return R, t
 
 
-def distinct_candidates(R: torch.Tensor, t: torch.Tensor, order: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def distinct_candidates(
+    R: torch.Tensor, t: torch.Tensor, order: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The first S.decide_candidates candidates in ``order`` that differ from every earlier kept one by
     more than S.distinct_angle / S.distinct_shift in rotation or shift (ICP brings many candidates to the same motion)."""
     R, t = R[order], t[order]
     cos = (((R[:, None] * R[None]).sum((-1, -2)) - 1) / 2).clamp(-1, 1)
-    same = ((torch.arccos(cos) < S.distinct_angle) & (torch.cdist(t, t) < S.distinct_shift)).numpy()
+    same = (
+        (torch.arccos(cos) < S.distinct_angle) & (torch.cdist(t, t) < S.distinct_shift)
+    ).numpy()
     keep: list[int] = []
     for i in range(len(R)):
         if not same[i, keep].any():

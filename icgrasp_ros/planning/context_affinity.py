@@ -21,16 +21,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from icgrasp_ros.model.context_encoder import ContextQueries, raw_descriptors
 from icgrasp_ros.geometry import make_pose
 from icgrasp_ros.geometry.gripper import TCP_Z, in_gripper_frames
 from icgrasp_ros.geometry.point_cloud import downsample
+from icgrasp_ros.model.context_encoder import ContextQueries, raw_descriptors
 from icgrasp_ros.model.policy import EncodedCloud
 
-HALF_TURN = make_pose(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))   # Rz(π): the jaw's symmetry
-SHAPE_BINS = 6          # per axis of the shape histogram
-SHAPE_HALF = 0.15       # m: the histogram spans ±SHAPE_HALF about the fingertip centre
-SHAPE_POINTS = 1024     # cloud points the histogram is built from
+HALF_TURN = make_pose(np.diag([-1.0, -1.0, 1.0]), np.zeros(3))  # Rz(π): the jaw's symmetry
+SHAPE_BINS = 6  # per axis of the shape histogram
+SHAPE_HALF = 0.15  # m: the histogram spans ±SHAPE_HALF about the fingertip centre
+SHAPE_POINTS = 1024  # cloud points the histogram is built from
 
 
 def unit(raw: np.ndarray, centre: np.ndarray | None) -> np.ndarray:
@@ -39,7 +39,9 @@ def unit(raw: np.ndarray, centre: np.ndarray | None) -> np.ndarray:
     return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
 
 
-def planned_descriptors(policy, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+def planned_descriptors(
+    policy, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray
+) -> np.ndarray:
     """(2, N, D) raw descriptors of grasps planned on an encoded cloud, as planned and half-turned."""
     both = np.concatenate([poses, poses @ HALF_TURN])
     d = raw_descriptors(policy.grasp_queries(cloud, both, np.concatenate([widths, widths])))
@@ -55,13 +57,24 @@ def affinity(planned: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
 def entry_shapes(clouds: list[np.ndarray], poses: np.ndarray) -> np.ndarray:
     """(B, D) shape descriptors of B context entries (each grasp on its own cloud, as given)."""
-    return np.concatenate([shape_descriptors(c, T[None])[0] for c, T in zip(clouds, poses)]) if len(poses) \
-        else np.zeros((0, SHAPE_BINS ** 3))
+    return (
+        np.concatenate([shape_descriptors(c, T[None])[0] for c, T in zip(clouds, poses)])
+        if len(poses)
+        else np.zeros((0, SHAPE_BINS**3))
+    )
 
 
-def grasp_affinity(policy, points: np.ndarray, encoded: EncodedCloud, poses: np.ndarray, widths: np.ndarray,
-                   seed: int, context: ContextQueries, context_shapes: np.ndarray, centre: np.ndarray | None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def grasp_affinity(
+    policy,
+    points: np.ndarray,
+    encoded: EncodedCloud,
+    poses: np.ndarray,
+    widths: np.ndarray,
+    seed: int,
+    context: ContextQueries,
+    context_shapes: np.ndarray,
+    centre: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
     """(N,) affinity of grasps planned on ``points`` (``encoded`` by the policy) to the context
     (module docstring), and their raw ϕ descriptors (2, N, D) for the caller's centre;
     ``centre`` None centres on this plan."""

@@ -25,8 +25,11 @@ class ContextCache:
             self.policy, self.queries = policy, {}
         missing = [e for e in entries if e.id not in self.queries]
         if missing:
-            q = policy.encode_context([e.cloud for e in missing], np.stack([e.pose for e in missing]),
-                                      np.array([e.width for e in missing]))
+            q = policy.encode_context(
+                [e.cloud for e in missing],
+                np.stack([e.pose for e in missing]),
+                np.array([e.width for e in missing]),
+            )
             self.queries.update({e.id: q.select([i]) for i, e in enumerate(missing)})
         wanted = {e.id for e in entries}
         self.queries = {k: v for k, v in self.queries.items() if k in wanted}

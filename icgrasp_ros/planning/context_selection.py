@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 SELECTIONS = ("fifo", "clean", "diverse")
-NEIGHBOURS = 3              # stored grasps a success is judged by (clean)
+NEIGHBOURS = 3  # stored grasps a success is judged by (clean)
 NEIGHBOUR_SIMILARITY = 0.8  # centred cosine above which a stored grasp counts as a neighbour
-                            # (nearest-neighbour median 0.9 among a mug's verified grasps)
+# (nearest-neighbour median 0.9 among a mug's verified grasps)
 
 
 def select(method: str, successes: np.ndarray, failures: np.ndarray, size: int) -> np.ndarray:
@@ -40,7 +40,7 @@ def sits_among_failures(successes: np.ndarray, failures: np.ndarray) -> np.ndarr
     refs = np.concatenate([successes, failures])
     failed = np.r_[np.zeros(len(successes), bool), np.ones(len(failures), bool)]
     sim = successes @ refs.T
-    sim[np.arange(len(successes)), np.arange(len(successes))] = -np.inf   # not its own neighbour
+    sim[np.arange(len(successes)), np.arange(len(successes))] = -np.inf  # not its own neighbour
     out = np.zeros(len(successes), dtype=bool)
     for i, row in enumerate(sim):
         near = np.argsort(-row)[:NEIGHBOURS]
@@ -53,7 +53,7 @@ def _farthest(desc: np.ndarray, candidates: np.ndarray, size: int) -> np.ndarray
     if not len(candidates) or size <= 0:
         return candidates[:0]
     chosen = [0]
-    best = desc[candidates] @ desc[candidates[0]]   # similarity to the nearest chosen one
+    best = desc[candidates] @ desc[candidates[0]]  # similarity to the nearest chosen one
     best[0] = np.inf
     while len(chosen) < min(size, len(candidates)):
         k = int(np.argmin(best))

@@ -24,9 +24,9 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class ContextEntry:
-    cloud: np.ndarray        # (N, 3) float32, the scene the grasp was planned on
-    pose: np.ndarray         # 4x4 gripper-base pose in the cloud's frame
-    width: float             # m
+    cloud: np.ndarray  # (N, 3) float32, the scene the grasp was planned on
+    pose: np.ndarray  # 4x4 gripper-base pose in the cloud's frame
+    width: float  # m
     frame_id: str = ""
     success: bool = True
     id: int | None = None
@@ -65,7 +65,12 @@ class ContextStore:
                 part = Path(f"{self.path}{suffix}")
                 if part.exists():
                     part.replace(Path(f"{aside}{suffix}"))
-            log.warning("context database %s unreadable (%s): moved to %s, starting a fresh one", self.path, err, aside)
+            log.warning(
+                "context database %s unreadable (%s): moved to %s, starting a fresh one",
+                self.path,
+                err,
+                aside,
+            )
             return self._init(sqlite3.connect(self.path))
 
     @staticmethod
@@ -92,14 +97,25 @@ class ContextStore:
         with self.conn:
             cur = self.conn.execute(
                 "INSERT INTO entries (created, success, frame_id, pose, width, cloud) VALUES (?, ?, ?, ?, ?, ?)",
-                (time.time(), int(entry.success), entry.frame_id, pose.tobytes(), float(entry.width), cloud.tobytes()))
+                (
+                    time.time(),
+                    int(entry.success),
+                    entry.frame_id,
+                    pose.tobytes(),
+                    float(entry.width),
+                    cloud.tobytes(),
+                ),
+            )
             self._trim()
         return int(cur.lastrowid)
 
     def _trim(self) -> None:
         for kind in (0, 1):
-            self.conn.execute("""DELETE FROM entries WHERE success = ? AND id NOT IN
-                (SELECT id FROM entries WHERE success = ? ORDER BY id DESC LIMIT ?)""", (kind, kind, self.capacity))
+            self.conn.execute(
+                """DELETE FROM entries WHERE success = ? AND id NOT IN
+                (SELECT id FROM entries WHERE success = ? ORDER BY id DESC LIMIT ?)""",
+                (kind, kind, self.capacity),
+            )
 
     def set_capacity(self, capacity: int) -> None:
         self.capacity = capacity
@@ -115,12 +131,25 @@ class ContextStore:
     def entries(self, success: bool = True) -> list[ContextEntry]:
         rows = self.conn.execute(
             "SELECT id, created, success, frame_id, pose, width, cloud FROM entries WHERE success = ? ORDER BY id",
-            (int(success),)).fetchall()
-        return [ContextEntry(np.frombuffer(c, np.float32).reshape(-1, 3), np.frombuffer(p, np.float64).reshape(4, 4),
-                             w, f, bool(s), i, t) for i, t, s, f, p, w, c in rows]
+            (int(success),),
+        ).fetchall()
+        return [
+            ContextEntry(
+                np.frombuffer(c, np.float32).reshape(-1, 3),
+                np.frombuffer(p, np.float64).reshape(4, 4),
+                w,
+                f,
+                bool(s),
+                i,
+                t,
+            )
+            for i, t, s, f, p, w, c in rows
+        ]
 
     def count(self, success: bool = True) -> int:
-        return self.conn.execute("SELECT COUNT(*) FROM entries WHERE success = ?", (int(success),)).fetchone()[0]
+        return self.conn.execute(
+            "SELECT COUNT(*) FROM entries WHERE success = ?", (int(success),)
+        ).fetchone()[0]
 
     def close(self) -> None:
         self.conn.close()

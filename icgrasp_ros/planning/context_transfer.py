@@ -13,12 +13,17 @@ from __future__ import annotations
 import numpy as np
 
 from icgrasp_ros.geometry import gripper
-from icgrasp_ros.planning.registration import Feasible, Registration, feasible_choice, register_entries
+from icgrasp_ros.planning.registration import (
+    Feasible,
+    Registration,
+    feasible_choice,
+    register_entries,
+)
 
-TRANSFER_T = 0.99     # flow time the transferred grasps start at (docs/results/context.md)
-MAX_ENTRIES = 8       # entries transferred per plan (the newest; each costs one registration)
+TRANSFER_T = 0.99  # flow time the transferred grasps start at (docs/results/context.md)
+MAX_ENTRIES = 8  # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
-VOTE_RADIUS = 0.04    # m: of 3+ transferred grasps, those with the most others this close are kept
+VOTE_RADIUS = 0.04  # m: of 3+ transferred grasps, those with the most others this close are kept
 
 
 def transferred_entries(count: int) -> range:
@@ -26,8 +31,12 @@ def transferred_entries(count: int) -> range:
     return range(max(0, count - MAX_ENTRIES), count)
 
 
-def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray, feasible: Feasible | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def carry_grasps(
+    regs: list[Registration],
+    poses: np.ndarray,
+    widths: np.ndarray,
+    feasible: Feasible | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The grasps (B, 4, 4) and widths (B,) of registered entries carried by their motions
     (``regs``, one each; with ``feasible``, each its ``feasible_choice``): those that fit about
     as well as the best one kept; of three or more, only those with the most others within
@@ -46,9 +55,15 @@ def carry_grasps(regs: list[Registration], poses: np.ndarray, widths: np.ndarray
     return P, W
 
 
-def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, widths: np.ndarray,
-                    seed: int = 0, feasible: Feasible | None = None, up: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def transfer_grasps(
+    cloud: np.ndarray,
+    entry_clouds: list[np.ndarray],
+    poses: np.ndarray,
+    widths: np.ndarray,
+    seed: int = 0,
+    feasible: Feasible | None = None,
+    up: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
     ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``
     and ``up``, as on a support) and carried (``carry_grasps``, with ``feasible`` if given).
@@ -56,6 +71,14 @@ def transfer_grasps(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np
     chosen = list(transferred_entries(len(entry_clouds)))
     if not chosen:
         return np.zeros((0, 4, 4)), np.zeros(0)
-    regs = register_entries(cloud, [entry_clouds[i] for i in chosen], poses[chosen], seed, chosen,
-                            np.asarray(widths)[chosen], feasible, up)
+    regs = register_entries(
+        cloud,
+        [entry_clouds[i] for i in chosen],
+        poses[chosen],
+        seed,
+        chosen,
+        np.asarray(widths)[chosen],
+        feasible,
+        up,
+    )
     return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)

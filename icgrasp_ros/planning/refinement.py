@@ -22,20 +22,23 @@ import numpy as np
 from icgrasp_ros.geometry import gripper
 from icgrasp_ros.geometry.point_cloud import downsample
 
-OPEN_MARGIN = 0.01                                  # the executor opens to width + this
-EXTRA_WIDTHS = (0.0, 0.01, 0.02, 0.03)              # m added to the opening, tried in order
-RETREATS = (0.0, 0.005, 0.01, 0.015)                # m backed off along -approach
-CLEARANCE = 0.002                                   # m the boxes are grown by in the check
-TURNS = np.radians([30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180])   # about the jaw axis, in order
-TURN_CHECK_POINTS = 512                             # cloud points the turned grasps are checked against
+OPEN_MARGIN = 0.01  # the executor opens to width + this
+EXTRA_WIDTHS = (0.0, 0.01, 0.02, 0.03)  # m added to the opening, tried in order
+RETREATS = (0.0, 0.005, 0.01, 0.015)  # m backed off along -approach
+CLEARANCE = 0.002  # m the boxes are grown by in the check
+# about the jaw axis, in order
+TURNS = np.radians([30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180])
+# cloud points the turned grasps are checked against
+TURN_CHECK_POINTS = 512
 
 
 @dataclass
 class Refined:
     poses: np.ndarray
     widths: np.ndarray
-    clear: np.ndarray       # (N,) a collision-free variant was found
-    enclosed: np.ndarray    # (N,) cloud points between the pads of the kept variant (0 if not clear)
+    clear: np.ndarray  # (N,) a collision-free variant was found
+    # (N,) cloud points between the pads of the kept variant (0 if not clear)
+    enclosed: np.ndarray
 
 
 def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -46,8 +49,9 @@ def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return free, enclosed
 
 
-def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray,
-                         plane: np.ndarray | None = None) -> Refined:
+def refine_against_cloud(
+    cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, plane: np.ndarray | None = None
+) -> Refined:
     """Smallest opening/retreat change per grasp that clears the cloud (see module docstring)
     and, with a ``plane``, stays above it; grasps with no clear variant are returned unchanged
     with ``clear`` False."""
@@ -57,13 +61,15 @@ def refine_against_cloud(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarra
     enclosed = np.zeros(len(poses), dtype=int)
     for retreat in RETREATS:
         for extra in EXTRA_WIDTHS:
-            todo = np.flatnonzero(~done)   # only grasps without a clear variant yet: most clear at once
+            # only grasps without a clear variant yet: most clear at once
+            todo = np.flatnonzero(~done)
             if not len(todo):
                 break
             backed = poses[todo].copy()
             backed[:, :3, 3] -= retreat * backed[:, :3, 2]
             w = np.minimum(widths[todo] + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
-            free, inside = _check(local[todo] + np.array([0.0, 0.0, retreat]), w)   # the hand moved back
+            # the hand moved back
+            free, inside = _check(local[todo] + np.array([0.0, 0.0, retreat]), w)
             new = free & (inside > 0)
             if plane is not None and new.any():
                 new &= above_plane(backed, w, plane)
@@ -82,7 +88,10 @@ def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.
     if norm == 0 or not len(poses):
         return np.ones(len(poses), dtype=bool)
     opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
-    corners = np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(opening)) + poses[:, None, :3, 3]
+    corners = (
+        np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(opening))
+        + poses[:, None, :3, 3]
+    )
     return np.all((corners @ n + d) / norm >= 0.0, axis=1)
 
 
@@ -104,8 +113,13 @@ def _turned(poses: np.ndarray, angle: float) -> np.ndarray:
     return out
 
 
-def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, plane: np.ndarray,
-                     rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def turn_above_plane(
+    cloud: np.ndarray,
+    poses: np.ndarray,
+    widths: np.ndarray,
+    plane: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
     """Each grasp through ``plane`` turned by the first of TURNS that puts its palm and fingers
     above the plane and clear of (a seeded subset of) ``cloud`` at its width (the clearance step
     may still widen or retreat it, above the plane); grasps above it stay as they are. Returns
@@ -126,10 +140,20 @@ def turn_above_plane(cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, p
     return out, ok
 
 
-def clearance_cues(planned: np.ndarray, planned_widths: np.ndarray, refined: Refined,
-                   consensus: np.ndarray) -> np.ndarray:
+def clearance_cues(
+    planned: np.ndarray, planned_widths: np.ndarray, refined: Refined, consensus: np.ndarray
+) -> np.ndarray:
     """(N, 6) cues of the clearance step, in the order of ``model.success_scorer.CUES``, for N planned grasps and their cleared variants."""
     enclosed = refined.enclosed.astype(float)
     retreat = np.einsum("gi,gi->g", planned[:, :3, 3] - refined.poses[:, :3, 3], planned[:, :3, 2])
-    return np.stack([enclosed / max(enclosed.max(initial=0.0), 1.0), enclosed, consensus, refined.widths,
-                     refined.widths - planned_widths, retreat], axis=1)
+    return np.stack(
+        [
+            enclosed / max(enclosed.max(initial=0.0), 1.0),
+            enclosed,
+            consensus,
+            refined.widths,
+            refined.widths - planned_widths,
+            retreat,
+        ],
+        axis=1,
+    )

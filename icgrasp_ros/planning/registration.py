@@ -28,22 +28,38 @@ from scipy.spatial import cKDTree
 from icgrasp_ros.geometry import gripper, random_rotations
 from icgrasp_ros.geometry.point_cloud import validate_cloud
 from icgrasp_ros.geometry.visibility import DepthMap, view_direction
-from icgrasp_ros.planning.alignment import (CANDIDATES, S, DistanceField, Pairs, distinct_candidates,
-                                            exact_pairs, field_score, icp, move_points, principal_axes,
-                                            seeded_subset, take_candidates)
+from icgrasp_ros.planning.alignment import (
+    CANDIDATES,
+    DistanceField,
+    Pairs,
+    S,
+    distinct_candidates,
+    exact_pairs,
+    field_score,
+    icp,
+    move_points,
+    principal_axes,
+    seeded_subset,
+    take_candidates,
+)
 
-Feasible = Callable[[np.ndarray, np.ndarray], np.ndarray]   # (poses (N, 4, 4), widths (N,)) -> (N,) mask
+# (poses (N, 4, 4), widths (N,)) -> (N,) mask
+Feasible = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
-Keeps = Callable[[np.ndarray], bool]                        # a motion (4, 4) -> whether it keeps an entry's grasp feasible
+# a motion (4, 4) -> whether it keeps an entry's grasp feasible
+Keeps = Callable[[np.ndarray], bool]
+
 
 @dataclass
 class Registration:
-    T: np.ndarray       # (4, 4): T applied to the source cloud lands it on the target
-    residual: float     # the alignment's two-way score (m, ``_decide``)
-    focus: float = 0.0  # mean distance (m) of the points about the grasp to the target (``_decide``)
-    alternatives: tuple["Registration", ...] = ()   # the other candidates decided between (on a support also the
-                                                    # unmoved motion, as it is and refined, and where needed the
-                                                    # twins), by residual
+    T: np.ndarray  # (4, 4): T applied to the source cloud lands it on the target
+    residual: float  # the alignment's two-way score (m, ``_decide``)
+    # mean distance (m) of the points about the grasp to the target (``_decide``)
+    focus: float = 0.0
+    # the other candidates decided between (on a support also the
+    # unmoved motion, as it is and refined, and where needed the
+    # twins), by residual
+    alternatives: tuple["Registration", ...] = ()
 
 
 @dataclass
@@ -52,22 +68,24 @@ class _Source:
     in one order, so a source registers the same alone or batched with others."""
 
     centroid: np.ndarray
-    axes: np.ndarray            # principal axes as columns
-    points: np.ndarray          # the cloud in its principal frame
-    score: torch.Tensor         # S.score_points of them, the candidates are scored with
-    local: torch.Tensor         # S.focus_points nearest the focus (none without a focus)
-    rotations: torch.Tensor     # the candidate rotations (principal frames)
-    icp: torch.Tensor           # S.icp_points points paired by ICP
-    decide: torch.Tensor        # S.decide_points points the distinct candidates are decided with
-    focus: torch.Tensor         # (3,) the focus in the principal frame (the centroid without one)
-    view: DepthMap | None       # what its camera saw (principal frame); None unless on a support and one view
+    axes: np.ndarray  # principal axes as columns
+    points: np.ndarray  # the cloud in its principal frame
+    score: torch.Tensor  # S.score_points of them, the candidates are scored with
+    local: torch.Tensor  # S.focus_points nearest the focus (none without a focus)
+    rotations: torch.Tensor  # the candidate rotations (principal frames)
+    icp: torch.Tensor  # S.icp_points points paired by ICP
+    decide: torch.Tensor  # S.decide_points points the distinct candidates are decided with
+    focus: torch.Tensor  # (3,) the focus in the principal frame (the centroid without one)
+    # what its camera saw (principal frame); None unless on a support and one view
+    view: DepthMap | None
 
     def shapes(self) -> tuple[int, ...]:
         return len(self.score), len(self.local), len(self.icp), len(self.decide)
 
 
-def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: list[torch.Tensor]
-            ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+def _decide(
+    target: _Target, sources: list[_Source], R: list[torch.Tensor], t: list[torch.Tensor]
+) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Exact two-way score of each source's candidates (R[e] (K_e, 3, 3), t[e] (K_e, 3)): the
     capped mean distance of the moved source points to the target and of the target's points to
     the source, plus the focus points' mean. The voxel score is a few tenths of a millimetre apart
@@ -81,12 +99,14 @@ def _decide(target: _Target, sources: list[_Source], R: list[torch.Tensor], t: l
     owner = torch.cat([torch.full((len(r),), e) for e, r in enumerate(R)])
     Rs, ts = torch.cat(R), torch.cat(t)
     n = sources[0].decide.shape[0]
-    pts = torch.stack([torch.cat([s.decide, s.local]) for s in sources])[owner]       # (M, n + L, 3)
+    # (M, n + L, 3)
+    pts = torch.stack([torch.cat([s.decide, s.local]) for s in sources])[owner]
     moved = move_points(pts, Rs, ts)
     d_all = _unseen_capped(target.view, moved, target.exact(moved)[0])
     focus = d_all[:, n:].mean(1) if d_all.shape[1] > n else torch.zeros(len(d_all))
     d = d_all[:, :n].clamp(max=S.cap).mean(1) + focus
-    back = (target.back[None] - ts[:, None]) @ Rs              # target points in each source's frame
+    # target points in each source's frame
+    back = (target.back[None] - ts[:, None]) @ Rs
     scores = []
     for e, s in enumerate(sources):
         d_back, _ = cKDTree(s.points).query(back[owner == e].reshape(-1, 3).numpy())
@@ -101,7 +121,9 @@ def _unseen_capped(view: DepthMap | None, pts: torch.Tensor, dist: torch.Tensor)
     view could not have seen them (``visibility``): no evidence against the motion."""
     if view is None:
         return dist
-    return torch.where(torch.as_tensor(view.hidden(pts.numpy())), dist.clamp(max=S.hidden_cap), dist)
+    return torch.where(
+        torch.as_tensor(view.hidden(pts.numpy())), dist.clamp(max=S.hidden_cap), dist
+    )
 
 
 def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
@@ -117,41 +139,81 @@ class _Target:
     """A cloud prepared once to register any number of sources onto it."""
 
     centroid: np.ndarray
-    axes: np.ndarray        # principal axes as columns
-    field: DistanceField    # of the cloud in its principal frame
-    exact: Pairs            # nearest of S.exact_points of the cloud (principal frame), for the last ICP pairs
-    back: torch.Tensor      # S.decide_points of the cloud's points (principal frame), scored against each source
-    view: DepthMap | None   # what its camera saw (principal frame); None unless on a support and one view
+    axes: np.ndarray  # principal axes as columns
+    field: DistanceField  # of the cloud in its principal frame
+    # nearest of S.exact_points of the cloud (principal frame), for the last ICP pairs
+    exact: Pairs
+    # S.decide_points of the cloud's points (principal frame), scored against each source
+    back: torch.Tensor
+    # what its camera saw (principal frame); None unless on a support and one view
+    view: DepthMap | None
 
 
-def _principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _principal_frame(
+    points: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Centroid and principal axes (``principal_axes``) of a cloud."""
     c = points.mean(0)
-    return c, principal_axes(seeded_subset(points, 1024, rng) - torch.as_tensor(c, dtype=torch.float32)).double().numpy()
+    return c, principal_axes(
+        seeded_subset(points, 1024, rng) - torch.as_tensor(c, dtype=torch.float32)
+    ).double().numpy()
 
 
-def _prepare_target(target: np.ndarray, rng: np.random.Generator, up: np.ndarray | None = None) -> _Target:
+def _prepare_target(
+    target: np.ndarray, rng: np.random.Generator, up: np.ndarray | None = None
+) -> _Target:
     target = validate_cloud(target)
     c, axes = _principal_frame(target, rng)
     local = (target - c) @ axes
-    return _Target(c, axes, DistanceField(local), exact_pairs(seeded_subset(local, S.exact_points, rng)),
-                   seeded_subset(local, S.decide_points, rng), _view(target, local, axes, up))
+    return _Target(
+        c,
+        axes,
+        DistanceField(local),
+        exact_pairs(seeded_subset(local, S.exact_points, rng)),
+        seeded_subset(local, S.decide_points, rng),
+        _view(target, local, axes, up),
+    )
 
 
-def _prepare_source(source: np.ndarray, rng: np.random.Generator, focus: np.ndarray | None,
-                    up: np.ndarray | None = None) -> _Source:
+def _prepare_source(
+    source: np.ndarray,
+    rng: np.random.Generator,
+    focus: np.ndarray | None,
+    up: np.ndarray | None = None,
+) -> _Source:
     source = validate_cloud(source)
     c, axes = _principal_frame(source, rng)
     local = (source - c) @ axes
     score = seeded_subset(local, S.score_points, rng)
     near = _near(local, None if focus is None else (focus - c) @ axes, S.focus_points)
-    R = torch.cat([CANDIDATES, torch.as_tensor(random_rotations(S.random_candidates, rng), dtype=torch.float32)])
-    centre = torch.zeros(3) if focus is None else torch.as_tensor((focus - c) @ axes, dtype=torch.float32)
-    return _Source(c, axes, local, score, near, R, seeded_subset(local, S.icp_points, rng), seeded_subset(local, S.decide_points, rng), centre,
-                   _view(source, local, axes, up))
+    R = torch.cat(
+        [
+            CANDIDATES,
+            torch.as_tensor(random_rotations(S.random_candidates, rng), dtype=torch.float32),
+        ]
+    )
+    centre = (
+        torch.zeros(3)
+        if focus is None
+        else torch.as_tensor((focus - c) @ axes, dtype=torch.float32)
+    )
+    return _Source(
+        c,
+        axes,
+        local,
+        score,
+        near,
+        R,
+        seeded_subset(local, S.icp_points, rng),
+        seeded_subset(local, S.decide_points, rng),
+        centre,
+        _view(source, local, axes, up),
+    )
 
 
-def _view(cloud: np.ndarray, local: np.ndarray, axes: np.ndarray, up: np.ndarray | None) -> DepthMap | None:
+def _view(
+    cloud: np.ndarray, local: np.ndarray, axes: np.ndarray, up: np.ndarray | None
+) -> DepthMap | None:
     """What the camera of a cloud saw, in its principal frame (``local`` = the cloud there, its
     ``axes``), with the support's normal ``up`` (the cloud's frame): the direction is found on
     the cloud as given (the same bytes at every plan, so it is remembered) and turned into the
@@ -160,8 +222,9 @@ def _view(cloud: np.ndarray, local: np.ndarray, axes: np.ndarray, up: np.ndarray
     return None if d is None else DepthMap(local, axes.T @ d)
 
 
-def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
-             ) -> Registration:
+def register(
+    source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.ndarray | None = None
+) -> Registration:
     """Rigid motion taking ``source`` (N, 3) onto ``target`` (M, 3), same object in two poses.
     Both clouds are put in their principal frames (which move with them, so the result is
     equivariant), every candidate rotation is scored on the target's distance field, the best
@@ -173,30 +236,48 @@ def register(source: np.ndarray, target: np.ndarray, seed: int = 0, focus: np.nd
     return _register(target_, [_prepare_source(source, rng, focus)])[0]
 
 
-def _register(target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None) -> list[Registration]:
+def _register(
+    target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None
+) -> list[Registration]:
     """Every source registered onto ``target``, those with the same subset sizes in one batch
     (one pass of each stage for all of them; with the float voxel index, 0.67-0.72x the time of
     registering 8 entries one by one); ``keeps`` as for ``_register_batch``."""
     regs: list[Registration | None] = [None] * len(sources)
     for shapes in dict.fromkeys(s.shapes() for s in sources):
         group = [i for i, s in enumerate(sources) if s.shapes() == shapes]
-        batch = _register_batch(target, [sources[i] for i in group], None if keeps is None else [keeps[i] for i in group])
+        batch = _register_batch(
+            target,
+            [sources[i] for i in group],
+            None if keeps is None else [keeps[i] for i in group],
+        )
         for i, reg in zip(group, batch):
             regs[i] = reg
     return regs
 
 
-def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None) -> list[Registration]:
+def _register_batch(
+    target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None
+) -> list[Registration]:
     """``_register`` for sources of equal subset sizes. With ``keeps`` (per source: whether a
     motion keeps its grasp where it can be executed, e.g. off the table) the object rests on a
     support, so it may have stayed where it was (the motion that leaves it there is decided on
     with the others, as it is and refined by ICP: between two partial views ICP slides it
     towards more overlap, 1-3 cm off) and a grasp that held came from free space: where the best
     motion does not keep the grasp, its ``_twins`` join its alternatives for ``feasible_choice``."""
-    src, local, R = (torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations"))
+    src, local, R = (
+        torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations")
+    )
     t = torch.zeros(*R.shape[:2], 3)
-    R, t = take_candidates(R, t, field_score(target.field, src[:, :S.coarse_points], local[:, :S.coarse_focus_points], R, t).argsort(-1)[:, :S.coarse_keep])
-    R, t = take_candidates(R, t, field_score(target.field, src, local, R, t).argsort(-1)[:, :S.refine_keep])
+    R, t = take_candidates(
+        R,
+        t,
+        field_score(
+            target.field, src[:, : S.coarse_points], local[:, : S.coarse_focus_points], R, t
+        ).argsort(-1)[:, : S.coarse_keep],
+    )
+    R, t = take_candidates(
+        R, t, field_score(target.field, src, local, R, t).argsort(-1)[:, : S.refine_keep]
+    )
     icp_src = torch.stack([s.icp for s in sources])
     R, t = _refine(target, icp_src, R, t, local)
     order = field_score(target.field, src, local, R, t).argsort(-1)
@@ -204,23 +285,43 @@ def _register_batch(target: _Target, sources: list[_Source], keeps: list[Keeps] 
     if keeps is not None:
         R0, t0 = _stay(target, sources)
         R1, t1 = _refine(target, icp_src, R0, t0, local)
-        kept = [(torch.cat([Re, R0[e], R1[e]]), torch.cat([te, t0[e], t1[e]])) for e, (Re, te) in enumerate(kept)]
+        kept = [
+            (torch.cat([Re, R0[e], R1[e]]), torch.cat([te, t0[e], t1[e]]))
+            for e, (Re, te) in enumerate(kept)
+        ]
     scores, focus = _decide(target, sources, [k[0] for k in kept], [k[1] for k in kept])
-    regs = [_registration(target, s, Re, te, score, f) for s, (Re, te), score, f in zip(sources, kept, scores, focus)]
+    regs = [
+        _registration(target, s, Re, te, score, f)
+        for s, (Re, te), score, f in zip(sources, kept, scores, focus)
+    ]
     todo = [] if keeps is None else [e for e, reg in enumerate(regs) if not keeps[e](reg.T)]
     if todo:
-        twin = [_twins(kept[e][0][scores[e].argmin()], kept[e][1][scores[e].argmin()], sources[e].focus) for e in todo]
-        twin_scores, twin_focus = _decide(target, [sources[e] for e in todo], [k[0] for k in twin], [k[1] for k in twin])
+        twin = [
+            _twins(
+                kept[e][0][scores[e].argmin()], kept[e][1][scores[e].argmin()], sources[e].focus
+            )
+            for e in todo
+        ]
+        twin_scores, twin_focus = _decide(
+            target, [sources[e] for e in todo], [k[0] for k in twin], [k[1] for k in twin]
+        )
         for e, (Rw, tw), b, f in zip(todo, twin, twin_scores, twin_focus):
             # a twin never wins the registration (it is an alternative only): one that fits better than the best
             # gets the best's residual, so such twins follow it in the order they are made (axis, then angle)
-            regs[e] = _registration(target, sources[e], torch.cat([kept[e][0], Rw]), torch.cat([kept[e][1], tw]),
-                                    torch.cat([scores[e], torch.maximum(b, scores[e].min())]), torch.cat([focus[e], f]))
+            regs[e] = _registration(
+                target,
+                sources[e],
+                torch.cat([kept[e][0], Rw]),
+                torch.cat([kept[e][1], tw]),
+                torch.cat([scores[e], torch.maximum(b, scores[e].min())]),
+                torch.cat([focus[e], f]),
+            )
     return regs
 
 
-def _refine(target: _Target, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, local: torch.Tensor
-            ) -> tuple[torch.Tensor, torch.Tensor]:
+def _refine(
+    target: _Target, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, local: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``icp`` of the candidates: S.icp_field_iterations iterations with pairs from the target's distance field,
     then S.icp_exact_iterations with exact pairs."""
     R, t = icp(target.field.pairs, src, R, t, S.icp_field_iterations, local)
@@ -231,10 +332,14 @@ def _stay(target: _Target, sources: list[_Source]) -> tuple[torch.Tensor, torch.
     """(B, 1, 3, 3), (B, 1, 3): the motion that leaves each source where it is, in the principal frames."""
     R = np.stack([target.axes.T @ s.axes for s in sources])
     t = np.stack([target.axes.T @ (s.centroid - target.centroid) for s in sources])
-    return torch.as_tensor(R, dtype=torch.float32)[:, None], torch.as_tensor(t, dtype=torch.float32)[:, None]
+    return torch.as_tensor(R, dtype=torch.float32)[:, None], torch.as_tensor(
+        t, dtype=torch.float32
+    )[:, None]
 
 
-def _twins(R: torch.Tensor, t: torch.Tensor, focus: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def _twins(
+    R: torch.Tensor, t: torch.Tensor, focus: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """A motion (principal frames) turned by each of S.symmetry_turns about each of the target's
     principal axes through where it puts the ``focus`` (the grasp's fingertip centre): where the
     shape about the grasp is symmetric about such an axis (a bar), these fit it as well as the
@@ -252,27 +357,39 @@ def _axis_turns(axis: int) -> np.ndarray:
     return Q
 
 
-def _registration(target: _Target, source: _Source, R: torch.Tensor, t: torch.Tensor, score: torch.Tensor,
-                  focus: torch.Tensor) -> Registration:
+def _registration(
+    target: _Target,
+    source: _Source,
+    R: torch.Tensor,
+    t: torch.Tensor,
+    score: torch.Tensor,
+    focus: torch.Tensor,
+) -> Registration:
     """The best-scored candidate (principal frames) as a motion of the clouds themselves, the
     others as its alternatives, best first."""
     motions = []
     for i in score.argsort(stable=True).tolist():
         T = np.eye(4)
         T[:3, :3] = target.axes @ R[i].double().numpy() @ source.axes.T
-        T[:3, 3] = target.axes @ t[i].double().numpy() + target.centroid - T[:3, :3] @ source.centroid
+        T[:3, 3] = (
+            target.axes @ t[i].double().numpy() + target.centroid - T[:3, :3] @ source.centroid
+        )
         motions.append(Registration(T, float(score[i]), float(focus[i])))
     return Registration(motions[0].T, motions[0].residual, motions[0].focus, tuple(motions[1:]))
 
 
-def feasible_choice(reg: Registration, pose: np.ndarray, width: float, feasible: Feasible) -> Registration:
+def feasible_choice(
+    reg: Registration, pose: np.ndarray, width: float, feasible: Feasible
+) -> Registration:
     """Of a registration and its alternatives whose points about the grasp fit within
     S.symmetry_slack of its own (plus S.focus_tolerance), the first one (by residual) that carries the entry's grasp
     (``pose``, ``width``) to where ``feasible`` allows it (e.g. off the table); ``reg`` if none
     does. Where the shape about the grasp is symmetric (a bar), two views of it fit as well
     turned about its axis (``_twins``), and a grasp that held came from free space: the turn
     that sends it through the table is the wrong one."""
-    near = [reg] + [a for a in reg.alternatives if a.focus <= S.symmetry_slack * reg.focus + S.focus_tolerance]
+    near = [reg] + [
+        a for a in reg.alternatives if a.focus <= S.symmetry_slack * reg.focus + S.focus_tolerance
+    ]
     for r in near:
         if _keeps_grasp(feasible, pose, width, r.T):
             return Registration(r.T, r.residual, r.focus)
@@ -284,9 +401,16 @@ def _keeps_grasp(feasible: Feasible, pose: np.ndarray, width: float, T: np.ndarr
     return bool(feasible((T @ pose)[None], np.array([width]))[0])
 
 
-def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: np.ndarray, seed: int = 0,
-                     index: list[int] | None = None, widths: np.ndarray | None = None,
-                     feasible: Feasible | None = None, up: np.ndarray | None = None) -> list[Registration]:
+def register_entries(
+    cloud: np.ndarray,
+    entry_clouds: list[np.ndarray],
+    poses: np.ndarray,
+    seed: int = 0,
+    index: list[int] | None = None,
+    widths: np.ndarray | None = None,
+    feasible: Feasible | None = None,
+    up: np.ndarray | None = None,
+) -> list[Registration]:
     """Each entry's cloud registered onto ``cloud`` (prepared once) with its grasp's fingertip
     centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``). With
     ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``);
@@ -294,6 +418,18 @@ def register_entries(cloud: np.ndarray, entry_clouds: list[np.ndarray], poses: n
     a point one view could not have seen is no evidence against a motion (``_unseen_capped``)."""
     target = _prepare_target(cloud, np.random.default_rng(seed), up)
     index = list(range(len(entry_clouds))) if index is None else index
-    keeps = None if feasible is None else [partial(_keeps_grasp, feasible, P, float(w)) for P, w in zip(poses, widths)]
-    return _register(target, [_prepare_source(c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0],
-                                              up) for c, P, i in zip(entry_clouds, poses, index)], keeps)
+    keeps = (
+        None
+        if feasible is None
+        else [partial(_keeps_grasp, feasible, P, float(w)) for P, w in zip(poses, widths)]
+    )
+    return _register(
+        target,
+        [
+            _prepare_source(
+                c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0], up
+            )
+            for c, P, i in zip(entry_clouds, poses, index)
+        ],
+        keeps,
+    )

@@ -21,9 +21,9 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Header
 
-from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.ros.conversions import xyz_to_cloud
 from icgrasp_ros.ros.planner_node import PlannerNode
+from icgrasp_ros.sim.objects import load_object
 
 
 def _rss_mb() -> float:
@@ -31,18 +31,35 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def bench_ros(checkpoint: str = "", num_grasps: int = 32, points: int = 1024, repeats: int = 20,
-              rate_hz: float = 30.0, duration_s: float = 60.0, seed: int = 0) -> dict:
+def bench_ros(
+    checkpoint: str = "",
+    num_grasps: int = 32,
+    points: int = 1024,
+    repeats: int = 20,
+    rate_hz: float = 30.0,
+    duration_s: float = 60.0,
+    seed: int = 0,
+) -> dict:
     os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
-    planner = PlannerNode(context=ctx, parameter_overrides=[
-        Parameter("checkpoint", value=checkpoint), Parameter("context_db", value=""),
-        Parameter("num_grasps", value=num_grasps)])
+    planner = PlannerNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("checkpoint", value=checkpoint),
+            Parameter("context_db", value=""),
+            Parameter("num_grasps", value=num_grasps),
+        ],
+    )
     probe = rclpy.create_node("bench_probe", context=ctx)
     pub = probe.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
     received: list[tuple[float, int]] = []
-    probe.create_subscription(PoseArray, "grasps", lambda m: received.append((time.perf_counter(), m.header.stamp.nanosec)), 10)
+    probe.create_subscription(
+        PoseArray,
+        "grasps",
+        lambda m: received.append((time.perf_counter(), m.header.stamp.nanosec)),
+        10,
+    )
     cloud, _ = load_object("proc/mug_000").sample_surface(points, np.random.default_rng(seed))
     main_ex = SingleThreadedExecutor(context=ctx)
     main_ex.add_node(planner)
@@ -52,7 +69,9 @@ def bench_ros(checkpoint: str = "", num_grasps: int = 32, points: int = 1024, re
         inproc = []
         for r in range(repeats):
             start = time.perf_counter()
-            planner.planner.plan(cloud, num_grasps, planner.get_parameter("flow_steps").value, seed + r)
+            planner.planner.plan(
+                cloud, num_grasps, planner.get_parameter("flow_steps").value, seed + r
+            )
             inproc.append(1000 * (time.perf_counter() - start))
         load = _load(ctx, planner, probe, pub, cloud, received, rate_hz, duration_s)
     finally:
@@ -61,14 +80,21 @@ def bench_ros(checkpoint: str = "", num_grasps: int = 32, points: int = 1024, re
         planner.destroy_node()
         rclpy.shutdown(context=ctx)
     pct = lambda xs, q: float(np.percentile(xs, q))
-    return {"num_grasps": num_grasps, "points": points, "repeats": repeats,
-            "e2e_p50_ms": pct(e2e, 50), "e2e_p95_ms": pct(e2e, 95),
-            "plan_p50_ms": pct(inproc, 50), "plan_p95_ms": pct(inproc, 95), **load}
+    return {
+        "num_grasps": num_grasps,
+        "points": points,
+        "repeats": repeats,
+        "e2e_p50_ms": pct(e2e, 50),
+        "e2e_p95_ms": pct(e2e, 95),
+        "plan_p50_ms": pct(inproc, 50),
+        "plan_p95_ms": pct(inproc, 95),
+        **load,
+    }
 
 
 def _stamped(cloud: np.ndarray, k: int) -> PointCloud2:
     h = Header(frame_id="world")
-    h.stamp.sec, h.stamp.nanosec = 1 + k // 1000, k % 1000   # the nanosec field tags the cloud
+    h.stamp.sec, h.stamp.nanosec = 1 + k // 1000, k % 1000  # the nanosec field tags the cloud
     return xyz_to_cloud(cloud, h)
 
 
@@ -120,6 +146,13 @@ def _load(ctx, planner, probe, pub, cloud, received, rate_hz: float, duration_s:
     thread.join()
     ex.shutdown()
     plans = planner.plans - plans_before
-    return {"load_rate_hz": rate_hz, "load_duration_s": duration_s, "clouds_sent": sent[0],
-            "plans_completed": plans, "clouds_dropped": sent[0] - plans,
-            "grasps_received": len(received) - n0, "rss_start_mb": mem_start, "rss_end_mb": _rss_mb()}
+    return {
+        "load_rate_hz": rate_hz,
+        "load_duration_s": duration_s,
+        "clouds_sent": sent[0],
+        "plans_completed": plans,
+        "clouds_dropped": sent[0] - plans,
+        "grasps_received": len(received) - n0,
+        "rss_start_mb": mem_start,
+        "rss_end_mb": _rss_mb(),
+    }

@@ -20,41 +20,50 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
-from icgrasp_ros.sim.executor import TABLE_PLANE
 from icgrasp_ros.ros.conversions import matrix_to_pose
 from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import FRAME, SimNode
+from icgrasp_ros.sim.executor import TABLE_PLANE
 
-REPUBLISH_AFTER = 15.0               # s without grasps after which a received cloud is published again
+# s without grasps after which a received cloud is published again
+REPUBLISH_AFTER = 15.0
 
 
 @dataclass
 class EpisodeRow:
     episode: int
     object: str
-    context: int           # context entries the planner used for this episode's plan
+    context: int  # context entries the planner used for this episode's plan
     executed: int
     lift_success: float
-    task_hit: float        # share of executed grasps in the task region (1.0 in plain mode)
+    task_hit: float  # share of executed grasps in the task region (1.0 in plain mode)
     task_success: float
     latency_ms: float
-    task_reachable: bool | None = None   # set by the experiment: some verified region grasp holds in this pose
+    # set by the experiment: some verified region grasp holds in this pose
+    task_reachable: bool | None = None
 
 
 class ClosedLoop:
     """Context manager owning an rclpy context, both nodes and an executor."""
 
     def __init__(self, planner_params: dict, sim_params: dict, timeout: float = 60.0):
-        self.planner_params = {"support_plane": list(TABLE_PLANE), "context_db": "", **planner_params}
+        self.planner_params = {
+            "support_plane": list(TABLE_PLANE),
+            "context_db": "",
+            **planner_params,
+        }
         self.sim_params = sim_params
         self.timeout = timeout
 
     def __enter__(self) -> "ClosedLoop":
-        os.environ.setdefault("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))   # keep off other graphs
+        # keep off other graphs
+        os.environ.setdefault("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx)
         as_params = lambda d: [Parameter(k, value=v) for k, v in d.items()]
-        self.planner = PlannerNode(context=self.ctx, parameter_overrides=as_params(self.planner_params))
+        self.planner = PlannerNode(
+            context=self.ctx, parameter_overrides=as_params(self.planner_params)
+        )
         self.sim = SimNode(context=self.ctx, parameter_overrides=as_params(self.sim_params))
         self.user = rclpy.create_node("icgrasp_demonstrator", context=self.ctx)
         self.pub_demo = self.user.create_publisher(PoseStamped, "grasp_success", 10)
@@ -74,7 +83,9 @@ class ClosedLoop:
             self.executor.spin_once(timeout_sec=0.05)
         return done()
 
-    def episode(self, number: int, object_name: str | None = None, new_pose: bool = True) -> EpisodeRow:
+    def episode(
+        self, number: int, object_name: str | None = None, new_pose: bool = True
+    ) -> EpisodeRow:
         """One plan → execute (the best ``execute_top_k`` of one PoseArray) → feed back; a new
         resting pose (and object, if named) first."""
         seen = self.planner.planner.latest
@@ -91,12 +102,22 @@ class ClosedLoop:
             if self.planner.planner.latest == seen or now - published > REPUBLISH_AFTER:
                 self.sim.publish_cloud()
                 published = now
-            self._spin_until(lambda: self.sim.batches > batches, min(time.monotonic() + 2.0, deadline))
+            self._spin_until(
+                lambda: self.sim.batches > batches, min(time.monotonic() + 2.0, deadline)
+            )
         executed = len(self.sim.episode.executed)
         self._spin_until(lambda: self.planner.outcomes - outcomes >= executed, deadline)
         ep = self.sim.episode
-        return EpisodeRow(number, ep.object, self.planner.last_context_size, executed, ep.success_rate,
-                          ep.hit_rate if ep.task_region else 1.0, ep.task_success_rate, self.planner.last_latency_ms)
+        return EpisodeRow(
+            number,
+            ep.object,
+            self.planner.last_context_size,
+            executed,
+            ep.success_rate,
+            ep.hit_rate if ep.task_region else 1.0,
+            ep.task_success_rate,
+            self.planner.last_latency_ms,
+        )
 
     def clear_context(self) -> None:
         self.planner.planner.store.clear()
@@ -108,10 +129,16 @@ class ClosedLoop:
         seen = self.planner.planner.latest
         self.planner.set_parameters([Parameter("plan_on_cloud", value=False)])
         self.sim.publish_cloud()
-        self._spin_until(lambda: self.planner.planner.latest != seen, time.monotonic() + self.timeout)
+        self._spin_until(
+            lambda: self.planner.planner.latest != seen, time.monotonic() + self.timeout
+        )
         self.planner.set_parameters([Parameter("plan_on_cloud", value=True)])
         outcomes = self.planner.outcomes
         for T in poses:
-            self.pub_demo.publish(PoseStamped(header=Header(frame_id=FRAME), pose=matrix_to_pose(T)))
-        self._spin_until(lambda: self.planner.outcomes - outcomes >= len(poses), time.monotonic() + self.timeout)
+            self.pub_demo.publish(
+                PoseStamped(header=Header(frame_id=FRAME), pose=matrix_to_pose(T))
+            )
+        self._spin_until(
+            lambda: self.planner.outcomes - outcomes >= len(poses), time.monotonic() + self.timeout
+        )
         return self.planner.planner.store.count() - stored

@@ -8,11 +8,18 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Float32MultiArray, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
-from icgrasp_ros.geometry import gripper
-from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
+from icgrasp_ros.geometry import gripper, make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
 
-_NUMPY_TYPES = {PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2", PointField.UINT16: "u2",
-                PointField.INT32: "i4", PointField.UINT32: "u4", PointField.FLOAT32: "f4", PointField.FLOAT64: "f8"}
+_NUMPY_TYPES = {
+    PointField.INT8: "i1",
+    PointField.UINT8: "u1",
+    PointField.INT16: "i2",
+    PointField.UINT16: "u2",
+    PointField.INT32: "i4",
+    PointField.UINT32: "u4",
+    PointField.FLOAT32: "f4",
+    PointField.FLOAT64: "f8",
+}
 
 
 def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
@@ -44,7 +51,9 @@ def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
     if len(data) < height * msg.row_step:  # last row may lack its padding
         data = np.concatenate([data, np.zeros(height * msg.row_step - len(data), np.uint8)])
     rows = data[: height * msg.row_step].reshape(height, msg.row_step)[:, : width * step]
-    dtype = np.dtype({"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": step})
+    dtype = np.dtype(
+        {"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": step}
+    )
     pts = np.ascontiguousarray(rows).view(dtype).reshape(-1)
     return np.stack([pts[n].astype(np.float64) for n in "xyz"], axis=1)
 
@@ -52,9 +61,19 @@ def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
 def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
     """An unorganised float32 x/y/z PointCloud2."""
     pts = np.ascontiguousarray(points, dtype="<f4")
-    msg = PointCloud2(header=header, height=1, width=len(pts), is_bigendian=False, point_step=12,
-                      row_step=12 * len(pts), is_dense=bool(np.all(np.isfinite(pts))))
-    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate("xyz")]
+    msg = PointCloud2(
+        header=header,
+        height=1,
+        width=len(pts),
+        is_bigendian=False,
+        point_step=12,
+        row_step=12 * len(pts),
+        is_dense=bool(np.all(np.isfinite(pts))),
+    )
+    msg.fields = [
+        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+        for i, n in enumerate("xyz")
+    ]
     msg.data = pts.tobytes()
     return msg
 
@@ -80,7 +99,9 @@ def matrix_to_pose(T: np.ndarray) -> Pose:
     q = matrix_to_quat_xyzw(T[:3, :3])
     pose = Pose()
     pose.position.x, pose.position.y, pose.position.z = (float(v) for v in T[:3, 3])
-    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (float(v) for v in q)
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = (
+        float(v) for v in q
+    )
     return pose
 
 
@@ -92,8 +113,9 @@ def floats(values: np.ndarray) -> Float32MultiArray:
     return Float32MultiArray(data=[float(v) for v in values])
 
 
-def gripper_markers(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, header: Header,
-                    ns: str = "grasps") -> MarkerArray:
+def gripper_markers(
+    poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, header: Header, ns: str = "grasps"
+) -> MarkerArray:
     """One LINE_LIST per grasp drawing palm, fingers and approach stem; best green, worst red.
     A DELETEALL first clears the previous plan's markers."""
     out = MarkerArray(markers=[Marker(header=header, ns=ns, action=Marker.DELETEALL)])
@@ -104,7 +126,10 @@ def gripper_markers(poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, h
         m.scale.x = 0.002
         good = float((s - scores.min()) / span) if span > 0 else 1.0
         m.color = ColorRGBA(r=1.0 - good, g=good, b=0.1, a=0.9)
-        m.points = [Point(x=float(a), y=float(b), z=float(c)) for seg in gripper.skeleton_segments(w)
-                    for (a, b, c) in seg]
+        m.points = [
+            Point(x=float(a), y=float(b), z=float(c))
+            for seg in gripper.skeleton_segments(w)
+            for (a, b, c) in seg
+        ]
         out.markers.append(m)
     return out

@@ -15,44 +15,72 @@ from dataclasses import asdict
 
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
-HEADER = (f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} {'lift':>5} {'hit':>5} {'task':>5} "
-          f"{'latency_ms':>10}")
+HEADER = (
+    f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} {'lift':>5} {'hit':>5} {'task':>5} "
+    f"{'latency_ms':>10}"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--episodes", type=int, default=10, help="episodes (each a new resting pose)")
+    parser.add_argument(
+        "--episodes", type=int, default=10, help="episodes (each a new resting pose)"
+    )
     parser.add_argument("--object", default="proc/mug_000", help="catalogue name or mesh path")
-    parser.add_argument("--context-db", default="", help="SQLite context file (empty: memory, a fresh start)")
+    parser.add_argument(
+        "--context-db", default="", help="SQLite context file (empty: memory, a fresh start)"
+    )
     add_loop_arguments(parser)
 
 
 def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the closed loop shared by the demo and the experiments."""
-    parser.add_argument("--task", default="", help="task region (e.g. handle; see the sim's task_region); "
-                                                   "empty: plain mode")
-    parser.add_argument("--checkpoint", default="", help="policy checkpoint (empty: shipped default)")
+    parser.add_argument(
+        "--task",
+        default="",
+        help="task region (e.g. handle; see the sim's task_region); empty: plain mode",
+    )
+    parser.add_argument(
+        "--checkpoint", default="", help="policy checkpoint (empty: shipped default)"
+    )
     parser.add_argument("--execute-top-k", type=int, default=4, help="grasps executed per episode")
     parser.add_argument("--num-grasps", type=int, default=32, help="grasps planned per cloud")
-    parser.add_argument("--camera-views", type=int, default=1,
-                        help="sim camera viewpoints merged into each cloud (1: one depth camera, a partial view)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise")
+    parser.add_argument(
+        "--camera-views",
+        type=int,
+        default=1,
+        help="sim camera viewpoints merged into each cloud (1: one depth camera, a partial view)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise"
+    )
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
 
 
 def sim_parameters(args: argparse.Namespace, object_name: str) -> dict:
     """The sim node's parameters for a closed loop run with ``add_loop_arguments``' options."""
-    return {"object": object_name, "seed": args.seed, "execute_top_k": args.execute_top_k, "task_region": args.task,
-            "camera_views": args.camera_views}
+    return {
+        "object": object_name,
+        "seed": args.seed,
+        "execute_top_k": args.execute_top_k,
+        "task_region": args.task,
+        "camera_views": args.camera_views,
+    }
 
 
 def format_row(r: EpisodeRow) -> str:
-    return (f"{r.episode:>7} {r.object[-16:]:>16} {r.context:>7} {r.executed:>8} {r.lift_success:>5.2f} "
-            f"{r.task_hit:>5.2f} {r.task_success:>5.2f} {r.latency_ms:>10.0f}")
+    return (
+        f"{r.episode:>7} {r.object[-16:]:>16} {r.context:>7} {r.executed:>8} {r.lift_success:>5.2f} "
+        f"{r.task_hit:>5.2f} {r.task_success:>5.2f} {r.latency_ms:>10.0f}"
+    )
 
 
 def run_demo(args: argparse.Namespace) -> list[dict]:
-    planner = {"checkpoint": args.checkpoint, "context_db": args.context_db, "num_grasps": args.num_grasps,
-               "seed": args.seed}
+    planner = {
+        "checkpoint": args.checkpoint,
+        "context_db": args.context_db,
+        "num_grasps": args.num_grasps,
+        "seed": args.seed,
+    }
     sim = sim_parameters(args, args.object)
     rows = []
     print(HEADER, flush=True)

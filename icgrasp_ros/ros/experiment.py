@@ -23,39 +23,75 @@ from pathlib import Path
 import numpy as np
 
 from icgrasp_ros.planning.context_transfer import TRANSFER_T
-from icgrasp_ros.sim.dataset import file_for, load_object_grasps
-from icgrasp_ros.sim.executor import TABLE_PLANE
-from icgrasp_ros.planning.refinement import above_plane
-from icgrasp_ros.sim.objects import BrokenMeshError, load_object, resolve_objects
 from icgrasp_ros.planning.planner import EXPLORE_FACTOR
-from icgrasp_ros.sim.regions import grasp_hits
+from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
+from icgrasp_ros.sim.dataset import file_for, load_object_grasps
+from icgrasp_ros.sim.executor import TABLE_PLANE
+from icgrasp_ros.sim.objects import BrokenMeshError, load_object, resolve_objects
+from icgrasp_ros.sim.regions import grasp_hits
 
-WORST_FRACTION = 0.2   # the objects whose round 0 is worst, reported apart
-DEMONSTRATION_POSES = 5   # resting poses tried for showing the demonstrations
-REACH_TRIES = 20          # verified region grasps above the table executed to tell whether a pose allows the task
+WORST_FRACTION = 0.2  # the objects whose round 0 is worst, reported apart
+DEMONSTRATION_POSES = 5  # resting poses tried for showing the demonstrations
+# verified region grasps above the table executed to tell whether a pose allows the task
+REACH_TRIES = 20
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--objects", default="ood", help="object selection (see dataset build), e.g. ood, id, proc:1")
-    parser.add_argument("--num-objects", type=int, default=30, help="objects drawn (seeded) from the selection")
-    parser.add_argument("--rounds", type=int, default=6, help="rounds per object (round 0 has no context)")
-    parser.add_argument("--demonstrations", type=int, default=0,
-                        help="after round 0, clear the context and publish this many verified in-region grasps; "
-                             "round 1 then plans on the object as demonstrated (a fresh view), later rounds in new poses")
-    parser.add_argument("--selection", default="diverse", help="planner context_selection: diverse (the default), fifo or clean")
-    parser.add_argument("--context-size", type=int, default=16,
-                        help="planner context_size; 0 is the control run (outcomes stored, never used)")
-    parser.add_argument("--transfer-t", type=float, default=TRANSFER_T,
-                        help="planner context_transfer (0: the learned context encoder alone)")
-    parser.add_argument("--explore-factor", type=int, default=EXPLORE_FACTOR,
-                        help="planner explore_factor: times num_grasps sampled while only failures are stored "
-                             "(1: as many as asked)")
-    parser.add_argument("--dataset", default="data/grasps", help="verified grasps for --demonstrations")
+    parser.add_argument(
+        "--objects",
+        default="ood",
+        help="object selection (see dataset build), e.g. ood, id, proc:1",
+    )
+    parser.add_argument(
+        "--num-objects", type=int, default=30, help="objects drawn (seeded) from the selection"
+    )
+    parser.add_argument(
+        "--rounds", type=int, default=6, help="rounds per object (round 0 has no context)"
+    )
+    parser.add_argument(
+        "--demonstrations",
+        type=int,
+        default=0,
+        help="after round 0, clear the context and publish this many verified in-region grasps; "
+        "round 1 then plans on the object as demonstrated (a fresh view), later rounds in new poses",
+    )
+    parser.add_argument(
+        "--selection",
+        default="diverse",
+        help="planner context_selection: diverse (the default), fifo or clean",
+    )
+    parser.add_argument(
+        "--context-size",
+        type=int,
+        default=16,
+        help="planner context_size; 0 is the control run (outcomes stored, never used)",
+    )
+    parser.add_argument(
+        "--transfer-t",
+        type=float,
+        default=TRANSFER_T,
+        help="planner context_transfer (0: the learned context encoder alone)",
+    )
+    parser.add_argument(
+        "--explore-factor",
+        type=int,
+        default=EXPLORE_FACTOR,
+        help="planner explore_factor: times num_grasps sampled while only failures are stored "
+        "(1: as many as asked)",
+    )
+    parser.add_argument(
+        "--dataset", default="data/grasps", help="verified grasps for --demonstrations"
+    )
     add_loop_arguments(parser)
-    parser.add_argument("--json", nargs="?", const="-", default=None,
-                        help="print the result as JSON (last stdout line) and write it to this file")
+    parser.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        help="print the result as JSON (last stdout line) and write it to this file",
+    )
     parser.add_argument("--plot", default=None, help="PNG of the per-round curves")
     parser.add_argument("--quiet", action="store_true", help="no table row per round")
 
@@ -91,8 +127,9 @@ def _dataset_file(loop: ClosedLoop, dataset: str) -> Path | None:
     return path if loop.sim.region is not None and path.exists() else None
 
 
-def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int, tries: int | None = None
-                         ) -> np.ndarray:
+def _demonstration_poses(
+    loop: ClosedLoop, dataset: str, count: int, seed: int, tries: int | None = None
+) -> np.ndarray:
     """Up to ``count`` world-frame grasps a user could show on the sim's object as it lies now:
     dataset grasps that hit its task region, stay above the table and hold in the sim (of at
     most ``tries`` of them executed, in a seeded order)."""
@@ -104,7 +141,9 @@ def _demonstration_poses(loop: ClosedLoop, dataset: str, count: int, seed: int, 
     hit = np.flatnonzero(grasp_hits(sim.surface, sim.region, grasps.poses, grasps.widths))
     world, widths = sim.object_pose @ grasps.poses[hit], grasps.widths[hit]
     shown = []
-    for i in np.random.default_rng(seed).permutation(np.flatnonzero(above_plane(world, widths, TABLE_PLANE)))[:tries]:
+    for i in np.random.default_rng(seed).permutation(
+        np.flatnonzero(above_plane(world, widths, TABLE_PLANE))
+    )[:tries]:
         if len(shown) == count:
             break
         if sim.executor_.execute(world[i], float(widths[i])).success:
@@ -140,9 +179,15 @@ def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
 
 def self_improve(args: argparse.Namespace) -> dict:
     names = draw_objects(args.objects, args.num_objects, args.seed)
-    planner = {"checkpoint": args.checkpoint, "num_grasps": args.num_grasps, "seed": args.seed,
-               "context_selection": args.selection, "context_size": args.context_size,
-               "context_transfer": args.transfer_t, "explore_factor": args.explore_factor}
+    planner = {
+        "checkpoint": args.checkpoint,
+        "num_grasps": args.num_grasps,
+        "seed": args.seed,
+        "context_selection": args.selection,
+        "context_size": args.context_size,
+        "context_transfer": args.transfer_t,
+        "explore_factor": args.explore_factor,
+    }
     sim = sim_parameters(args, names[0])
     per_object: list[list[EpisodeRow]] = []
     if not args.quiet:
@@ -152,11 +197,16 @@ def self_improve(args: argparse.Namespace) -> dict:
             loop.clear_context()
             rows = []
             for r in range(args.rounds):
-                in_place = bool(args.demonstrations) and r == 1   # the next grasps: the object as demonstrated
+                # the next grasps: the object as demonstrated
+                in_place = bool(args.demonstrations) and r == 1
                 if in_place:
                     loop.sim.reset(keep_pose=True)
-                rows.append(replace(loop.episode(r, object_name=name, new_pose=not in_place),
-                                    task_reachable=_reachable(loop, args.dataset, args.seed + k)))
+                rows.append(
+                    replace(
+                        loop.episode(r, object_name=name, new_pose=not in_place),
+                        task_reachable=_reachable(loop, args.dataset, args.seed + k),
+                    )
+                )
                 if r == 0 and args.demonstrations:
                     _demonstrate(loop, args.dataset, args.demonstrations, args.seed + k)
                 if not args.quiet:
@@ -175,9 +225,17 @@ def _round_means(per_object: list[list[EpisodeRow]], rounds: int) -> list[dict]:
     out = []
     for r in range(rounds):
         rows = [obj[r] for obj in per_object]
-        out.append({"round": r, **{k: _executed_mean(rows, k, 0.0) for k in ("lift_success", "task_hit", "task_success")},
-                    "context_size": float(np.mean([x.context for x in rows])),
-                    "latency_ms": float(np.median([x.latency_ms for x in rows]))})
+        out.append(
+            {
+                "round": r,
+                **{
+                    k: _executed_mean(rows, k, 0.0)
+                    for k in ("lift_success", "task_hit", "task_success")
+                },
+                "context_size": float(np.mean([x.context for x in rows])),
+                "latency_ms": float(np.median([x.latency_ms for x in rows])),
+            }
+        )
         if any(x.task_reachable is not None for x in rows):
             out[-1].update(_reachable_means(rows))
     return out
@@ -187,44 +245,72 @@ def _reachable_means(rows: list[EpisodeRow]) -> dict:
     """Task hit and success over the objects whose pose allows the task (``_reachable``), and
     their share: what steering can reach, apart from poses where no grasp could."""
     reach = [x for x in rows if x.task_reachable]
-    return {"reachable_share": len(reach) / len(rows), "task_hit_reachable": _executed_mean(reach, "task_hit", None),
-            "task_success_reachable": _executed_mean(reach, "task_success", None)}
+    return {
+        "reachable_share": len(reach) / len(rows),
+        "task_hit_reachable": _executed_mean(reach, "task_hit", None),
+        "task_success_reachable": _executed_mean(reach, "task_success", None),
+    }
 
 
 def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> dict:
     """Per-round means over objects, and the same for the worst WORST_FRACTION at round 0."""
     key = "task_success" if args.task else "lift_success"
     first = np.array([getattr(obj[0], key) for obj in per_object])
-    worst = np.argsort(first, kind="stable")[:max(1, int(round(WORST_FRACTION * len(per_object))))]
-    return {"seed": args.seed, "set": args.objects, "objects": [obj[0].object for obj in per_object],
-            "task_region": args.task, "demonstrations": args.demonstrations, "selection": args.selection,
-            "context_size": args.context_size, "context_transfer": args.transfer_t,
-            "explore_factor": args.explore_factor, "camera_views": args.camera_views,
-            "execute_top_k": args.execute_top_k, "rounds": _round_means(per_object, args.rounds),
-            "worst": {"objects": [per_object[i][0].object for i in worst],
-                      "rounds": _round_means([per_object[i] for i in worst], args.rounds)},
-            "per_object": [[asdict(x) for x in obj] for obj in per_object]}
+    worst = np.argsort(first, kind="stable")[
+        : max(1, int(round(WORST_FRACTION * len(per_object))))
+    ]
+    return {
+        "seed": args.seed,
+        "set": args.objects,
+        "objects": [obj[0].object for obj in per_object],
+        "task_region": args.task,
+        "demonstrations": args.demonstrations,
+        "selection": args.selection,
+        "context_size": args.context_size,
+        "context_transfer": args.transfer_t,
+        "explore_factor": args.explore_factor,
+        "camera_views": args.camera_views,
+        "execute_top_k": args.execute_top_k,
+        "rounds": _round_means(per_object, args.rounds),
+        "worst": {
+            "objects": [per_object[i][0].object for i in worst],
+            "rounds": _round_means([per_object[i] for i in worst], args.rounds),
+        },
+        "per_object": [[asdict(x) for x in obj] for obj in per_object],
+    }
 
 
 def plot_rounds(result: dict, out_png: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
     rounds = [r["round"] for r in result["rounds"]]
     ax.plot(rounds, [r["lift_success"] for r in result["rounds"]], "o-", label="lift success")
-    ax.plot(rounds, [r["lift_success"] for r in result["worst"]["rounds"]], "o--",
-            label=f"lift success, worst {int(WORST_FRACTION * 100)} % at round 0")
+    ax.plot(
+        rounds,
+        [r["lift_success"] for r in result["worst"]["rounds"]],
+        "o--",
+        label=f"lift success, worst {int(WORST_FRACTION * 100)} % at round 0",
+    )
     if result["task_region"]:
         ax.plot(rounds, [r["task_hit"] for r in result["rounds"]], "s-", label="task-region hit")
         if "task_hit_reachable" in result["rounds"][0]:
-            ax.plot(rounds, [r["task_hit_reachable"] for r in result["rounds"]], "s:",
-                    label="task-region hit, poses that allow the task")
+            ax.plot(
+                rounds,
+                [r["task_hit_reachable"] for r in result["rounds"]],
+                "s:",
+                label="task-region hit, poses that allow the task",
+            )
     ax.set_xlabel("round")
     ax.set_ylim(0, 1.02)
-    ax.set_title(f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed {result['seed']}, "
-                 f"{result['selection']}, context {result['context_size']}", fontsize=9)
+    ax.set_title(
+        f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed {result['seed']}, "
+        f"{result['selection']}, context {result['context_size']}",
+        fontsize=9,
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
@@ -238,8 +324,11 @@ def run(args: argparse.Namespace) -> dict:
         if "reachable_share" in r:
             hit = "-" if r["task_hit_reachable"] is None else f"{r['task_hit_reachable']:.3f}"
             reach = f" (poses that allow the task: {r['reachable_share']:.2f}, their hit {hit})"
-        print(f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}{reach}, "
-              f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms", file=sys.stderr)
+        print(
+            f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}{reach}, "
+            f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms",
+            file=sys.stderr,
+        )
     if args.plot:
         plot_rounds(result, args.plot)
     return result

@@ -11,7 +11,12 @@ from pathlib import Path
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import PointCloud2
@@ -20,14 +25,20 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from icgrasp_ros.geometry import gripper
+from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning.context_selection import SELECTIONS
 from icgrasp_ros.planning.context_store import ContextStore, default_db_path
 from icgrasp_ros.planning.context_transfer import TRANSFER_T
 from icgrasp_ros.planning.planner import EXPLORE_FACTOR, TOPUP_BATCHES, GraspPlanner
-from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.ros.conversions import (
+    cloud_to_xyz,
+    floats,
+    gripper_markers,
+    pose_to_matrix,
+    poses_to_array,
+    quaternion_norm,
+)
 from icgrasp_ros.ros.entry import spin_node
-from icgrasp_ros.ros.conversions import (cloud_to_xyz, floats, gripper_markers, pose_to_matrix, poses_to_array,
-                                         quaternion_norm)
 
 DEFAULT_CHECKPOINT = "incontext"
 DEVICES = ("auto", "cpu", "cuda")
@@ -35,45 +46,111 @@ RELIABILITIES = ("best_effort", "reliable")
 
 
 def _int(desc: str, lo: int, hi: int) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)])
+    return ParameterDescriptor(
+        description=desc, integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]
+    )
 
 
 PARAMETERS = {
     "num_grasps": (32, _int("grasps planned per cloud", 1, 512)),
     "flow_steps": (20, _int("Euler steps of the flow (more: slower, finer)", 1, 200)),
-    "context_size": (16, _int("stored successes chosen as context for each plan (0: no context)", 0, 64)),
-    "context_pool": (64, _int("successes and failures kept in the context store (each a rolling buffer)", 1, 4096)),
-    "context_selection": ("diverse", ParameterDescriptor(
-        description="how the context is chosen from the stored successes: fifo (newest), clean (leave out "
-                    "successes among failures) or diverse (spread over feature space)")),
-    "context_ranking": (True, ParameterDescriptor(
-        description="rank grasps by their feature similarity to the context as well as by the success "
-                    "scorer (or consensus, for a checkpoint without one); while only failures are stored, "
-                    "rank away from them and spread the best grasps apart")),
-    "context_transfer": (TRANSFER_T, ParameterDescriptor(
-        description="flow time (0..1) at which planning starts on the paths to the context's grasps carried onto "
-                    "the cloud by registration; 0: from pure noise (the learned context encoder alone), 1: the "
-                    "carried grasps as they are (no flow step fits them to the cloud)",
-        floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)])),
-    "context_db": (str(default_db_path()), ParameterDescriptor(
-        description="SQLite file of the context buffer; empty string keeps it in memory only", read_only=True)),
-    "checkpoint": ("", ParameterDescriptor(description="policy checkpoint path or shipped name; empty = shipped default")),
-    "device": ("auto", ParameterDescriptor(description="torch device: auto, cpu or cuda", read_only=True)),
-    "max_points": (200000, _int("larger clouds are randomly downsampled to this size (with a warning)", 100, 10_000_000)),
-    "seed": (0, _int("seed of the flow's initial noise (each plan adds the cloud count)", 0, 2**31 - 1)),
-    "plan_on_cloud": (True, ParameterDescriptor(description="plan on every cloud; false: only when ~/plan is called")),
-    "reliability": ("best_effort", ParameterDescriptor(
-        description="QoS reliability of the points subscription: best_effort (sensor data) or reliable",
-        read_only=True)),
-    "plane_topup": (TOPUP_BATCHES, _int("more flow batches (new seeds) sampled while the support plane leaves fewer "
-                                        "than half of a batch (num_grasps, or explore_factor times it while "
-                                        "exploring); 0: none (faster on a table, fewer grasps to rank)", 0, 16)),
-    "explore_factor": (EXPLORE_FACTOR, _int("while only failures are stored (exploring), the flow samples this many "
-                                            "times num_grasps, so that a small part (a mug's handle) is among them; "
-                                            "1: as many as asked (faster)", 1, 16)),
-    "support_plane": ([0.0, 0.0, 0.0, 0.0], ParameterDescriptor(
-        description="a,b,c,d of a plane in the cloud frame the gripper must stay above (a·x+b·y+c·z+d ≥ 0); "
-                    "a grasp crossing it is turned about its jaw axis until it clears, or dropped; all zero = no plane")),
+    "context_size": (
+        16,
+        _int("stored successes chosen as context for each plan (0: no context)", 0, 64),
+    ),
+    "context_pool": (
+        64,
+        _int("successes and failures kept in the context store (each a rolling buffer)", 1, 4096),
+    ),
+    "context_selection": (
+        "diverse",
+        ParameterDescriptor(
+            description="how the context is chosen from the stored successes: fifo (newest), clean (leave out "
+            "successes among failures) or diverse (spread over feature space)"
+        ),
+    ),
+    "context_ranking": (
+        True,
+        ParameterDescriptor(
+            description="rank grasps by their feature similarity to the context as well as by the success "
+            "scorer (or consensus, for a checkpoint without one); while only failures are stored, "
+            "rank away from them and spread the best grasps apart"
+        ),
+    ),
+    "context_transfer": (
+        TRANSFER_T,
+        ParameterDescriptor(
+            description="flow time (0..1) at which planning starts on the paths to the context's grasps carried onto "
+            "the cloud by registration; 0: from pure noise (the learned context encoder alone), 1: the "
+            "carried grasps as they are (no flow step fits them to the cloud)",
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)],
+        ),
+    ),
+    "context_db": (
+        str(default_db_path()),
+        ParameterDescriptor(
+            description="SQLite file of the context buffer; empty string keeps it in memory only",
+            read_only=True,
+        ),
+    ),
+    "checkpoint": (
+        "",
+        ParameterDescriptor(
+            description="policy checkpoint path or shipped name; empty = shipped default"
+        ),
+    ),
+    "device": (
+        "auto",
+        ParameterDescriptor(description="torch device: auto, cpu or cuda", read_only=True),
+    ),
+    "max_points": (
+        200000,
+        _int(
+            "larger clouds are randomly downsampled to this size (with a warning)", 100, 10_000_000
+        ),
+    ),
+    "seed": (
+        0,
+        _int("seed of the flow's initial noise (each plan adds the cloud count)", 0, 2**31 - 1),
+    ),
+    "plan_on_cloud": (
+        True,
+        ParameterDescriptor(description="plan on every cloud; false: only when ~/plan is called"),
+    ),
+    "reliability": (
+        "best_effort",
+        ParameterDescriptor(
+            description="QoS reliability of the points subscription: best_effort (sensor data) or reliable",
+            read_only=True,
+        ),
+    ),
+    "plane_topup": (
+        TOPUP_BATCHES,
+        _int(
+            "more flow batches (new seeds) sampled while the support plane leaves fewer "
+            "than half of a batch (num_grasps, or explore_factor times it while "
+            "exploring); 0: none (faster on a table, fewer grasps to rank)",
+            0,
+            16,
+        ),
+    ),
+    "explore_factor": (
+        EXPLORE_FACTOR,
+        _int(
+            "while only failures are stored (exploring), the flow samples this many "
+            "times num_grasps, so that a small part (a mug's handle) is among them; "
+            "1: as many as asked (faster)",
+            1,
+            16,
+        ),
+    ),
+    "support_plane": (
+        [0.0, 0.0, 0.0, 0.0],
+        ParameterDescriptor(
+            description="a,b,c,d of a plane in the cloud frame the gripper must stay above (a·x+b·y+c·z+d ≥ 0); "
+            "a grasp crossing it is turned about its jaw axis until it clears, or dropped; all zero = no plane"
+        ),
+    ),
 }
 
 
@@ -86,26 +163,39 @@ class PlannerNode(Node):
         self.plans = 0
         self.last_latency_ms = float("nan")
         self.last_context_size = 0
-        self.outcomes = 0   # outcome messages handled (stored or rejected)
+        self.outcomes = 0  # outcome messages handled (stored or rejected)
         if self._p("context_selection") not in SELECTIONS:
             raise ValueError(f"context_selection must be one of {SELECTIONS}")
-        self.planner = GraspPlanner(self._load_policy(self._p("checkpoint")), self._open_store(),
-                                    context_size=self._p("context_size"), selection=self._p("context_selection"),
-                                    rank_by_context=self._p("context_ranking"),
-                                    transfer_t=self._p("context_transfer"), topup=self._p("plane_topup"),
-                                    explore_factor=self._p("explore_factor"))
+        self.planner = GraspPlanner(
+            self._load_policy(self._p("checkpoint")),
+            self._open_store(),
+            context_size=self._p("context_size"),
+            selection=self._p("context_selection"),
+            rank_by_context=self._p("context_ranking"),
+            transfer_t=self._p("context_transfer"),
+            topup=self._p("plane_topup"),
+            explore_factor=self._p("explore_factor"),
+        )
         self.add_on_set_parameters_callback(self._on_set)
         reliability = self._p("reliability")
         if reliability not in RELIABILITIES:
             raise ValueError(f"reliability must be one of {RELIABILITIES}, got {reliability!r}")
         # depth 1: a slow plan never builds a backlog, the next plan takes the latest cloud
-        qos = QoSProfile(depth=1, durability=qos_profile_sensor_data.durability,
-                         reliability=ReliabilityPolicy.BEST_EFFORT if reliability == "best_effort"
-                         else ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(
+            depth=1,
+            durability=qos_profile_sensor_data.durability,
+            reliability=ReliabilityPolicy.BEST_EFFORT
+            if reliability == "best_effort"
+            else ReliabilityPolicy.RELIABLE,
+        )
         self.latest_cloud: PointCloud2 | None = None
         self.create_subscription(PointCloud2, "points", self._on_cloud, qos)
-        self.create_subscription(PoseStamped, "grasp_success", lambda m: self._on_outcome(m, True), 10)
-        self.create_subscription(PoseStamped, "grasp_failure", lambda m: self._on_outcome(m, False), 10)
+        self.create_subscription(
+            PoseStamped, "grasp_success", lambda m: self._on_outcome(m, True), 10
+        )
+        self.create_subscription(
+            PoseStamped, "grasp_failure", lambda m: self._on_outcome(m, False), 10
+        )
         self.pub_grasps = self.create_publisher(PoseArray, "grasps", 10)
         self.pub_widths = self.create_publisher(Float32MultiArray, "grasps/widths", 10)
         self.pub_scores = self.create_publisher(Float32MultiArray, "grasps/scores", 10)
@@ -113,9 +203,15 @@ class PlannerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/plan", self._srv_plan)
         self.create_service(Trigger, "~/clear_context", self._srv_clear)
-        ranking = "success scorer" if self.planner.policy.success_scorer is not None else "consensus and contact"
-        self.get_logger().info(f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by {ranking}), "
-                               f"context {self.planner.store.count()} entries in {self._p('context_db') or 'memory'}")
+        ranking = (
+            "success scorer"
+            if self.planner.policy.success_scorer is not None
+            else "consensus and contact"
+        )
+        self.get_logger().info(
+            f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by {ranking}), "
+            f"context {self.planner.store.count()} entries in {self._p('context_db') or 'memory'}"
+        )
 
     # -- parameters ------------------------------------------------------------------
     def _p(self, name: str):
@@ -126,7 +222,8 @@ class PlannerNode(Node):
         device = self._p("device")
         if device not in DEVICES:
             raise ValueError(f"device must be one of {DEVICES}")
-        return policy  # the policy runs on the CPU; cuda is accepted for configs shared with GPU hosts
+        # the policy runs on the CPU; cuda is accepted for configs shared with GPU hosts
+        return policy
 
     def _open_store(self) -> ContextStore:
         path = self._p("context_db")
@@ -145,7 +242,9 @@ class PlannerNode(Node):
                 self.planner.store.set_capacity(p.value)
             elif p.name == "context_selection":
                 if p.value not in SELECTIONS:
-                    return SetParametersResult(successful=False, reason=f"context_selection must be one of {SELECTIONS}")
+                    return SetParametersResult(
+                        successful=False, reason=f"context_selection must be one of {SELECTIONS}"
+                    )
                 self.planner.selection = p.value
             elif p.name == "context_ranking":
                 self.planner.rank_by_context = bool(p.value)
@@ -156,7 +255,9 @@ class PlannerNode(Node):
             elif p.name == "explore_factor":
                 self.planner.explore_factor = p.value
             elif p.name == "support_plane" and len(p.value) != 4:
-                return SetParametersResult(successful=False, reason="support_plane needs 4 numbers a,b,c,d")
+                return SetParametersResult(
+                    successful=False, reason="support_plane needs 4 numbers a,b,c,d"
+                )
         return SetParametersResult(successful=True)
 
     # -- clouds and plans ------------------------------------------------------------
@@ -171,7 +272,9 @@ class PlannerNode(Node):
             return self._reject("cloud", str(err))
         finite = points[np.all(np.isfinite(points), axis=1)]
         if len(finite) > self._p("max_points"):
-            self.get_logger().warning(f"cloud of {len(finite)} points downsampled to {self._p('max_points')}")
+            self.get_logger().warning(
+                f"cloud of {len(finite)} points downsampled to {self._p('max_points')}"
+            )
             rng = np.random.default_rng(self.plans)
             finite = finite[rng.choice(len(finite), self._p("max_points"), replace=False)]
         if len(finite) == 0:
@@ -184,8 +287,13 @@ class PlannerNode(Node):
     def _plan(self, header, points: np.ndarray) -> str:
         plane = np.array(self._p("support_plane"), float)
         try:
-            result = self.planner.plan(points, self._p("num_grasps"), self._p("flow_steps"),
-                                       self._p("seed") + self.plans, plane if np.any(plane) else None)
+            result = self.planner.plan(
+                points,
+                self._p("num_grasps"),
+                self._p("flow_steps"),
+                self._p("seed") + self.plans,
+                plane if np.any(plane) else None,
+            )
         except ValueError as err:
             self._reject("cloud", str(err))
             return f"rejected: {err}"
@@ -195,7 +303,9 @@ class PlannerNode(Node):
         self.pub_widths.publish(floats(result.widths))
         self.pub_scores.publish(floats(result.scores))
         self.pub_grasps.publish(poses_to_array(result.poses, header))
-        self.pub_markers.publish(gripper_markers(result.poses, result.widths, result.scores, header))
+        self.pub_markers.publish(
+            gripper_markers(result.poses, result.widths, result.scores, header)
+        )
         self._diagnostics(result.latency_ms, result.context_size)
         return f"planned {len(result.widths)} grasps in {result.latency_ms:.0f} ms"
 
@@ -208,12 +318,18 @@ class PlannerNode(Node):
         return response
 
     def _diagnostics(self, latency_ms: float, context: int) -> None:
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name="icgrasp_planner", message="planning",
-                                  hardware_id=self.get_fully_qualified_name())
-        status.values = [KeyValue(key="latency_ms", value=f"{latency_ms:.1f}"),
-                         KeyValue(key="context_size", value=str(context)),
-                         KeyValue(key="inputs_rejected", value=str(self.rejected)),
-                         KeyValue(key="plans", value=str(self.plans))]
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name="icgrasp_planner",
+            message="planning",
+            hardware_id=self.get_fully_qualified_name(),
+        )
+        status.values = [
+            KeyValue(key="latency_ms", value=f"{latency_ms:.1f}"),
+            KeyValue(key="context_size", value=str(context)),
+            KeyValue(key="inputs_rejected", value=str(self.rejected)),
+            KeyValue(key="plans", value=str(self.plans)),
+        ]
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
@@ -225,13 +341,17 @@ class PlannerNode(Node):
         try:
             pose = pose_to_matrix(msg.pose)
             if abs(quaternion_norm(msg.pose) - 1.0) > 1e-3:
-                self.get_logger().warning(f"{kind} pose quaternion has norm {quaternion_norm(msg.pose):.3f}: normalised")
+                self.get_logger().warning(
+                    f"{kind} pose quaternion has norm {quaternion_norm(msg.pose):.3f}: normalised"
+                )
             key = _stamp_ns(msg.header)
             width = _width_from_cloud(self.planner, key, pose)
             entry = self.planner.outcome(key, msg.header.frame_id, pose, width, success)
         except ValueError as err:
             return self._reject(kind, str(err))
-        self.get_logger().info(f"{kind} stored (entry {entry.id}); context size {self.planner.store.count()}")
+        self.get_logger().info(
+            f"{kind} stored (entry {entry.id}); context size {self.planner.store.count()}"
+        )
 
     def _srv_clear(self, request, response):
         n = self.planner.store.clear()
@@ -254,7 +374,11 @@ def _width_from_cloud(planner: GraspPlanner, key: int, pose: np.ndarray) -> floa
     cloud = planner.clouds.get(planner.latest if key == 0 else key, ("", np.zeros((0, 3))))[1]
     local = (cloud - pose[:3, 3]) @ pose[:3, :3]
     inside = gripper.points_between_fingers(local, gripper.MAX_WIDTH)
-    return float(np.clip(2 * np.abs(local[inside, 0]).max(), 0.0, gripper.MAX_WIDTH)) if inside.any() else gripper.MAX_WIDTH
+    return (
+        float(np.clip(2 * np.abs(local[inside, 0]).max(), 0.0, gripper.MAX_WIDTH))
+        if inside.any()
+        else gripper.MAX_WIDTH
+    )
 
 
 def main(args: list[str] | None = None) -> int:

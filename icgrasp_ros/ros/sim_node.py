@@ -23,16 +23,16 @@ from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray, Header
 from std_srvs.srv import Trigger
 
+from icgrasp_ros.geometry import random_rotations
+from icgrasp_ros.ros.conversions import matrix_to_pose, pose_to_matrix, xyz_to_cloud
+from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.executor import GraspExecutor, GraspResult, Scene, settle_on_table
-from icgrasp_ros.geometry import random_rotations
 from icgrasp_ros.sim.objects import BrokenMeshError, load_object
 from icgrasp_ros.sim.regions import grasp_hits, task_region_mask
-from icgrasp_ros.ros.entry import spin_node
-from icgrasp_ros.ros.conversions import matrix_to_pose, pose_to_matrix, xyz_to_cloud
 
 FRAME = "world"
-SURFACE_POINTS = 2048   # object-frame surface samples the task region and the hits are judged on
+SURFACE_POINTS = 2048  # object-frame surface samples the task region and the hits are judged on
 
 
 @dataclass
@@ -40,7 +40,8 @@ class Episode:
     number: int
     object: str
     executed: list[GraspResult] = field(default_factory=list)
-    hits: list[bool] = field(default_factory=list)    # per executed grasp: in the task region (task mode)
+    # per executed grasp: in the task region (task mode)
+    hits: list[bool] = field(default_factory=list)
     task_region: str = ""
 
     @property
@@ -64,22 +65,51 @@ class Episode:
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("icgrasp_sim", **kwargs)
-        self.declare_parameter("object", "proc/mug_000", ParameterDescriptor(
-            description="catalogue name (proc/<family>_<i>, rand/<i>) or a mesh path"))
-        self.declare_parameter("objects", [""], ParameterDescriptor(
-            description="objects ~/next_object cycles through (empty: just 'object')"))
-        self.declare_parameter("seed", 0, ParameterDescriptor(description="seed of the resting poses and camera"))
-        self.declare_parameter("execute_top_k", 4, ParameterDescriptor(
-            description="grasps executed per received PoseArray (best first)",
-            integer_range=[IntegerRange(from_value=1, to_value=128, step=1)]))
-        self.declare_parameter("camera_views", 1, ParameterDescriptor(
-            description="camera viewpoints merged into the cloud (1 = one depth camera)",
-            integer_range=[IntegerRange(from_value=1, to_value=8, step=1)]))
-        self.declare_parameter("noise_std", 0.001, ParameterDescriptor(description="depth noise of the camera (m)"))
-        self.declare_parameter("task_region", "", ParameterDescriptor(
-            description="task mode: a named region (handle on mugs, head on hammers), sphere:x,y,z,r or "
-                        "halfspace:nx,ny,nz,d in the object frame (m); a grasp succeeds only if it holds "
-                        "and hits it; empty: plain mode"))
+        self.declare_parameter(
+            "object",
+            "proc/mug_000",
+            ParameterDescriptor(
+                description="catalogue name (proc/<family>_<i>, rand/<i>) or a mesh path"
+            ),
+        )
+        self.declare_parameter(
+            "objects",
+            [""],
+            ParameterDescriptor(
+                description="objects ~/next_object cycles through (empty: just 'object')"
+            ),
+        )
+        self.declare_parameter(
+            "seed", 0, ParameterDescriptor(description="seed of the resting poses and camera")
+        )
+        self.declare_parameter(
+            "execute_top_k",
+            4,
+            ParameterDescriptor(
+                description="grasps executed per received PoseArray (best first)",
+                integer_range=[IntegerRange(from_value=1, to_value=128, step=1)],
+            ),
+        )
+        self.declare_parameter(
+            "camera_views",
+            1,
+            ParameterDescriptor(
+                description="camera viewpoints merged into the cloud (1 = one depth camera)",
+                integer_range=[IntegerRange(from_value=1, to_value=8, step=1)],
+            ),
+        )
+        self.declare_parameter(
+            "noise_std", 0.001, ParameterDescriptor(description="depth noise of the camera (m)")
+        )
+        self.declare_parameter(
+            "task_region",
+            "",
+            ParameterDescriptor(
+                description="task mode: a named region (handle on mugs, head on hammers), sphere:x,y,z,r or "
+                "halfspace:nx,ny,nz,d in the object frame (m); a grasp succeeds only if it holds "
+                "and hits it; empty: plain mode"
+            ),
+        )
         self.pub_points = self.create_publisher(PointCloud2, "points", 10)
         self.pub_success = self.create_publisher(PoseStamped, "grasp_success", 10)
         self.pub_failure = self.create_publisher(PoseStamped, "grasp_failure", 10)
@@ -94,7 +124,7 @@ class SimNode(Node):
         self._widths: list[float] | None = None
         self.executor_: GraspExecutor | None = None
         self.region: np.ndarray | None = None
-        self.batches = 0    # PoseArrays executed (each its best execute_top_k grasps)
+        self.batches = 0  # PoseArrays executed (each its best execute_top_k grasps)
         self.add_on_set_parameters_callback(self._on_set)
         self.reset(self.get_parameter("object").value)
 
@@ -118,15 +148,22 @@ class SimNode(Node):
                 return f"failed: {err}"
             pose = settle_on_table(obj, random_rotations(1, rng)[0])
             self.obj, self.object_pose = obj, pose
-            self.surface, _ = obj.sample_surface(SURFACE_POINTS, np.random.default_rng([self.get_parameter("seed").value]))
+            self.surface, _ = obj.sample_surface(
+                SURFACE_POINTS, np.random.default_rng([self.get_parameter("seed").value])
+            )
             self.region = self._region(self.get_parameter("task_region").value)
             self.executor_ = GraspExecutor(Scene(obj, pose, table=True))
         cam = DepthCamera(noise_std=self.get_parameter("noise_std").value)
-        self.cloud = capture_cloud(self.executor_, self.get_parameter("camera_views").value, rng, cam)
+        self.cloud = capture_cloud(
+            self.executor_, self.get_parameter("camera_views").value, rng, cam
+        )
         if self.episode is not None:
             self.history.append(self.episode)
-        self.episode = Episode(number, name, task_region=self.get_parameter("task_region").value
-                               if self.region is not None else "")
+        self.episode = Episode(
+            number,
+            name,
+            task_region=self.get_parameter("task_region").value if self.region is not None else "",
+        )
         self.publish_cloud()
         return f"episode {number}: {name}, {len(self.cloud)} points"
 
@@ -177,7 +214,11 @@ class SimNode(Node):
 
     def _try_execute(self) -> None:
         """Pair a PoseArray with the widths of equal length (they travel on two topics)."""
-        if self._pending is None or self._widths is None or len(self._widths) != len(self._pending.poses):
+        if (
+            self._pending is None
+            or self._widths is None
+            or len(self._widths) != len(self._pending.poses)
+        ):
             return
         msg, widths = self._pending, self._widths
         self._pending = self._widths = None
@@ -196,9 +237,15 @@ class SimNode(Node):
             out = PoseStamped(header=msg.header, pose=matrix_to_pose(T))
             (self.pub_success if result.success and hit else self.pub_failure).publish(out)
         ep = self.episode
-        task = f", task success {ep.task_success_rate:.2f} (hits {ep.hit_rate:.2f})" if ep.task_region else ""
-        self.get_logger().info(f"episode {ep.number} ({ep.object}): {len(ep.executed)} executed, "
-                               f"lift success {ep.success_rate:.2f}{task}")
+        task = (
+            f", task success {ep.task_success_rate:.2f} (hits {ep.hit_rate:.2f})"
+            if ep.task_region
+            else ""
+        )
+        self.get_logger().info(
+            f"episode {ep.number} ({ep.object}): {len(ep.executed)} executed, "
+            f"lift success {ep.success_rate:.2f}{task}"
+        )
 
     def _hits(self, T: np.ndarray, width: float) -> bool:
         """Whether a world-frame grasp hits the task region (always true in plain mode)."""

@@ -12,6 +12,15 @@ from icgrasp_ros.sim.objects import GraspObject, load_object, resolve_objects
 from icgrasp_ros.sim.regions import grasp_hits, named_region_mask, task_region_mask
 
 __all__ = [
-    "DepthCamera", "GraspExecutor", "GraspObject", "GraspResult", "Protocol", "capture_cloud",
-    "grasp_hits", "load_object", "named_region_mask", "resolve_objects", "task_region_mask",
+    "DepthCamera",
+    "GraspExecutor",
+    "GraspObject",
+    "GraspResult",
+    "Protocol",
+    "capture_cloud",
+    "grasp_hits",
+    "load_object",
+    "named_region_mask",
+    "resolve_objects",
+    "task_region_mask",
 ]

@@ -19,23 +19,23 @@ from icgrasp_ros.sim.objects import GraspObject
 
 @dataclass(frozen=True)
 class AntipodalConfig:
-    friction: float = 0.5            # friction coefficient of the cone test (below the sim's 1.0)
-    axis_jitter_deg: float = 15.0    # the ray into the object deviates this much from -normal
-    approaches_per_pair: int = 4     # approach directions drawn around each grasp axis
+    friction: float = 0.5  # friction coefficient of the cone test (below the sim's 1.0)
+    axis_jitter_deg: float = 15.0  # the ray into the object deviates this much from -normal
+    approaches_per_pair: int = 4  # approach directions drawn around each grasp axis
     depth_range: tuple[float, float] = (-0.005, 0.03)  # TCP offset past the contact midpoint (m)
     min_width: float = 0.003
-    width_margin: float = 0.005      # contacts must be this much inside the maximum opening
-    open_margin: float = 0.01        # must match the executor's pre-grasp opening margin
-    filter_points: int = 1500        # surface points for the collision pre-filter
+    width_margin: float = 0.005  # contacts must be this much inside the maximum opening
+    open_margin: float = 0.01  # must match the executor's pre-grasp opening margin
+    filter_points: int = 1500  # surface points for the collision pre-filter
 
 
 @dataclass
 class Grasps:
     """Grasps in the object frame: 4x4 gripper-base poses, widths (m) and contact points."""
 
-    poses: np.ndarray      # (N, 4, 4)
-    widths: np.ndarray     # (N,)
-    contacts: np.ndarray   # (N, 2, 3)
+    poses: np.ndarray  # (N, 4, 4)
+    widths: np.ndarray  # (N,)
+    contacts: np.ndarray  # (N, 2, 3)
 
     def __len__(self) -> int:
         return len(self.widths)
@@ -54,12 +54,14 @@ def _padded_planes(obj: GraspObject) -> np.ndarray:
     return out
 
 
-def ray_exit(obj: GraspObject, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def ray_exit(
+    obj: GraspObject, origins: np.ndarray, dirs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Distance along each ray (starting on or in the object) to where it leaves the union of
     parts, and the outward normal there. Intervals of overlapping parts are chained."""
-    planes = _padded_planes(obj)                          # (P, F, 4)
+    planes = _padded_planes(obj)  # (P, F, 4)
     n, d = planes[..., :3], planes[..., 3]
-    denom = np.einsum("pfk,rk->rpf", n, dirs)             # (R, P, F)
+    denom = np.einsum("pfk,rk->rpf", n, dirs)  # (R, P, F)
     num = -(np.einsum("pfk,rk->rpf", n, origins) + d)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = num / denom
@@ -100,10 +102,14 @@ def _jitter(dirs: np.ndarray, max_deg: float, rng: np.random.Generator) -> np.nd
     cos_t = rng.uniform(np.cos(np.radians(max_deg)), 1.0, len(dirs))
     sin_t = np.sqrt(1 - cos_t**2)
     phi = rng.uniform(0, 2 * np.pi, len(dirs))
-    return cos_t[:, None] * dirs + sin_t[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
+    return cos_t[:, None] * dirs + sin_t[:, None] * (
+        np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    )
 
 
-def grasp_frames(c1: np.ndarray, c2: np.ndarray, angle: np.ndarray, depth: np.ndarray) -> np.ndarray:
+def grasp_frames(
+    c1: np.ndarray, c2: np.ndarray, angle: np.ndarray, depth: np.ndarray
+) -> np.ndarray:
     """Gripper-base poses (N, 4, 4) closing along c1→c2 (x axis), approach (z) at ``angle``
     around that axis, TCP ``depth`` past the contact midpoint along the approach."""
     x = c2 - c1
@@ -117,17 +123,25 @@ def grasp_frames(c1: np.ndarray, c2: np.ndarray, angle: np.ndarray, depth: np.nd
     return T
 
 
-def collision_free(obj_points: np.ndarray, poses: np.ndarray, widths: np.ndarray, open_margin: float) -> np.ndarray:
+def collision_free(
+    obj_points: np.ndarray, poses: np.ndarray, widths: np.ndarray, open_margin: float
+) -> np.ndarray:
     """Pre-filter: no object point inside the palm or the opened fingers (points in gripper frame)."""
     keep = np.ones(len(poses), dtype=bool)
     for i, (T, w) in enumerate(zip(poses, widths)):
         local = (obj_points - T[:3, 3]) @ T[:3, :3]
-        keep[i] = not gripper.points_in_gripper(local, min(w + open_margin, gripper.MAX_WIDTH)).any()
+        keep[i] = not gripper.points_in_gripper(
+            local, min(w + open_margin, gripper.MAX_WIDTH)
+        ).any()
     return keep
 
 
-def sample_antipodal(obj: GraspObject, num_pairs: int, rng: np.random.Generator,
-                     config: AntipodalConfig | None = None) -> Grasps:
+def sample_antipodal(
+    obj: GraspObject,
+    num_pairs: int,
+    rng: np.random.Generator,
+    config: AntipodalConfig | None = None,
+) -> Grasps:
     """Antipodal candidates in the object frame from ``num_pairs`` contact pairs, each with
     ``approaches_per_pair`` approach directions, after the collision pre-filter."""
     cfg = config or AntipodalConfig()

@@ -20,8 +20,8 @@ class DepthCamera:
     width: int = 160
     height: int = 120
     fov_deg: float = 45.0
-    noise_std: float = 0.0      # m, Gaussian depth noise along each ray
-    max_range: float = 3.0      # m
+    noise_std: float = 0.0  # m, Gaussian depth noise along each ray
+    max_range: float = 3.0  # m
 
     def ray_directions(self, eye: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Unit ray directions (H*W, 3) in the world frame, looking from ``eye`` at ``target``."""
@@ -38,8 +38,13 @@ class DepthCamera:
         dirs = f * fwd + uu.reshape(-1, 1) * right + vv.reshape(-1, 1) * down
         return dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
 
-    def capture(self, executor: GraspExecutor, eye: np.ndarray, target: np.ndarray,
-                rng: np.random.Generator | None = None) -> np.ndarray:
+    def capture(
+        self,
+        executor: GraspExecutor,
+        eye: np.ndarray,
+        target: np.ndarray,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray:
         """Object points (N, 3, world frame) hit by rays from ``eye``; the gripper is parked."""
         executor.park()
         dirs = self.ray_directions(np.asarray(eye, float), np.asarray(target, float))
@@ -47,17 +52,36 @@ class DepthCamera:
         geom = np.zeros(n, dtype=np.int32)
         dist = np.zeros(n)
         group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # object and table, not the gripper
-        mujoco.mj_multiRay(executor.model, executor.data, np.asarray(eye, float), dirs.ravel(), group, True, -1,
-                           geom, dist, None, n, self.max_range)
+        mujoco.mj_multiRay(
+            executor.model,
+            executor.data,
+            np.asarray(eye, float),
+            dirs.ravel(),
+            group,
+            True,
+            -1,
+            geom,
+            dist,
+            None,
+            n,
+            self.max_range,
+        )
         hit = np.isin(geom, list(executor.object_geoms))
         depth = dist[hit]
         if self.noise_std > 0:
-            depth = depth + (rng or np.random.default_rng(0)).normal(0.0, self.noise_std, depth.shape)
+            depth = depth + (rng or np.random.default_rng(0)).normal(
+                0.0, self.noise_std, depth.shape
+            )
         return eye + depth[:, None] * dirs[hit]
 
 
-def viewpoints(n: int, rng: np.random.Generator, center: np.ndarray, distance: float = 0.5,
-               min_elevation_deg: float = 20.0) -> np.ndarray:
+def viewpoints(
+    n: int,
+    rng: np.random.Generator,
+    center: np.ndarray,
+    distance: float = 0.5,
+    min_elevation_deg: float = 20.0,
+) -> np.ndarray:
     """``n`` camera positions around ``center`` on the upper hemisphere (table scenes)."""
     az = rng.uniform(0, 2 * np.pi, n)
     el = np.radians(rng.uniform(min_elevation_deg, 75.0, n))
@@ -65,10 +89,16 @@ def viewpoints(n: int, rng: np.random.Generator, center: np.ndarray, distance: f
     return center + distance * offs
 
 
-def capture_cloud(executor: GraspExecutor, num_views: int, rng: np.random.Generator,
-                  camera: DepthCamera | None = None) -> np.ndarray:
+def capture_cloud(
+    executor: GraspExecutor,
+    num_views: int,
+    rng: np.random.Generator,
+    camera: DepthCamera | None = None,
+) -> np.ndarray:
     """The object's cloud from ``num_views`` random viewpoints (1 = single-view partial)."""
     cam = camera or DepthCamera()
     center = executor.scene.pose[:3, 3]
-    clouds = [cam.capture(executor, eye, center, rng) for eye in viewpoints(num_views, rng, center)]
+    clouds = [
+        cam.capture(executor, eye, center, rng) for eye in viewpoints(num_views, rng, center)
+    ]
     return np.vstack(clouds)

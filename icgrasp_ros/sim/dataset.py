@@ -25,25 +25,25 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
 from icgrasp_ros.sim.antipodal import AntipodalConfig, Grasps, sample_antipodal
 from icgrasp_ros.sim.executor import REASONS, GraspExecutor, Scene
-from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
 from icgrasp_ros.sim.objects import BrokenMeshError, load_object, object_family
 
 
 @dataclass(frozen=True)
 class BuildConfig:
-    max_grasps: int = 256        # verified successes kept per object
-    max_candidates: int = 1500   # executions per object at most
-    pairs_per_round: int = 150   # contact pairs sampled per round
-    max_failures: int = 128      # failed candidates kept per object
+    max_grasps: int = 256  # verified successes kept per object
+    max_candidates: int = 1500  # executions per object at most
+    pairs_per_round: int = 150  # contact pairs sampled per round
+    max_failures: int = 128  # failed candidates kept per object
     seed: int = 0
 
 
 @dataclass
 class ObjectGrasps:
     name: str
-    grasps: Grasps           # successes, object frame
+    grasps: Grasps  # successes, object frame
     fail_grasps: Grasps
     fail_reasons: np.ndarray
     candidates: int
@@ -71,7 +71,11 @@ def verify_object(name: str, cfg: BuildConfig) -> ObjectGrasps:
     executor = GraspExecutor(Scene(obj, np.eye(4), table=False))
     good, bad, reasons, executed = [], [], [], 0
     rounds_without_candidates = 0
-    while executed < cfg.max_candidates and sum(map(len, good)) < cfg.max_grasps and rounds_without_candidates < 3:
+    while (
+        executed < cfg.max_candidates
+        and sum(map(len, good)) < cfg.max_grasps
+        and rounds_without_candidates < 3
+    ):
         cand = sample_antipodal(obj, cfg.pairs_per_round, rng, AntipodalConfig())
         cand = cand.subset(np.arange(min(len(cand), cfg.max_candidates - executed)))
         rounds_without_candidates = rounds_without_candidates + 1 if len(cand) == 0 else 0
@@ -80,25 +84,36 @@ def verify_object(name: str, cfg: BuildConfig) -> ObjectGrasps:
         ok = np.array([r.success for r in results], dtype=bool)
         good.append(cand.subset(np.flatnonzero(ok)))
         bad.append(cand.subset(np.flatnonzero(~ok)))
-        reasons.append(np.array([REASONS.index(r.reason) for r in results if not r.success], dtype=np.uint8))
+        reasons.append(
+            np.array([REASONS.index(r.reason) for r in results if not r.success], dtype=np.uint8)
+        )
     succ = _concat(good, empty)
     fail = _concat(bad, empty)
     fail_reasons = np.concatenate(reasons) if reasons else np.zeros(0, np.uint8)
     keep_fail = rng.permutation(len(fail))[: cfg.max_failures]
-    return ObjectGrasps(name, succ.subset(np.arange(min(len(succ), cfg.max_grasps))), fail.subset(keep_fail),
-                        fail_reasons[keep_fail], executed, len(succ))
+    return ObjectGrasps(
+        name,
+        succ.subset(np.arange(min(len(succ), cfg.max_grasps))),
+        fail.subset(keep_fail),
+        fail_reasons[keep_fail],
+        executed,
+        len(succ),
+    )
 
 
 def _concat(parts: list[Grasps], empty: Grasps) -> Grasps:
     parts = [p for p in parts if len(p)]
     if not parts:
         return empty
-    return Grasps(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("poses", "widths", "contacts")))
+    return Grasps(
+        *(np.concatenate([getattr(p, f) for p in parts]) for f in ("poses", "widths", "contacts"))
+    )
 
 
 def save_object(path: Path, og: ObjectGrasps) -> None:
     """Write atomically (temporary file, then rename) so an interrupted build never leaves a
     half-written file that resume would skip."""
+
     def pose_arrays(g: Grasps) -> tuple[np.ndarray, np.ndarray]:
         quats = matrix_to_quat_xyzw(g.poses[:, :3, :3]) if len(g) else np.zeros((0, 4))
         return g.poses[:, :3, 3].astype(np.float32), np.asarray(quats, np.float32)
@@ -107,10 +122,20 @@ def save_object(path: Path, og: ObjectGrasps) -> None:
     fpos, fquat = pose_arrays(og.fail_grasps)
     tmp = path.with_suffix(".tmp.npz")
     np.savez_compressed(
-        tmp, name=og.name, positions=pos, quats_xyzw=quat, widths=og.grasps.widths.astype(np.float32),
-        contacts=og.grasps.contacts.astype(np.float32), fail_positions=fpos, fail_quats_xyzw=fquat,
-        fail_widths=og.fail_grasps.widths.astype(np.float32), fail_reasons=og.fail_reasons,
-        candidates=og.candidates, successes=og.successes, error=og.error)
+        tmp,
+        name=og.name,
+        positions=pos,
+        quats_xyzw=quat,
+        widths=og.grasps.widths.astype(np.float32),
+        contacts=og.grasps.contacts.astype(np.float32),
+        fail_positions=fpos,
+        fail_quats_xyzw=fquat,
+        fail_widths=og.fail_grasps.widths.astype(np.float32),
+        fail_reasons=og.fail_reasons,
+        candidates=og.candidates,
+        successes=og.successes,
+        error=og.error,
+    )
     tmp.replace(path)
 
 
@@ -118,15 +143,31 @@ def load_object_grasps(path: Path) -> ObjectGrasps:
     """Read one object's file; ValueError naming the file if it is unreadable."""
     try:
         with np.load(path, allow_pickle=False) as z:
+
             def grasps(prefix: str, contacts: np.ndarray) -> Grasps:
-                R = quat_xyzw_to_matrix(z[f"{prefix}quats_xyzw"].astype(np.float64)) if len(z[f"{prefix}widths"]) else np.zeros((0, 3, 3))
-                poses = make_pose(R, z[f"{prefix}positions"].astype(np.float64)) if len(R) else np.zeros((0, 4, 4))
+                R = (
+                    quat_xyzw_to_matrix(z[f"{prefix}quats_xyzw"].astype(np.float64))
+                    if len(z[f"{prefix}widths"])
+                    else np.zeros((0, 3, 3))
+                )
+                poses = (
+                    make_pose(R, z[f"{prefix}positions"].astype(np.float64))
+                    if len(R)
+                    else np.zeros((0, 4, 4))
+                )
                 return Grasps(poses, z[f"{prefix}widths"].astype(np.float64), contacts)
 
             ok = grasps("", z["contacts"].astype(np.float64))
             fail = grasps("fail_", np.zeros((len(z["fail_widths"]), 2, 3)))
-            return ObjectGrasps(str(z["name"]), ok, fail, z["fail_reasons"], int(z["candidates"]),
-                                int(z["successes"]), str(z["error"]))
+            return ObjectGrasps(
+                str(z["name"]),
+                ok,
+                fail,
+                z["fail_reasons"],
+                int(z["candidates"]),
+                int(z["successes"]),
+                str(z["error"]),
+            )
     except (OSError, KeyError, ValueError, EOFError, zlib.error) as err:
         raise ValueError(f"{path}: unreadable dataset file ({err})") from err
 
@@ -139,8 +180,14 @@ def _build_one(args: tuple[str, Path, BuildConfig]) -> dict:
 
 
 def summary_row(og: ObjectGrasps) -> dict:
-    return {"name": og.name, "family": object_family(og.name), "grasps": len(og.grasps),
-            "candidates": og.candidates, "successes": og.successes, "error": og.error}
+    return {
+        "name": og.name,
+        "family": object_family(og.name),
+        "grasps": len(og.grasps),
+        "candidates": og.candidates,
+        "successes": og.successes,
+        "error": og.error,
+    }
 
 
 def shard(names: list[str], spec: str | None) -> list[str]:
@@ -153,7 +200,9 @@ def shard(names: list[str], spec: str | None) -> list[str]:
     return names[i::n]
 
 
-def build(names: list[str], out_dir: Path, cfg: BuildConfig, workers: int = 1, progress: bool = True) -> list[dict]:
+def build(
+    names: list[str], out_dir: Path, cfg: BuildConfig, workers: int = 1, progress: bool = True
+) -> list[dict]:
     """Build (or resume) the dataset for ``names``; objects with a file already are skipped."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -177,14 +226,26 @@ def build(names: list[str], out_dir: Path, cfg: BuildConfig, workers: int = 1, p
 def dataset_rows(out_dir: Path, names: list[str] | None = None) -> list[dict]:
     """Summary rows of every object file in ``out_dir`` (or of ``names`` only)."""
     paths = [file_for(out_dir, n) for n in names] if names else sorted(Path(out_dir).glob("*.npz"))
-    return [summary_row(load_object_grasps(p)) for p in paths if p.exists() and not p.name.endswith(".tmp.npz")]
+    return [
+        summary_row(load_object_grasps(p))
+        for p in paths
+        if p.exists() and not p.name.endswith(".tmp.npz")
+    ]
 
 
 def family_stats(rows: list[dict]) -> dict[str, dict]:
     """Per family: objects, rejected, graspable (≥1 grasp), mean grasps per graspable object,
     candidate success rate (successes / executed candidates: the antipodal baseline)."""
-    acc: dict[str, dict] = defaultdict(lambda: {"objects": 0, "rejected": 0, "graspable": 0, "grasps": 0,
-                                                "candidates": 0, "successes": 0})
+    acc: dict[str, dict] = defaultdict(
+        lambda: {
+            "objects": 0,
+            "rejected": 0,
+            "graspable": 0,
+            "grasps": 0,
+            "candidates": 0,
+            "successes": 0,
+        }
+    )
     for r in rows:
         fam = acc[r["family"]]
         fam["objects"] += 1
@@ -194,18 +255,25 @@ def family_stats(rows: list[dict]) -> dict[str, dict]:
             fam[k] += r[k]
     out = {}
     for name, a in sorted(acc.items()):
-        out[name] = {**a, "grasps_per_object": a["grasps"] / max(a["graspable"], 1),
-                     "candidate_success": a["successes"] / max(a["candidates"], 1)}
+        out[name] = {
+            **a,
+            "grasps_per_object": a["grasps"] / max(a["graspable"], 1),
+            "candidate_success": a["successes"] / max(a["candidates"], 1),
+        }
     return out
 
 
 def stats_table(stats: dict[str, dict]) -> str:
     """Markdown table of ``family_stats``."""
-    lines = ["| family | objects | rejected | graspable | grasps/object | candidate success |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| family | objects | rejected | graspable | grasps/object | candidate success |",
+        "|---|---|---|---|---|---|",
+    ]
     for name, s in stats.items():
-        lines.append(f"| {name} | {s['objects']} | {s['rejected']} | {s['graspable']} | "
-                     f"{s['grasps_per_object']:.0f} | {s['candidate_success']:.3f} |")
+        lines.append(
+            f"| {name} | {s['objects']} | {s['rejected']} | {s['graspable']} | "
+            f"{s['grasps_per_object']:.0f} | {s['candidate_success']:.3f} |"
+        )
     return "\n".join(lines)
 
 

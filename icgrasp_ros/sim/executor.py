@@ -24,13 +24,19 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from icgrasp_ros.geometry import gripper
-from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, pose_inverse, quat_xyzw_to_matrix
+from icgrasp_ros.geometry import (
+    gripper,
+    make_pose,
+    matrix_to_quat_xyzw,
+    pose_inverse,
+    quat_xyzw_to_matrix,
+)
 from icgrasp_ros.sim.objects import GraspObject
 
 REASONS = ("ok", "collision", "no_contact", "dropped_lift", "dropped_shake")
 TABLE_HALF = (0.6, 0.6, 0.02)
-TABLE_PLANE = (0.0, 0.0, 1.0, 0.0)   # a, b, c, d of the table's top, world frame: a·x+b·y+c·z+d ≥ 0 above it
+# a, b, c, d of the table's top, world frame: a·x+b·y+c·z+d ≥ 0 above it
+TABLE_PLANE = (0.0, 0.0, 1.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -38,19 +44,19 @@ class Protocol:
     """The executor's numbers; the defaults are the documented protocol."""
 
     timestep: float = 0.002
-    open_margin: float = 0.01      # m added to the commanded width before closing
-    collision_tol: float = 0.001   # m of penetration tolerated at the grasp pose
-    finger_force: float = 20.0     # N per finger, bounded closing force
-    close_time: float = 0.12       # s
-    lift_height: float = 0.10      # m
-    lift_time: float = 0.20        # s
+    open_margin: float = 0.01  # m added to the commanded width before closing
+    collision_tol: float = 0.001  # m of penetration tolerated at the grasp pose
+    finger_force: float = 20.0  # N per finger, bounded closing force
+    close_time: float = 0.12  # s
+    lift_height: float = 0.10  # m
+    lift_time: float = 0.20  # s
     shake_amplitude: float = 0.02  # m along x and z
-    shake_freq: float = 4.0        # Hz, one full period
-    max_drift: float = 0.02        # m the object may slip in the hand
+    shake_freq: float = 4.0  # Hz, one full period
+    max_drift: float = 0.02  # m the object may slip in the hand
     friction: float = 1.0
-    control_every: int = 5         # physics steps per control update
-    touch_window: float = 0.05     # s at a phase's end in which each pad must have touched
-    hold_time: float = 0.0         # s of holding still after the shake before the last check
+    control_every: int = 5  # physics steps per control update
+    touch_window: float = 0.05  # s at a phase's end in which each pad must have touched
+    hold_time: float = 0.0  # s of holding still after the shake before the last check
 
     def window_steps(self) -> int:
         """Control steps in ``touch_window``."""
@@ -61,8 +67,8 @@ class Protocol:
 class GraspResult:
     success: bool
     reason: str
-    lift_height: float   # m the object rose
-    drift: float         # m the object moved in the hand from closing to the end
+    lift_height: float  # m the object rose
+    drift: float  # m the object moved in the hand from closing to the end
 
 
 @dataclass
@@ -70,7 +76,7 @@ class Scene:
     """An object at a pose in the world, on a table (z = 0 plane) or floating."""
 
     obj: GraspObject
-    pose: np.ndarray                # 4x4 object-to-world
+    pose: np.ndarray  # 4x4 object-to-world
     table: bool = True
 
 
@@ -78,14 +84,19 @@ def scene_mjcf(obj: GraspObject, table: bool, protocol: Protocol) -> str:
     """MJCF of the grasp world: optional table, the object as a free body of convex mesh
     geoms (density chosen to give the object's mass), and the gripper."""
     assets = "\n".join(
-        f'<mesh name="part{i}" vertex="{" ".join(f"{x:.6f}" for x in p.ravel())}"/>' for i, p in enumerate(obj.parts)
+        f'<mesh name="part{i}" vertex="{" ".join(f"{x:.6f}" for x in p.ravel())}"/>'
+        for i, p in enumerate(obj.parts)
     )
     density = obj.mass / max(obj.volume, 1e-9)
-    geoms = "\n".join(f'<geom name="obj{i}" type="mesh" mesh="part{i}" class="object"/>' for i in range(len(obj.parts)))
+    geoms = "\n".join(
+        f'<geom name="obj{i}" type="mesh" mesh="part{i}" class="object"/>'
+        for i in range(len(obj.parts))
+    )
     table_xml = (
         f'<geom name="table" type="box" size="{TABLE_HALF[0]} {TABLE_HALF[1]} {TABLE_HALF[2]}" '
         f'pos="0 0 {-TABLE_HALF[2]}" class="object"/>'
-        if table else ""
+        if table
+        else ""
     )
     f = protocol.friction
     return f"""
@@ -120,9 +131,12 @@ class GraspExecutor:
     def __init__(self, scene: Scene, protocol: Protocol | None = None):
         self.scene = scene
         self.protocol = protocol or Protocol()
-        self.model = mujoco.MjModel.from_xml_string(scene_mjcf(scene.obj, scene.table, self.protocol))
+        self.model = mujoco.MjModel.from_xml_string(
+            scene_mjcf(scene.obj, scene.table, self.protocol)
+        )
         self.data = mujoco.MjData(self.model)
-        self._touches: list[tuple[bool, bool]] = []   # pad contacts at the last phase's final steps
+        # pad contacts at the last phase's final steps
+        self._touches: list[tuple[bool, bool]] = []
         self._ids()
 
     def _ids(self) -> None:
@@ -130,10 +144,13 @@ class GraspExecutor:
         self.hand_body = m.body("gripper_hand").id
         self.obj_body = m.body("object").id
         gbody = m.geom_bodyid
-        self.gripper_geoms = {m.geom(n).id for n in ("gripper_palm", "gripper_finger_left", "gripper_finger_right")}
+        self.gripper_geoms = {
+            m.geom(n).id for n in ("gripper_palm", "gripper_finger_left", "gripper_finger_right")
+        }
         self.finger_geoms = (m.geom("gripper_finger_left").id, m.geom("gripper_finger_right").id)
         self.object_geoms = {g for g in range(m.ngeom) if gbody[g] == self.obj_body}
-        self.is_object_geom = np.isin(np.arange(m.ngeom), sorted(self.object_geoms))   # lookup by geom id
+        # lookup by geom id
+        self.is_object_geom = np.isin(np.arange(m.ngeom), sorted(self.object_geoms))
         self.table_geoms = {m.geom("table").id} if self.scene.table else set()
         self.q_obj = m.jnt_qposadr[m.joint("object").id]
         self.q_fingers = [m.jnt_qposadr[m.joint(n).id] for n in ("gripper_left", "gripper_right")]
@@ -145,8 +162,8 @@ class GraspExecutor:
         m.body_pos[self.hand_body] = grasp_pose[:3, 3]
         m.body_quat[self.hand_body] = _quat_wxyz(grasp_pose[:3, :3])
         pose = self.scene.pose
-        d.qpos[self.q_obj:self.q_obj + 3] = pose[:3, 3]
-        d.qpos[self.q_obj + 3:self.q_obj + 7] = _quat_wxyz(pose[:3, :3])
+        d.qpos[self.q_obj : self.q_obj + 3] = pose[:3, 3]
+        d.qpos[self.q_obj + 3 : self.q_obj + 7] = _quat_wxyz(pose[:3, :3])
         for q in self.q_fingers:
             d.qpos[q] = opening / 2
         mujoco.mj_forward(m, d)
@@ -171,11 +188,17 @@ class GraspExecutor:
 
     def _fingers_touching(self) -> tuple[bool, bool]:
         """Whether each pad touches the object now (array ops: this runs at every step of a window)."""
-        pairs = self.data.contact.geom                  # (ncon, 2) geom ids
+        pairs = self.data.contact.geom  # (ncon, 2) geom ids
         on_object = self.is_object_geom[pairs]
 
         def touches(finger: int) -> bool:
-            return bool(np.any(((pairs[:, 0] == finger) & on_object[:, 1]) | ((pairs[:, 1] == finger) & on_object[:, 0])))
+            return bool(
+                np.any(
+                    ((pairs[:, 0] == finger) & on_object[:, 1])
+                    | ((pairs[:, 1] == finger) & on_object[:, 0])
+                )
+            )
+
         return touches(self.finger_geoms[0]), touches(self.finger_geoms[1])
 
     def _run(self, duration: float, target: Callable[[float], tuple[float, float, float]]) -> None:
@@ -217,13 +240,23 @@ class GraspExecutor:
         self._run(p.lift_time, lambda s: (0.0, 0.0, p.lift_height * s))
         lifted = d.xpos[self.obj_body][2] - z0
         if lifted < 0.5 * p.lift_height or not all(self._fingers_touched()):
-            return GraspResult(False, "dropped_lift", float(lifted), _dist(self._object_in_hand(grasp_pose), held0))
+            return GraspResult(
+                False,
+                "dropped_lift",
+                float(lifted),
+                _dist(self._object_in_hand(grasp_pose), held0),
+            )
         a, w = p.shake_amplitude, 2 * np.pi
-        self._run(1.0 / p.shake_freq, lambda s: (a * np.sin(w * s), 0.0, p.lift_height + a * np.sin(2 * w * s)))
+        self._run(
+            1.0 / p.shake_freq,
+            lambda s: (a * np.sin(w * s), 0.0, p.lift_height + a * np.sin(2 * w * s)),
+        )
         self._run(0.05 + p.hold_time, lambda s: (0.0, 0.0, p.lift_height))
         lifted = d.xpos[self.obj_body][2] - z0
         drift = _dist(self._object_in_hand(grasp_pose), held0)
-        held = all(self._fingers_touched()) and lifted > 0.5 * p.lift_height and drift < p.max_drift
+        held = (
+            all(self._fingers_touched()) and lifted > 0.5 * p.lift_height and drift < p.max_drift
+        )
         return GraspResult(held, "ok" if held else "dropped_shake", float(lifted), drift)
 
     def execute_many(self, poses: np.ndarray, widths: np.ndarray) -> list[GraspResult]:
@@ -240,8 +273,9 @@ def _dist(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b))
 
 
-def settle_on_table(obj: GraspObject, rotation: np.ndarray, protocol: Protocol | None = None,
-                    seconds: float = 1.0) -> np.ndarray:
+def settle_on_table(
+    obj: GraspObject, rotation: np.ndarray, protocol: Protocol | None = None, seconds: float = 1.0
+) -> np.ndarray:
     """A stable resting pose: drop the object in ``rotation`` just above the table and let it
     come to rest (the gripper parked far away). Returns the 4x4 object-to-world pose."""
     lowest = (np.vstack(obj.parts) @ rotation.T)[:, 2].min()
@@ -249,7 +283,7 @@ def settle_on_table(obj: GraspObject, rotation: np.ndarray, protocol: Protocol |
     ex = GraspExecutor(Scene(obj, start, table=True), protocol)
     ex.park()
     mujoco.mj_step(ex.model, ex.data, nstep=int(seconds / ex.protocol.timestep))
-    q = ex.data.qpos[ex.q_obj:ex.q_obj + 7]
+    q = ex.data.qpos[ex.q_obj : ex.q_obj + 7]
     pose = make_pose(quat_xyzw_to_matrix(np.array([q[4], q[5], q[6], q[3]])), q[:3].copy())
     pose[:2, 3] = 0.0  # keep the object at the table centre
     return pose

@@ -18,15 +18,15 @@ from scipy.spatial import ConvexHull, QhullError
 
 from icgrasp_ros.sim import procedural
 
-RANDOM_URDF_SCALE = 0.015   # the scale their URDFs apply to the .obj files
-RANDOM_URDF_MASS = 0.1      # kg, as in their URDFs
-ID_RANGE = range(0, 800)    # random_urdfs used for training and in-distribution tests
+RANDOM_URDF_SCALE = 0.015  # the scale their URDFs apply to the .obj files
+RANDOM_URDF_MASS = 0.1  # kg, as in their URDFs
+ID_RANGE = range(0, 800)  # random_urdfs used for training and in-distribution tests
 OOD_RANGE = range(800, 900)  # unseen objects, evaluation only
-PROC_PER_FAMILY = 10        # default procedural objects per family in the catalogue
-DENSITY = 400.0             # kg/m³ for meshes without a mass of their own
-MASS_RANGE = (0.03, 0.5)    # kg
-MAX_EXTENT = 0.5            # m; anything larger is not a tabletop object for this gripper
-MIN_PART_VOLUME = 1e-9      # m³
+PROC_PER_FAMILY = 10  # default procedural objects per family in the catalogue
+DENSITY = 400.0  # kg/m³ for meshes without a mass of their own
+MASS_RANGE = (0.03, 0.5)  # kg
+MAX_EXTENT = 0.5  # m; anything larger is not a tabletop object for this gripper
+MIN_PART_VOLUME = 1e-9  # m³
 
 
 class BrokenMeshError(ValueError):
@@ -38,7 +38,7 @@ class GraspObject:
     """A named object: convex parts (object frame, metres) and a mass (kg)."""
 
     name: str
-    parts: list[np.ndarray]          # vertices of each convex part, (V_i, 3)
+    parts: list[np.ndarray]  # vertices of each convex part, (V_i, 3)
     mass: float
     regions: dict[str, list[int]] = field(default_factory=dict)  # named part groups
 
@@ -75,7 +75,9 @@ class GraspObject:
         points inside other parts."""
         areas = np.array([h.area for h in self.hulls])
         pts, nrm = [], []
-        for i, (hull, count) in enumerate(zip(self.hulls, rng.multinomial(2 * n, areas / areas.sum()))):
+        for i, (hull, count) in enumerate(
+            zip(self.hulls, rng.multinomial(2 * n, areas / areas.sum()))
+        ):
             p, f = _sample_hull(hull, count, rng)
             keep = ~self.inside(p, exclude_part=i)
             pts.append(p[keep])
@@ -85,7 +87,9 @@ class GraspObject:
         return pts[idx], nrm[idx]
 
 
-def _sample_hull(hull: ConvexHull, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _sample_hull(
+    hull: ConvexHull, n: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Uniform points on a hull's triangles; returns points and their simplex indices."""
     tri = hull.points[hull.simplices]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
@@ -109,7 +113,9 @@ def validate(name: str, parts: list[np.ndarray]) -> list[np.ndarray]:
         try:
             volume = ConvexHull(verts).volume
         except (QhullError, ValueError) as err:
-            raise BrokenMeshError(f"{name}: part {i} is degenerate ({err.__class__.__name__})") from err
+            raise BrokenMeshError(
+                f"{name}: part {i} is degenerate ({err.__class__.__name__})"
+            ) from err
         if volume > MIN_PART_VOLUME:  # flat slivers add nothing but solver trouble
             clean.append(verts)
     if not clean:
@@ -154,7 +160,9 @@ def random_urdfs_dir() -> Path:
     try:
         import pybullet_data
     except ImportError as err:
-        raise BrokenMeshError("rand/*: needs the 'data' extra (pip install .[data]) for pybullet_data") from err
+        raise BrokenMeshError(
+            "rand/*: needs the 'data' extra (pip install .[data]) for pybullet_data"
+        ) from err
     return Path(pybullet_data.getDataPath()) / "random_urdfs"
 
 
@@ -203,7 +211,9 @@ def load_object(name: str) -> GraspObject:
         return _load_random_urdf(name, int(match.group(1)))
     if os.path.splitext(name)[1].lower() in (".obj", ".stl", ".ply", ".off"):
         return _load_mesh_file(name)
-    raise BrokenMeshError(f"{name}: unknown object (use proc/<family>_<i>, rand/<i> or a mesh path)")
+    raise BrokenMeshError(
+        f"{name}: unknown object (use proc/<family>_<i>, rand/<i> or a mesh path)"
+    )
 
 
 def random_urdf_name(index: int) -> str:
@@ -223,7 +233,11 @@ def resolve_objects(spec: str) -> list[str]:
 
 
 def _resolve_token(tok: str) -> list[str]:
-    proc_all = [procedural.procedural_name(f, i) for f in procedural.FAMILIES for i in range(PROC_PER_FAMILY)]
+    proc_all = [
+        procedural.procedural_name(f, i)
+        for f in procedural.FAMILIES
+        for i in range(PROC_PER_FAMILY)
+    ]
     if tok == "id":
         return proc_all + [random_urdf_name(i) for i in ID_RANGE]
     if tok == "ood":
@@ -232,7 +246,7 @@ def _resolve_token(tok: str) -> list[str]:
         return proc_all
     if tok == "rand":
         return [random_urdf_name(i) for i in (*ID_RANGE, *OOD_RANGE)]
-    if tok.startswith("proc:"):   # proc:N (indices 0..N-1) or proc:A-B (A..B) of every family
+    if tok.startswith("proc:"):  # proc:N (indices 0..N-1) or proc:A-B (A..B) of every family
         lo, _, hi = tok.split(":", 1)[1].partition("-")
         indices = range(int(lo), int(hi) + 1) if hi else range(int(lo))
         return [procedural.procedural_name(f, i) for f in procedural.FAMILIES for i in indices]

@@ -35,8 +35,9 @@ _BOWL_WALL_SEGMENTS = 20
 # --------------------------------------------------------------------------- helpers
 
 
-def _transformed(mesh: trimesh.Trimesh, rotation: np.ndarray,
-                 translation: np.ndarray) -> trimesh.Trimesh:
+def _transformed(
+    mesh: trimesh.Trimesh, rotation: np.ndarray, translation: np.ndarray
+) -> trimesh.Trimesh:
     """Apply a rigid transform to ``mesh`` in place and return it."""
     matrix = np.eye(4)
     matrix[:3, :3] = rotation
@@ -70,8 +71,12 @@ def _frustum(r0: float, r1: float, z0: float, z1: float) -> trimesh.Trimesh:
     """Truncated cone along z: radius ``r0`` at ``z0``, ``r1`` at ``z1``."""
     angles = np.linspace(0.0, 2 * np.pi, _SECTIONS, endpoint=False)
     circle = np.column_stack([np.cos(angles), np.sin(angles)])
-    points = np.vstack([np.column_stack([r0 * circle, np.full(_SECTIONS, z0)]),
-                        np.column_stack([r1 * circle, np.full(_SECTIONS, z1)])])
+    points = np.vstack(
+        [
+            np.column_stack([r0 * circle, np.full(_SECTIONS, z0)]),
+            np.column_stack([r1 * circle, np.full(_SECTIONS, z1)]),
+        ]
+    )
     return trimesh.Trimesh(vertices=points).convex_hull
 
 
@@ -80,9 +85,16 @@ def _cover(outer_radius: float, half_angle: float) -> float:
     return 2.0 * outer_radius * np.tan(half_angle)
 
 
-def _ring(radius: float, count: int, segment: Segment, *, start: float = 0.0,
-          stop: float = 2 * np.pi, frame: np.ndarray = np.eye(3),
-          center: np.ndarray = np.zeros(3)) -> Parts:
+def _ring(
+    radius: float,
+    count: int,
+    segment: Segment,
+    *,
+    start: float = 0.0,
+    stop: float = 2 * np.pi,
+    frame: np.ndarray = np.eye(3),
+    center: np.ndarray = np.zeros(3),
+) -> Parts:
     """Place ``count`` pieces evenly along a circular arc of ``radius``.
 
     ``segment(half_angle)`` builds one piece in a local frame whose x axis is the
@@ -112,8 +124,10 @@ def _bars(rng: np.random.Generator, layout: Layout) -> Parts:
     width, depth = rng.uniform(0.025, 0.045), rng.uniform(0.03, 0.05)
     x_length, y_length = rng.uniform(0.07, 0.16, size=2)
     x_center, y_center = layout(x_length, y_length, width)
-    return [_box_at(np.array([x_length, width, depth]), np.array([*x_center, 0.0])),
-            _box_at(np.array([width, y_length, depth]), np.array([*y_center, 0.0]))]
+    return [
+        _box_at(np.array([x_length, width, depth]), np.array([*x_center, 0.0])),
+        _box_at(np.array([width, y_length, depth]), np.array([*y_center, 0.0])),
+    ]
 
 
 # --------------------------------------------------------------------------- families
@@ -163,16 +177,25 @@ def _mug(rng: np.random.Generator) -> Parts:
     outer, height = rng.uniform(0.03, 0.045), rng.uniform(0.07, 0.12)
     wall = rng.uniform(0.004, 0.007)
     arc, tube = rng.uniform(0.02, min(0.032, height / 2 - 0.008)), rng.uniform(0.004, 0.007)
-    body = _ring(outer - wall / 2, _MUG_WALL_SEGMENTS,
-                 lambda half: trimesh.creation.box(extents=(_cover(outer, half), wall, height)),
-                 center=np.array([0.0, 0.0, height / 2]))
+    body = _ring(
+        outer - wall / 2,
+        _MUG_WALL_SEGMENTS,
+        lambda half: trimesh.creation.box(extents=(_cover(outer, half), wall, height)),
+        center=np.array([0.0, 0.0, height / 2]),
+    )
     bottom = _z_rod(outer - wall / 2, 0.0, wall)
     # Handle in the xz plane, from the bottom attachment around +x to the top one,
     # centred in the wall so its end pieces sink into it.
     xz_plane = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-    handle = _ring(arc, _MUG_HANDLE_SEGMENTS, lambda half: _x_rod(tube, _cover(arc + tube, half)),
-                   start=-np.pi / 2, stop=np.pi / 2, frame=xz_plane,
-                   center=np.array([outer - wall / 2, 0.0, height / 2]))
+    handle = _ring(
+        arc,
+        _MUG_HANDLE_SEGMENTS,
+        lambda half: _x_rod(tube, _cover(arc + tube, half)),
+        start=-np.pi / 2,
+        stop=np.pi / 2,
+        frame=xz_plane,
+        center=np.array([outer - wall / 2, 0.0, height / 2]),
+    )
     return [*body, bottom, *handle]
 
 
@@ -190,8 +213,9 @@ def _bowl(rng: np.random.Generator) -> Parts:
         extents = (_cover(top + wall, half), wall, slant)
         return trimesh.creation.box(extents=extents, transform=tilt)
 
-    wall_parts = _ring((top + bottom) / 2, _BOWL_WALL_SEGMENTS, piece,
-                       center=np.array([0.0, 0.0, height / 2]))
+    wall_parts = _ring(
+        (top + bottom) / 2, _BOWL_WALL_SEGMENTS, piece, center=np.array([0.0, 0.0, height / 2])
+    )
     return [*wall_parts, _z_rod(bottom, 0.0, wall)]
 
 
@@ -201,8 +225,11 @@ def _bottle(rng: np.random.Generator) -> Parts:
     neck_r, neck_h = rng.uniform(0.01, 0.018), rng.uniform(0.025, 0.045)
     shoulder_h = rng.uniform(0.015, 0.03)
     neck_z = body_h + shoulder_h
-    return [_z_rod(body_r, 0.0, body_h), _frustum(body_r, neck_r, body_h, neck_z),
-            _z_rod(neck_r, neck_z - 0.002, neck_z + neck_h)]
+    return [
+        _z_rod(body_r, 0.0, body_h),
+        _frustum(body_r, neck_r, body_h, neck_z),
+        _z_rod(neck_r, neck_z - 0.002, neck_z + neck_h),
+    ]
 
 
 def _l_shape(rng: np.random.Generator) -> Parts:
@@ -229,8 +256,10 @@ def _dumbbell(rng: np.random.Generator) -> Parts:
     """Bar cylinder along x with a sphere at each end."""
     bar_r, bar_l = rng.uniform(0.01, 0.017), rng.uniform(0.08, 0.14)
     end_r = rng.uniform(0.02, 0.032)
-    ends = [trimesh.creation.icosphere(subdivisions=2, radius=end_r).apply_translation([x, 0, 0])
-            for x in (-bar_l / 2, bar_l / 2)]
+    ends = [
+        trimesh.creation.icosphere(subdivisions=2, radius=end_r).apply_translation([x, 0, 0])
+        for x in (-bar_l / 2, bar_l / 2)
+    ]
     return [_x_rod(bar_r, bar_l), *ends]
 
 
@@ -256,8 +285,10 @@ FAMILIES: tuple[str, ...] = tuple(_BUILDERS)
 
 _MUG_BODY_PARTS = _MUG_WALL_SEGMENTS + 1  # wall pieces and bottom disc
 _REGIONS: dict[str, dict[str, list[int]]] = {
-    "mug": {"body": list(range(_MUG_BODY_PARTS)),
-            "handle": list(range(_MUG_BODY_PARTS, _MUG_BODY_PARTS + _MUG_HANDLE_SEGMENTS))},
+    "mug": {
+        "body": list(range(_MUG_BODY_PARTS)),
+        "handle": list(range(_MUG_BODY_PARTS, _MUG_BODY_PARTS + _MUG_HANDLE_SEGMENTS)),
+    },
     "hammer": {"handle": [0], "head": [1]},
     "bottle": {"body": [0], "shoulder": [1], "neck": [2]},
     "dumbbell": {"handle": [0], "ends": [1, 2]},
@@ -300,8 +331,11 @@ def procedural_name(family: str, index: int) -> str:
 def parse_procedural_name(name: str) -> tuple[str, int]:
     """Inverse of :func:`procedural_name`; ValueError for malformed or non-canonical names."""
     match = _NAME_RE.match(name)
-    if (match is None or match.group(1) not in _BUILDERS
-            or procedural_name(match.group(1), int(match.group(2))) != name):
+    if (
+        match is None
+        or match.group(1) not in _BUILDERS
+        or procedural_name(match.group(1), int(match.group(2))) != name
+    ):
         raise ValueError(f"not a procedural object name: {name!r}")
     return match.group(1), int(match.group(2))
 

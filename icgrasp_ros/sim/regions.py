@@ -11,7 +11,7 @@ import numpy as np
 
 from icgrasp_ros.geometry import gripper
 
-HIT_MAJORITY = 0.5          # fraction of enclosed points that must be in the region
+HIT_MAJORITY = 0.5  # fraction of enclosed points that must be in the region
 REGION_FRACTION = (0.15, 0.5)  # fraction of the surface a random target region covers
 
 
@@ -22,7 +22,9 @@ def enclosed_points(points: np.ndarray, pose: np.ndarray, width: float) -> np.nd
     return gripper.points_between_fingers(local, width)
 
 
-def grasp_hits(points: np.ndarray, in_region: np.ndarray, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+def grasp_hits(
+    points: np.ndarray, in_region: np.ndarray, poses: np.ndarray, widths: np.ndarray
+) -> np.ndarray:
     """Per grasp, whether its enclosed points lie in majority inside the region.
 
     A grasp that encloses no point hits nothing."""
@@ -62,11 +64,14 @@ def task_region_mask(obj, points: np.ndarray, spec: str) -> np.ndarray:
     if kind == "halfspace" and len(values) == 4 and np.linalg.norm(values[:3]) > 0:
         n = values[:3] / np.linalg.norm(values[:3])
         return points @ n >= values[3]
-    raise ValueError(f"task region '{spec}': use a region name, sphere:x,y,z,r (r > 0) or halfspace:nx,ny,nz,d")
+    raise ValueError(
+        f"task region '{spec}': use a region name, sphere:x,y,z,r (r > 0) or halfspace:nx,ny,nz,d"
+    )
 
 
-def sample_region(points: np.ndarray, rng: np.random.Generator,
-                  fraction: tuple[float, float] = REGION_FRACTION) -> np.ndarray:
+def sample_region(
+    points: np.ndarray, rng: np.random.Generator, fraction: tuple[float, float] = REGION_FRACTION
+) -> np.ndarray:
     """A random target region: the points nearest a random surface point, covering a
     uniformly drawn fraction of the surface samples (a compact patch, as in paper §III-B).
     Returns the boolean mask; its complement is the non-target region."""

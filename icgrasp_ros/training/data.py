@@ -10,10 +10,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from icgrasp_ros.model.flow_matching import FlowState
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import GraspExecutor, Scene
-from icgrasp_ros.model.flow_matching import FlowState
 from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.sim.regions import HIT_MAJORITY, enclosed_points, sample_region
 
@@ -25,20 +25,25 @@ MIN_GRASPS = 8
 @dataclass
 class ObjectSamples:
     name: str
-    surface: np.ndarray          # (SURFACE_POINTS, 3) object frame
-    views: list[np.ndarray]      # single-view partial clouds, object frame
-    positions: np.ndarray        # (N, 3) grasp base positions, object frame
-    rotations: np.ndarray        # (N, 3, 3)
-    widths: np.ndarray           # (N,)
-    enclosed: list[np.ndarray]   # per grasp, indices of the surface points between its fingers
-    regions: list[np.ndarray] | None = None   # fixed target regions (surface masks); None: random ones
+    surface: np.ndarray  # (SURFACE_POINTS, 3) object frame
+    views: list[np.ndarray]  # single-view partial clouds, object frame
+    positions: np.ndarray  # (N, 3) grasp base positions, object frame
+    rotations: np.ndarray  # (N, 3, 3)
+    widths: np.ndarray  # (N,)
+    enclosed: list[np.ndarray]  # per grasp, indices of the surface points between its fingers
+    # fixed target regions (surface masks); None: random ones
+    regions: list[np.ndarray] | None = None
 
     def hits(self, region: np.ndarray) -> np.ndarray:
         """The hit definition (regions.grasp_hits) on the cached enclosed points, vectorised."""
-        return np.array([len(e) > 0 and region[e].mean() > HIT_MAJORITY for e in self.enclosed], dtype=bool)
+        return np.array(
+            [len(e) > 0 and region[e].mean() > HIT_MAJORITY for e in self.enclosed], dtype=bool
+        )
 
 
-def load_samples(dataset_dir: Path, names: list[str], seed: int, progress: bool = True) -> list[ObjectSamples]:
+def load_samples(
+    dataset_dir: Path, names: list[str], seed: int, progress: bool = True
+) -> list[ObjectSamples]:
     """Objects of ``names`` with at least MIN_GRASPS verified grasps, with their clouds.
 
     Partial views come from the simulated camera around the floating object (any direction,
@@ -59,8 +64,14 @@ def load_samples(dataset_dir: Path, names: list[str], seed: int, progress: bool 
         views = [capture_cloud(ex, 1, rng, cam) for _ in range(VIEWS_PER_OBJECT)]
         views = [v for v in views if len(v) >= 64]
         poses = og.grasps.poses
-        enclosed = [np.flatnonzero(enclosed_points(surface, T, w)) for T, w in zip(poses, og.grasps.widths)]
-        out.append(ObjectSamples(name, surface, views, poses[:, :3, 3], poses[:, :3, :3], og.grasps.widths, enclosed))
+        enclosed = [
+            np.flatnonzero(enclosed_points(surface, T, w)) for T, w in zip(poses, og.grasps.widths)
+        ]
+        out.append(
+            ObjectSamples(
+                name, surface, views, poses[:, :3, 3], poses[:, :3, :3], og.grasps.widths, enclosed
+            )
+        )
     return out
 
 
@@ -72,13 +83,23 @@ class Batch:
     clouds: list[np.ndarray]
     x1: FlowState
     context_clouds: list[np.ndarray] | None = None
-    context_x: FlowState | None = None        # (S * B, ...) relative to each context cloud
+    context_x: FlowState | None = None  # (S * B, ...) relative to each context cloud
     context_mask: torch.Tensor | None = None  # (S, B) which context slots are used
 
 
-def _cloud(s: ObjectSamples, num_points: int, partial_fraction: float, rng: np.random.Generator) -> np.ndarray:
-    cloud = s.views[rng.integers(len(s.views))] if s.views and rng.random() < partial_fraction else s.surface
-    return cloud[rng.choice(len(cloud), num_points, replace=False)] if len(cloud) > num_points else cloud
+def _cloud(
+    s: ObjectSamples, num_points: int, partial_fraction: float, rng: np.random.Generator
+) -> np.ndarray:
+    cloud = (
+        s.views[rng.integers(len(s.views))]
+        if s.views and rng.random() < partial_fraction
+        else s.surface
+    )
+    return (
+        cloud[rng.choice(len(cloud), num_points, replace=False)]
+        if len(cloud) > num_points
+        else cloud
+    )
 
 
 def _as_state(R: list, p: list, w: list) -> FlowState:
@@ -86,8 +107,16 @@ def _as_state(R: list, p: list, w: list) -> FlowState:
     return FlowState(as_t(R), as_t(p), as_t(w))
 
 
-def draw_batch(samples: list[ObjectSamples], num_scenes: int, grasps_per_scene: int, num_points: int,
-               pos_scale: float, partial_fraction: float, rng: np.random.Generator, max_context: int = 0) -> Batch:
+def draw_batch(
+    samples: list[ObjectSamples],
+    num_scenes: int,
+    grasps_per_scene: int,
+    num_points: int,
+    pos_scale: float,
+    partial_fraction: float,
+    rng: np.random.Generator,
+    max_context: int = 0,
+) -> Batch:
     """Clouds (centred, scaled) and target grasps, grouped by scene. With ``max_context`` > 0
     (paper §III-B): a random target region per scene (``regions.sample_region``), targets
     drawn from the grasps that hit it, and 0..max_context other hitting grasps as context,
@@ -105,28 +134,39 @@ def draw_batch(samples: list[ObjectSamples], num_scenes: int, grasps_per_scene: 
             other = _cloud(s, num_points, partial_fraction, rng)
             oc = other.mean(0)
             ctx_clouds.append((other - oc) / pos_scale)
-            slots = np.resize(ctx if len(ctx) else pool[:1], max_context)   # padding slots are masked
+            # padding slots are masked
+            slots = np.resize(ctx if len(ctx) else pool[:1], max_context)
             cR.append(s.rotations[slots])
             cp.append((s.positions[slots] - oc) / pos_scale)
             cw.append(s.widths[slots])
             mask.append(np.arange(max_context) < len(ctx))
-            pool = np.setdiff1d(pool, ctx) if len(np.setdiff1d(pool, ctx)) else pool   # targets are other grasps
+            # targets are other grasps
+            pool = np.setdiff1d(pool, ctx) if len(np.setdiff1d(pool, ctx)) else pool
         g = rng.choice(pool, grasps_per_scene)
         R.append(s.rotations[g])
         p.append((s.positions[g] - c) / pos_scale)
         w.append(s.widths[g])
     if not max_context:
         return Batch(clouds, _as_state(R, p, w))
-    return Batch(clouds, _as_state(R, p, w), ctx_clouds, _as_state(cR, cp, cw), torch.as_tensor(np.stack(mask)))
+    return Batch(
+        clouds,
+        _as_state(R, p, w),
+        ctx_clouds,
+        _as_state(cR, cp, cw),
+        torch.as_tensor(np.stack(mask)),
+    )
 
 
-def _region_pool(s: ObjectSamples, rng: np.random.Generator, max_context: int, tries: int = 5
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _region_pool(
+    s: ObjectSamples, rng: np.random.Generator, max_context: int, tries: int = 5
+) -> tuple[np.ndarray, np.ndarray]:
     """Grasps hitting a region (targets: random, or one of the object's fixed ``regions``) and a
     random number of them as context; an object with no region holding two hitting grasps
     gives all grasps and no context."""
     for _ in range(tries):
-        region = s.regions[rng.integers(len(s.regions))] if s.regions else sample_region(s.surface, rng)
+        region = (
+            s.regions[rng.integers(len(s.regions))] if s.regions else sample_region(s.surface, rng)
+        )
         hits = np.flatnonzero(s.hits(region))
         if len(hits) >= 2:
             k = int(rng.integers(0, max_context + 1))

@@ -20,12 +20,13 @@ import numpy as np
 import torch
 
 from icgrasp_ros.evaluation.base import CLOUD_KINDS, encode_or_skip, make_scenes, score_auroc
-from icgrasp_ros.sim.executor import Protocol
-from icgrasp_ros.planning.planner import clear_against_cloud
 from icgrasp_ros.model.success_scorer import SuccessScorer, feature_dim, fit_scorer, grasp_features
+from icgrasp_ros.planning.planner import clear_against_cloud
+from icgrasp_ros.sim.executor import Protocol
 
-SAVE_EVERY = 25          # scenes between writes of the outcome file
-DEFAULT_OBJECTS = "rand/0000-0799,proc:10-19"   # training objects, none of them in the issue-3 eval scenes
+SAVE_EVERY = 25  # scenes between writes of the outcome file
+# training objects, none of them in the issue-3 eval scenes
+DEFAULT_OBJECTS = "rand/0000-0799,proc:10-19"
 
 
 def weights_fingerprint(policy) -> str:
@@ -41,32 +42,56 @@ def weights_fingerprint(policy) -> str:
 def _load_outcomes(path: Path, settings: dict, dim: int) -> dict:
     """The outcome file's arrays if its settings match, an empty start (``dim`` features) if there is none."""
     if not path.exists():
-        return {"features": [np.zeros((0, dim), np.float32)], "success": [np.zeros(0, bool)],
-                "plan": [np.zeros(0, int)], "scenes_done": 0}
+        return {
+            "features": [np.zeros((0, dim), np.float32)],
+            "success": [np.zeros(0, bool)],
+            "plan": [np.zeros(0, int)],
+            "scenes_done": 0,
+        }
     try:
         with np.load(path) as z:
             stored = json.loads(str(z["settings"]))
-            data = {"features": [z["features"]], "success": [z["success"]], "plan": [z["plan"]],
-                    "scenes_done": int(z["scenes_done"])}
+            data = {
+                "features": [z["features"]],
+                "success": [z["success"]],
+                "plan": [z["plan"]],
+                "scenes_done": int(z["scenes_done"]),
+            }
     except Exception as err:  # numpy raises many types for truncated or foreign files
-        raise ValueError(f"{path}: not a readable outcome file ({err.__class__.__name__}: {err})") from err
+        raise ValueError(
+            f"{path}: not a readable outcome file ({err.__class__.__name__}: {err})"
+        ) from err
     if stored != settings:
-        raise ValueError(f"{path} was collected with other settings or weights: {stored} (now {settings}); "
-                         "use another file")
+        raise ValueError(
+            f"{path} was collected with other settings or weights: {stored} (now {settings}); "
+            "use another file"
+        )
     return data
 
 
 def _save_outcomes(path: Path, data: dict, settings: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, features=np.concatenate(data["features"]).astype(np.float32),
-                        success=np.concatenate(data["success"]), plan=np.concatenate(data["plan"]),
-                        scenes_done=data["scenes_done"], settings=json.dumps(settings))
+    np.savez_compressed(
+        tmp,
+        features=np.concatenate(data["features"]).astype(np.float32),
+        success=np.concatenate(data["success"]),
+        plan=np.concatenate(data["plan"]),
+        scenes_done=data["scenes_done"],
+        settings=json.dumps(settings),
+    )
     tmp.replace(path)
 
 
-def collect_outcomes(policy, names: list[str], num_scenes: int, seed: int, path: str | Path, num_grasps: int = 32,
-                     progress: bool = True) -> dict:
+def collect_outcomes(
+    policy,
+    names: list[str],
+    num_scenes: int,
+    seed: int,
+    path: str | Path,
+    num_grasps: int = 32,
+    progress: bool = True,
+) -> dict:
     """Features and outcomes of the clear grasps of ``num_scenes`` scenes (objects drawn from
     ``names`` in a seeded order, both cloud kinds), resumed from ``path`` and saved there.
     Returns the arrays: ``features`` (M, D), ``success`` (M,), ``plan`` (M,) (scene * 2 + kind)."""
@@ -74,12 +99,22 @@ def collect_outcomes(policy, names: list[str], num_scenes: int, seed: int, path:
 
     path = Path(path)
     order = [str(n) for n in np.random.default_rng(seed).permutation(names)]
-    settings = {"weights": weights_fingerprint(policy), "objects": hashlib.sha1("\n".join(order).encode()).hexdigest(),
-                "seed": seed, "grasps": num_grasps, "executor": asdict(Protocol())}
+    settings = {
+        "weights": weights_fingerprint(policy),
+        "objects": hashlib.sha1("\n".join(order).encode()).hexdigest(),
+        "seed": seed,
+        "grasps": num_grasps,
+        "executor": asdict(Protocol()),
+    }
     data = _load_outcomes(path, settings, feature_dim(policy.config.channels, policy.config.l_max))
     scenes = make_scenes(order, num_scenes, seed)
-    bar = tqdm(total=num_scenes, initial=min(data["scenes_done"], num_scenes), desc="outcomes", unit="scene",
-               disable=not progress)
+    bar = tqdm(
+        total=num_scenes,
+        initial=min(data["scenes_done"], num_scenes),
+        desc="outcomes",
+        unit="scene",
+        disable=not progress,
+    )
     for index in range(data["scenes_done"], num_scenes):
         _collect_scene(policy, scenes[index], index, num_grasps, data, bar)
         data["scenes_done"] = index + 1
@@ -102,8 +137,12 @@ def _collect_scene(policy, scene, index: int, num_grasps: int, data: dict, bar) 
         clear = refined.clear
         if not clear.any():
             continue
-        feats = grasp_features(policy, encoded, refined.poses[clear], refined.widths[clear], cues[clear])
-        ok = np.array([r.success for r in ex.execute_many(refined.poses[clear], refined.widths[clear])], bool)
+        feats = grasp_features(
+            policy, encoded, refined.poses[clear], refined.widths[clear], cues[clear]
+        )
+        ok = np.array(
+            [r.success for r in ex.execute_many(refined.poses[clear], refined.widths[clear])], bool
+        )
         data["features"].append(feats.astype(np.float32))
         data["success"].append(ok)
         data["plan"].append(np.full(len(ok), 2 * index + kind_index))
@@ -117,37 +156,70 @@ def fit_outcomes(outcomes: dict, l2: float) -> tuple[SuccessScorer, dict]:
     plans = outcomes["plan"]
     scored = [(prob[plans == p], outcomes["success"][plans == p]) for p in np.unique(plans)]
     top4 = [ok[np.argsort(-s, kind="stable")[:4]].mean() for s, ok in scored]
-    return scorer, {"grasps": int(len(prob)), "plans": len(scored), "success_rate": float(outcomes["success"].mean()),
-                    "fit_auroc": score_auroc(scored), "fit_top4_success": float(np.mean(top4)), "l2": l2}
+    return scorer, {
+        "grasps": int(len(prob)),
+        "plans": len(scored),
+        "success_rate": float(outcomes["success"].mean()),
+        "fit_auroc": score_auroc(scored),
+        "fit_top4_success": float(np.mean(top4)),
+        "l2": l2,
+    }
 
 
 def run(args) -> dict:
     """``icgrasp train-scorer``: collect (or resume) outcomes, fit, save the checkpoint with the scorer."""
-    from icgrasp_ros.sim.objects import resolve_objects
     from icgrasp_ros.model.policy import GraspPolicy
+    from icgrasp_ros.sim.objects import resolve_objects
 
     torch.set_num_threads(args.threads)
     policy = GraspPolicy.load(args.checkpoint)
-    outcomes = collect_outcomes(policy, resolve_objects(args.objects), args.scenes, args.seed, args.data, args.grasps,
-                                progress=not args.no_progress)
+    outcomes = collect_outcomes(
+        policy,
+        resolve_objects(args.objects),
+        args.scenes,
+        args.seed,
+        args.data,
+        args.grasps,
+        progress=not args.no_progress,
+    )
     scorer, report = fit_outcomes(outcomes, args.l2)
     policy.attach_scorer(scorer)
     meta = dict(getattr(policy, "meta", {}))
-    meta["success_scorer"] = {**report, "objects": args.objects, "scenes": args.scenes, "seed": args.seed}
+    meta["success_scorer"] = {
+        **report,
+        "objects": args.objects,
+        "scenes": args.scenes,
+        "seed": args.seed,
+    }
     policy.save(args.out, meta)
     return {"checkpoint": args.checkpoint, "out": str(args.out), **meta["success_scorer"]}
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--checkpoint", default="base", help="policy whose ϕ the scorer reads (shipped name or path)")
-    p.add_argument("--objects", default=DEFAULT_OBJECTS,
-                   help="object selection (see dataset build); the default leaves out every object of the issue-3 "
-                        "eval scenes (the first procedural ones and random_urdfs 800-899)")
-    p.add_argument("--scenes", type=int, default=600, help="scenes (each: a full cloud and a camera view)")
+    p.add_argument(
+        "--checkpoint",
+        default="base",
+        help="policy whose ϕ the scorer reads (shipped name or path)",
+    )
+    p.add_argument(
+        "--objects",
+        default=DEFAULT_OBJECTS,
+        help="object selection (see dataset build); the default leaves out every object of the issue-3 "
+        "eval scenes (the first procedural ones and random_urdfs 800-899)",
+    )
+    p.add_argument(
+        "--scenes", type=int, default=600, help="scenes (each: a full cloud and a camera view)"
+    )
     p.add_argument("--grasps", type=int, default=32, help="grasps planned per cloud")
     p.add_argument("--seed", type=int, default=7, help="object order and scene poses")
-    p.add_argument("--data", required=True, help="outcome file (.npz): resumed if it exists, written as it grows")
-    p.add_argument("--out", required=True, help="checkpoint to write: the policy with its fitted scorer")
+    p.add_argument(
+        "--data",
+        required=True,
+        help="outcome file (.npz): resumed if it exists, written as it grows",
+    )
+    p.add_argument(
+        "--out", required=True, help="checkpoint to write: the policy with its fitted scorer"
+    )
     p.add_argument("--l2", type=float, default=1e-3, help="L2 penalty on the standardised weights")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")

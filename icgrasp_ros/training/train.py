@@ -21,10 +21,17 @@ import yaml
 from tqdm import tqdm
 
 from icgrasp_ros.evaluation.base import make_scenes, success_rate
-from icgrasp_ros.model.flow_matching import displacement, flow_loss, interpolate, nearest_symmetric, sample_prior, T_MAX
-from icgrasp_ros.sim.objects import resolve_objects
+from icgrasp_ros.model.flow_matching import (
+    T_MAX,
+    displacement,
+    flow_loss,
+    interpolate,
+    nearest_symmetric,
+    sample_prior,
+)
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
 from icgrasp_ros.model.scene_encoder import build_scene_graph
+from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
 
 
@@ -42,9 +49,11 @@ class TrainConfig:
     weight_decay: float = 1e-5
     grad_clip: float = 1.0
     partial_fraction: float = 0.5
-    max_context: int = 0            # > 0: region-steering batches with up to this many context grasps
-    context_lr_scale: float = 10.0  # learning-rate factor of the context encoder (it starts from scratch)
-    init_from: str = ""             # checkpoint whose matching weights start the run (e.g. base)
+    # > 0: region-steering batches with up to this many context grasps
+    max_context: int = 0
+    # learning-rate factor of the context encoder (it starts from scratch)
+    context_lr_scale: float = 10.0
+    init_from: str = ""  # checkpoint whose matching weights start the run (e.g. base)
     checkpoint_every: int = 250
     val_every: int = 1000
     val_scenes: int = 16
@@ -79,7 +88,9 @@ def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> to
     if batch.context_x is not None:
         graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
         context = policy.context_queries(graph, batch.context_x).per_scene(len(batch.clouds))
-    return flow_loss(policy.displacement(scene, xt, t, context, batch.context_mask), displacement(xt, x1), t)
+    return flow_loss(
+        policy.displacement(scene, xt, t, context, batch.context_mask), displacement(xt, x1), t
+    )
 
 
 class Objective(torch.nn.Module):
@@ -114,6 +125,7 @@ def lr_at(step: int, cfg: TrainConfig) -> float:
 
 def plot_losses(log_path: Path, out_png: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -124,7 +136,7 @@ def plot_losses(log_path: Path, out_png: Path) -> None:
     fig, ax = plt.subplots(figsize=(7, 4))
     k = max(1, len(loss) // 100)
     smooth = np.convolve(loss, np.ones(k) / k, mode="valid") if loss else []
-    ax.plot(steps[k - 1:], smooth, label="flow loss (smoothed)")
+    ax.plot(steps[k - 1 :], smooth, label="flow loss (smoothed)")
     ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_ylabel("loss")
@@ -139,8 +151,13 @@ def plot_losses(log_path: Path, out_png: Path) -> None:
     plt.close(fig)
 
 
-def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool = True,
-          stop_after: int | None = None) -> Path:
+def train(
+    cfg: TrainConfig,
+    out_dir: Path,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after: int | None = None,
+) -> Path:
     """Train and return the path of the checkpoint (``out_dir/last.pt``). ``stop_after`` ends
     the run early at that step (checkpointed), e.g. to fit a time slot; resume continues it."""
     rank, world = _dist_info()
@@ -151,11 +168,25 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     torch.manual_seed(cfg.seed)
     policy = GraspPolicy(PolicyConfig.from_dict(cfg.policy)).train()
     if cfg.init_from and not resume:
-        missing = policy.load_state_dict(GraspPolicy.load(cfg.init_from).state_dict(), strict=False).missing_keys
-        print(f"initialised from {cfg.init_from}; new: {len(missing)} tensors (e.g. the context encoder)")
-    opt = torch.optim.AdamW(_param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    step, rng, gen = 0, np.random.default_rng([cfg.seed, rank]), torch.Generator().manual_seed(cfg.seed * 1000 + rank)
-    state_path, ckpt_path, log_path = out_dir / "train_state.pt", out_dir / "last.pt", out_dir / "log.jsonl"
+        missing = policy.load_state_dict(
+            GraspPolicy.load(cfg.init_from).state_dict(), strict=False
+        ).missing_keys
+        print(
+            f"initialised from {cfg.init_from}; new: {len(missing)} tensors (e.g. the context encoder)"
+        )
+    opt = torch.optim.AdamW(
+        _param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay
+    )
+    step, rng, gen = (
+        0,
+        np.random.default_rng([cfg.seed, rank]),
+        torch.Generator().manual_seed(cfg.seed * 1000 + rank),
+    )
+    state_path, ckpt_path, log_path = (
+        out_dir / "train_state.pt",
+        out_dir / "last.pt",
+        out_dir / "log.jsonl",
+    )
     if resume and state_path.exists():
         policy.load_state_dict(GraspPolicy.load(ckpt_path).state_dict())
         state = torch.load(state_path, map_location="cpu", weights_only=False)
@@ -166,19 +197,31 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
     model = Objective(policy)
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
-    samples = load_samples(Path(cfg.dataset), resolve_objects(cfg.objects), cfg.seed, progress and rank == 0)
+    samples = load_samples(
+        Path(cfg.dataset), resolve_objects(cfg.objects), cfg.seed, progress and rank == 0
+    )
     if not samples:
         raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")
     val_scenes = make_scenes(resolve_objects(cfg.val_objects), cfg.val_scenes, cfg.seed + 7)
     pc = policy.config
-    bar = tqdm(total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or rank)
+    bar = tqdm(
+        total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or rank
+    )
     start = time.time()
     end = min(cfg.steps, stop_after or cfg.steps)
     while step < end:
         for g in opt.param_groups:
             g["lr"] = lr_at(step, cfg) * g["scale"]
-        batch = draw_batch(samples, cfg.scenes_per_batch, cfg.grasps_per_scene, pc.num_points, pc.pos_scale,
-                           cfg.partial_fraction, rng, cfg.max_context)
+        batch = draw_batch(
+            samples,
+            cfg.scenes_per_batch,
+            cfg.grasps_per_scene,
+            pc.num_points,
+            pc.pos_scale,
+            cfg.partial_fraction,
+            rng,
+            cfg.max_context,
+        )
         loss = model(batch, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -189,7 +232,12 @@ def train(cfg: TrainConfig, out_dir: Path, resume: bool = False, progress: bool 
         bar.set_postfix(loss=f"{loss.item():.3f}")
         if rank:
             continue
-        row = {"step": step, "loss": loss.item(), "lr": lr_at(step, cfg), "elapsed_s": time.time() - start}
+        row = {
+            "step": step,
+            "loss": loss.item(),
+            "lr": lr_at(step, cfg),
+            "elapsed_s": time.time() - start,
+        }
         if step % cfg.val_every == 0 or step == cfg.steps:
             row["val_success"] = validate(policy, val_scenes, cfg.val_grasps, cfg.seed)
             tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
@@ -215,8 +263,15 @@ def _param_groups(policy: GraspPolicy, context_scale: float) -> list[dict]:
 def _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path) -> None:
     policy.save(ckpt_path, meta={"step": step, "train_config": asdict(cfg)})
     tmp = state_path.with_suffix(".tmp")
-    torch.save({"optimizer": opt.state_dict(), "step": step, "rng": rng.bit_generator.state,
-                "generator": gen.get_state()}, tmp)
+    torch.save(
+        {
+            "optimizer": opt.state_dict(),
+            "step": step,
+            "rng": rng.bit_generator.state,
+            "generator": gen.get_state(),
+        },
+        tmp,
+    )
     tmp.replace(state_path)
 
 
@@ -228,12 +283,24 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", required=True, help="YAML training config (see config/train_base.yaml)")
-    parser.add_argument("--out", required=True, help="output folder: last.pt, train_state.pt, log.jsonl, loss.png")
-    parser.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
-    parser.add_argument("--steps", type=int, default=None, help="override the config's number of steps")
-    parser.add_argument("--stop-after", type=int, default=None,
-                        help="stop (with a checkpoint) at this step; --resume continues the same schedule")
+    parser.add_argument(
+        "--config", required=True, help="YAML training config (see config/train_base.yaml)"
+    )
+    parser.add_argument(
+        "--out", required=True, help="output folder: last.pt, train_state.pt, log.jsonl, loss.png"
+    )
+    parser.add_argument(
+        "--resume", action="store_true", help="continue from the checkpoint in --out"
+    )
+    parser.add_argument(
+        "--steps", type=int, default=None, help="override the config's number of steps"
+    )
+    parser.add_argument(
+        "--stop-after",
+        type=int,
+        default=None,
+        help="stop (with a checkpoint) at this step; --resume continues the same schedule",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -241,7 +308,13 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig.from_file(args.config)
     if args.steps is not None:
         cfg.steps = args.steps
-    path = train(cfg, Path(args.out), resume=args.resume, progress=not args.no_progress, stop_after=args.stop_after)
+    path = train(
+        cfg,
+        Path(args.out),
+        resume=args.resume,
+        progress=not args.no_progress,
+        stop_after=args.stop_after,
+    )
     if _dist_info()[0] == 0:
         print(f"checkpoint: {path}")
     return 0

@@ -6,8 +6,17 @@ import torch
 from icgrasp_ros.evaluation.base import encode_or_skip, evaluate_base, make_scenes, score_auroc
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
 
-TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
-                    k_query_coarse=4, heads=2, flow_steps=4)
+TINY = PolicyConfig(
+    channels=8,
+    num_points=128,
+    level_sizes=(32, 8),
+    k_points=8,
+    k_nodes=4,
+    k_query=8,
+    k_query_coarse=4,
+    heads=2,
+    flow_steps=4,
+)
 
 
 def test_score_auroc_counts_pairs_within_each_plan_only():
@@ -15,7 +24,7 @@ def test_score_auroc_counts_pairs_within_each_plan_only():
     bad = (np.array([0.2, 0.7]), np.array([True, False]))
     assert score_auroc([good]) == 1.0
     assert score_auroc([bad]) == 0.0
-    assert score_auroc([good, bad]) == 2 / 3          # 2 right pairs of 3; none across plans
+    assert score_auroc([good, bad]) == 2 / 3  # 2 right pairs of 3; none across plans
     assert score_auroc([(np.array([0.5, 0.5]), np.array([True, False]))]) == 0.5
     assert score_auroc([(np.array([0.5]), np.array([True]))]) is None
 
@@ -23,8 +32,16 @@ def test_score_auroc_counts_pairs_within_each_plan_only():
 def test_evaluate_base_reports_the_ranking_beside_the_success():
     torch.manual_seed(0)
     policy = GraspPolicy(TINY).eval()
-    out = evaluate_base(policy, ["proc/box_000"], 2, 8, seed=0, cloud_kinds=("full",), dataset_dir=None,
-                        progress=False)
+    out = evaluate_base(
+        policy,
+        ["proc/box_000"],
+        2,
+        8,
+        seed=0,
+        cloud_kinds=("full",),
+        dataset_dir=None,
+        progress=False,
+    )
     r = out["clouds"]["full"]
     assert out["scenes"] == 2 and out["grasps_per_scene"] == 8
     assert 0.0 <= r["top4_success"] <= r["top4_oracle"] <= 1.0
@@ -38,12 +55,17 @@ def test_a_cloud_the_policy_cannot_use_is_skipped_with_a_warning():
     assert encode_or_skip(policy, np.zeros((10, 3)), scene, "partial", warnings.append) is None
     assert len(warnings) == 1 and "proc/box_000 (partial) skipped" in warnings[0]
     cloud = scene.cloud("full", scene.executor())
-    assert encode_or_skip(policy, cloud, scene, "full", warnings.append) is not None and len(warnings) == 1
+    assert (
+        encode_or_skip(policy, cloud, scene, "full", warnings.append) is not None
+        and len(warnings) == 1
+    )
 
 
 def test_scenes_execute_with_the_protocol_they_are_given():
     from icgrasp_ros.sim.executor import Protocol
 
     strict = Protocol(hold_time=0.5)
-    assert make_scenes(["proc/box_000"], 1, seed=0, protocol=strict)[0].executor().protocol == strict
+    assert (
+        make_scenes(["proc/box_000"], 1, seed=0, protocol=strict)[0].executor().protocol == strict
+    )
     assert make_scenes(["proc/box_000"], 1, seed=0)[0].executor().protocol == Protocol()

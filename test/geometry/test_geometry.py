@@ -109,12 +109,16 @@ def test_quat_round_trips(rng):
     np.testing.assert_allclose(g.quat_xyzw_to_matrix(q2), R, atol=1e-12)
     # Angles near pi exercise the non-w Shepperd branches.
     R_pi = g.so3_exp(_unit(rng, 50) * (np.pi - 1e-9))
-    np.testing.assert_allclose(g.quat_xyzw_to_matrix(g.matrix_to_quat_xyzw(R_pi)), R_pi, atol=1e-12)
+    np.testing.assert_allclose(
+        g.quat_xyzw_to_matrix(g.matrix_to_quat_xyzw(R_pi)), R_pi, atol=1e-12
+    )
 
 
 def test_quat_is_normalised(rng):
     q = rng.standard_normal((20, 4))
-    np.testing.assert_allclose(g.quat_xyzw_to_matrix(3.7 * q), g.quat_xyzw_to_matrix(q), atol=1e-12)
+    np.testing.assert_allclose(
+        g.quat_xyzw_to_matrix(3.7 * q), g.quat_xyzw_to_matrix(q), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize(

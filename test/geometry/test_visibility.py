@@ -23,8 +23,9 @@ def seen_from(direction: np.ndarray, radius: float = 0.04, pixels: int = 48) -> 
     a, b = np.meshgrid(s, s)
     rays = -direction + a.reshape(-1, 1) * u + b.reshape(-1, 1) * w
     rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    along = rays @ -eye                                   # |eye + t ray|^2 = radius^2, nearest root
-    disc = along ** 2 - (eye @ eye - radius ** 2)
+    # |eye + t ray|^2 = radius^2, nearest root
+    along = rays @ -eye
+    disc = along**2 - (eye @ eye - radius**2)
     hit = disc > 0
     return eye + (along[hit] - np.sqrt(disc[hit]))[:, None] * rays[hit]
 
@@ -33,9 +34,10 @@ def seen_from(direction: np.ndarray, radius: float = 0.04, pixels: int = 48) -> 
 def test_view_direction_of_one_view_points_at_its_camera_on_the_side_of_up(seed):
     d = random_rotations(1, np.random.default_rng(seed))[0][:, 2]
     view = seen_from(d)
-    up = d + 0.5 * np.cross(d, [1.0, 0.0, 0.0])       # any normal on the camera's side
+    up = d + 0.5 * np.cross(d, [1.0, 0.0, 0.0])  # any normal on the camera's side
     assert np.degrees(np.arccos(view_direction(view, up) @ d)) < 15
-    below = view_direction(view, -up)                  # a camera under the table: searched there, on up's side
+    # a camera under the table: searched there, on up's side
+    below = view_direction(view, -up)
     assert below is None or below @ -up > 0
 
 
@@ -45,8 +47,10 @@ def test_a_fused_cloud_has_no_view_direction():
 
 def test_no_view_direction_from_the_side_of_the_support_or_for_a_room_sized_cloud():
     d = np.array([1.0, 0.0, 0.0])
-    assert view_direction(seen_from(d), np.array([0.0, 0.0, 1.0])) is None       # camera level with the table
-    assert view_direction(10 * seen_from(d), d) is None                           # wider than half the camera distance
+    # camera level with the table
+    assert view_direction(seen_from(d), np.array([0.0, 0.0, 1.0])) is None
+    # wider than half the camera distance
+    assert view_direction(10 * seen_from(d), d) is None
 
 
 def test_points_behind_the_seen_surface_are_hidden_and_in_front_or_beside_it_are_not():
@@ -59,7 +63,8 @@ def test_points_behind_the_seen_surface_are_hidden_and_in_front_or_beside_it_are
     assert seen.hidden(behind).all()
     assert not seen.hidden(in_front).any()
     assert not seen.hidden(beside).any()
-    assert seen.hidden(view).mean() < 0.05     # its own points are seen, but for a few on the steep rim (3 mm cells)
+    # its own points are seen, but for a few on the steep rim (3 mm cells)
+    assert seen.hidden(view).mean() < 0.05
     assert seen.hidden(np.stack([behind, behind])).shape == (2, 3)
 
 
@@ -72,10 +77,13 @@ def test_view_directions_are_remembered_and_the_least_recently_used_forgotten_fi
     first = view_direction(view, d)
     for cloud in shifted[:-1]:
         view_direction(cloud, d)
-    np.testing.assert_array_equal(view_direction(view.copy(), d), first)     # remembered by the cloud's bytes
-    view_direction(shifted[-1], d)                                            # one more than CACHED
+    # remembered by the cloud's bytes
+    np.testing.assert_array_equal(view_direction(view.copy(), d), first)
+    # one more than CACHED
+    view_direction(shifted[-1], d)
     assert len(visibility._directions) == visibility.CACHED
-    assert visibility._key(view, d) in visibility._directions                 # used again: kept
-    assert visibility._key(shifted[0], d) not in visibility._directions       # least recently used: gone
+    assert visibility._key(view, d) in visibility._directions  # used again: kept
+    # least recently used: gone
+    assert visibility._key(shifted[0], d) not in visibility._directions
     other = view_direction(seen_from(np.array([0.6, 0.0, 0.8])), d)
     assert other[0] > 0.4

@@ -4,22 +4,33 @@ import numpy as np
 import pytest
 import torch
 
+from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
 from icgrasp_ros.model.context_encoder import ContextEncoder
 from icgrasp_ros.model.flow_matching import FlowState, sample_prior
-from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
-from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
 from icgrasp_ros.model.wigner import wigner_D
+from icgrasp_ros.sim.objects import load_object
 
-TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
-                    k_query_coarse=4, query_layers=1, heads=2, flow_steps=10, context=True)
+TINY = PolicyConfig(
+    channels=8,
+    num_points=128,
+    level_sizes=(32, 8),
+    k_points=8,
+    k_nodes=4,
+    k_query=8,
+    k_query_coarse=4,
+    query_layers=1,
+    heads=2,
+    flow_steps=10,
+    context=True,
+)
 
 
 @pytest.fixture(scope="module")
 def policy():
     torch.manual_seed(0)
     p = GraspPolicy(TINY).eval()
-    for param in p.context_encoder.out.parameters():   # leave the identity start: make it steer
+    for param in p.context_encoder.out.parameters():  # leave the identity start: make it steer
         torch.nn.init.normal_(param, std=0.5)
     return p
 
@@ -50,13 +61,15 @@ def test_sampled_grasps_do_not_depend_on_where_the_context_scene_was(policy, sce
     pts, grasp = scene
     g = random_motion(2)
     ctx_a = policy.encode_context([pts], grasp[None], np.array([0.05]))
-    ctx_b = policy.encode_context([pts @ g[:3, :3].T + g[:3, 3]], (g @ grasp)[None], np.array([0.05]))
+    ctx_b = policy.encode_context(
+        [pts @ g[:3, :3].T + g[:3, 3]], (g @ grasp)[None], np.array([0.05])
+    )
     x0 = sample_prior(6, torch.Generator().manual_seed(0), TINY.noise_std)
     pa, _ = policy.plan(pts, 6, seed=0, noise=x0, context=ctx_a)
     pb, _ = policy.plan(pts, 6, seed=0, noise=x0, context=ctx_b)
     np.testing.assert_allclose(pa, pb, atol=1e-4)
     p0, _ = policy.plan(pts, 6, seed=0, noise=x0)
-    assert np.abs(p0 - pa).max() > 1e-3       # the context does change the grasps
+    assert np.abs(p0 - pa).max() > 1e-3  # the context does change the grasps
 
 
 def test_conditioned_policy_is_equivariant(policy, scene):
@@ -93,8 +106,11 @@ def test_modulation_weights_are_scalars_per_irrep():
 @pytest.mark.parametrize("size", [0, 1, 64])
 def test_any_context_size_works(policy, scene, size):
     pts, grasp = scene
-    ctx = policy.encode_context([pts] * size, np.repeat(grasp[None], size, 0), np.full(size, 0.05)) if size \
+    ctx = (
+        policy.encode_context([pts] * size, np.repeat(grasp[None], size, 0), np.full(size, 0.05))
+        if size
         else policy.empty_context()
+    )
     assert len(ctx) == size
     poses, widths = policy.plan(pts, 4, seed=0, context=ctx)
     assert np.all(np.isfinite(poses)) and np.all(np.isfinite(widths))
@@ -105,8 +121,12 @@ def test_context_checkpoint_round_trip(policy, scene, tmp_path):
     policy.save(tmp_path / "c.pt")
     loaded = GraspPolicy.load(tmp_path / "c.pt")
     ctx = loaded.encode_context([pts], grasp[None], np.array([0.05]))
-    np.testing.assert_array_equal(policy.plan(pts, 3, seed=2, context=policy.encode_context([pts], grasp[None], np.array([0.05])))[0],
-                                  loaded.plan(pts, 3, seed=2, context=ctx)[0])
+    np.testing.assert_array_equal(
+        policy.plan(
+            pts, 3, seed=2, context=policy.encode_context([pts], grasp[None], np.array([0.05]))
+        )[0],
+        loaded.plan(pts, 3, seed=2, context=ctx)[0],
+    )
 
 
 def test_factored_edge_layers_equal_the_concatenated_ones(policy):
@@ -118,10 +138,20 @@ def test_factored_edge_layers_equal_the_concatenated_ones(policy):
     layer = policy.context_encoder.gate[0]
     e, q, x = 10, 7, layer.in_features - 17
     edge, per_q, per_c = torch.randn(2, 3, 4, 5, e), torch.randn(2, 3, 4, q), torch.randn(2, 5, x)
-    full = torch.cat([edge, per_q[:, :, :, None].expand(-1, -1, -1, 5, -1),
-                      per_c[:, None, None].expand(-1, 3, 4, -1, -1)], dim=-1)
-    torch.testing.assert_close(_first_layer(layer.weight, layer.bias, edge, per_q, per_c), layer(full),
-                               atol=1e-5, rtol=1e-5)
+    full = torch.cat(
+        [
+            edge,
+            per_q[:, :, :, None].expand(-1, -1, -1, 5, -1),
+            per_c[:, None, None].expand(-1, 3, 4, -1, -1),
+        ],
+        dim=-1,
+    )
+    torch.testing.assert_close(
+        _first_layer(layer.weight, layer.bias, edge, per_q, per_c),
+        layer(full),
+        atol=1e-5,
+        rtol=1e-5,
+    )
 
 
 def test_empty_context_weights_equal_a_fully_masked_context(policy, scene):
@@ -140,4 +170,4 @@ def test_empty_context_weights_equal_a_fully_masked_context(policy, scene):
         used = enc.weights(current, ctx.expand(2), t)
     assert empty.shape == masked.shape == (2, 3, 4, 3, TINY.channels)
     torch.testing.assert_close(empty, masked, atol=1e-6, rtol=0)
-    assert (used - empty).abs().max() > 1e-3   # a used slot does differ
+    assert (used - empty).abs().max() > 1e-3  # a used slot does differ

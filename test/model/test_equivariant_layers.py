@@ -12,6 +12,13 @@ import torch
 from e3nn import o3
 from torch import nn
 
+from icgrasp_ros.model.irreps import (
+    degree_slice,
+    expand_per_degree,
+    l1_to_vector,
+    num_components,
+    vector_to_l1,
+)
 from icgrasp_ros.model.layers import (
     EdgeGeometry,
     EquivariantLinear,
@@ -20,13 +27,6 @@ from icgrasp_ros.model.layers import (
     SO2Convolution,
     edge_geometry,
     sinusoidal_encoding,
-)
-from icgrasp_ros.model.irreps import (
-    degree_slice,
-    expand_per_degree,
-    l1_to_vector,
-    num_components,
-    vector_to_l1,
 )
 from icgrasp_ros.model.wigner import edge_alignment_rotation, spherical_harmonics, wigner_D
 
@@ -92,24 +92,35 @@ def test_wigner_is_a_representation() -> None:
     d1, d2 = wigner_D(r1, 2), wigner_D(r2, 2)
     torch.testing.assert_close(wigner_D(r1 @ r2, 2), d1 @ d2, atol=1e-12, rtol=0)
     torch.testing.assert_close(wigner_D(r1.mT, 2), d1.mT, atol=1e-12, rtol=0)
-    torch.testing.assert_close(wigner_D(torch.eye(3, dtype=torch.float64), 2), torch.eye(9, dtype=torch.float64))
+    torch.testing.assert_close(
+        wigner_D(torch.eye(3, dtype=torch.float64), 2), torch.eye(9, dtype=torch.float64)
+    )
 
 
 def test_spherical_harmonics_rotate_with_wigner() -> None:
     rot = random_rotations(1, seed=5)[0]
     x = torch.randn(50, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(6))
-    torch.testing.assert_close(spherical_harmonics(x @ rot.T, 2), spherical_harmonics(x, 2) @ wigner_D(rot, 2).T,
-                               atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        spherical_harmonics(x @ rot.T, 2),
+        spherical_harmonics(x, 2) @ wigner_D(rot, 2).T,
+        atol=1e-12,
+        rtol=0,
+    )
 
 
 def test_vector_l1_conversion_follows_e3nn_basis() -> None:
-    v = torch.randn(4, 7, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(7))  # (..., C, 3)
+    # (..., C, 3)
+    v = torch.randn(4, 7, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(7))
     l1 = vector_to_l1(v)  # (..., 3, C)
     with e3nn_float64():
-        ref = o3.spherical_harmonics(1, v, normalize=False, normalization="component") / math.sqrt(3.0)
+        ref = o3.spherical_harmonics(1, v, normalize=False, normalization="component") / math.sqrt(
+            3.0
+        )
     torch.testing.assert_close(l1, ref.transpose(-1, -2), atol=1e-12, rtol=0)
     rot = random_rotations(1, seed=8)[0]
-    torch.testing.assert_close(wigner_D(rot, 1)[1:, 1:] @ l1, vector_to_l1(v @ rot.T), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        wigner_D(rot, 1)[1:, 1:] @ l1, vector_to_l1(v @ rot.T), atol=1e-12, rtol=0
+    )
     torch.testing.assert_close(l1_to_vector(l1), v)
 
 
@@ -127,17 +138,31 @@ def test_expand_per_degree_scales_each_irrep_uniformly() -> None:
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_edge_alignment_maps_edges_onto_y(dtype: torch.dtype) -> None:
     gen = torch.Generator().manual_seed(9)
-    special = torch.tensor([Y_AXIS, (0.0, -1.0, 0.0), (0.0, -3.0, 0.0), (0.0, 2.0, 0.0),
-                            (1e-7, -1.0, 0.0), (0.0, -1.0, 1e-7), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0)],
-                           dtype=torch.float64)
+    special = torch.tensor(
+        [
+            Y_AXIS,
+            (0.0, -1.0, 0.0),
+            (0.0, -3.0, 0.0),
+            (0.0, 2.0, 0.0),
+            (1e-7, -1.0, 0.0),
+            (0.0, -1.0, 1e-7),
+            (1.0, 0.0, 0.0),
+            (0.0, 0.0, -1.0),
+        ],
+        dtype=torch.float64,
+    )
     vec = torch.cat([torch.randn(200, 3, dtype=torch.float64, generator=gen), special]).to(dtype)
     rot = edge_alignment_rotation(vec)
     tol = 1e-6 if dtype == torch.float32 else 1e-12
     eye = torch.eye(3, dtype=dtype).expand_as(rot)
     torch.testing.assert_close(rot @ rot.mT, eye, atol=tol, rtol=0)
-    torch.testing.assert_close(torch.linalg.det(rot), torch.ones(len(vec), dtype=dtype), atol=tol, rtol=0)
+    torch.testing.assert_close(
+        torch.linalg.det(rot), torch.ones(len(vec), dtype=dtype), atol=tol, rtol=0
+    )
     aligned = (rot @ (vec / vec.norm(dim=-1, keepdim=True))[..., None])[..., 0]
-    torch.testing.assert_close(aligned, torch.tensor(Y_AXIS, dtype=dtype).expand_as(aligned), atol=tol, rtol=0)
+    torch.testing.assert_close(
+        aligned, torch.tensor(Y_AXIS, dtype=dtype).expand_as(aligned), atol=tol, rtol=0
+    )
     # only m = 0 is excited in the edge frame
     sh = spherical_harmonics(aligned, 2)
     assert sh[:, [1, 3, 4, 5, 7, 8]].abs().max() < 10 * tol
@@ -168,7 +193,9 @@ def random_graph(dtype: torch.dtype, seed: int = 10) -> tuple[torch.Tensor, torc
 Layer = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
-def equivariance_error(layer: Layer, x: torch.Tensor, pos: torch.Tensor, rot: torch.Tensor, l_max: int) -> float:
+def equivariance_error(
+    layer: Layer, x: torch.Tensor, pos: torch.Tensor, rot: torch.Tensor, l_max: int
+) -> float:
     """Relative error of f(D(R) x, R pos) = D(R) f(x, pos), R given in float64.
 
     Positions are rotated in float64 then rounded, so float32 only sees input rounding.
@@ -199,6 +226,7 @@ def bipartite_conv_layer(l_max: int, dtype: torch.dtype) -> Layer:
 
     def layer(x: torch.Tensor, pos: torch.Tensor) -> torch.Tensor:
         return conv(x[:16], edge_geometry(pos[:16], edges, l_max, pos_dst=pos[16:]), x_dst=x[16:])
+
     return layer
 
 
@@ -209,7 +237,9 @@ def pointwise(module_cls: type[nn.Module], dtype: torch.dtype, l_max: int, *args
 
 LAYERS = {
     "so2conv": lambda l_max, dtype: conv_layer(l_max, dtype),
-    "so2conv_src_only_mean": lambda l_max, dtype: conv_layer(l_max, dtype, use_dst=False, aggregate="mean"),
+    "so2conv_src_only_mean": lambda l_max, dtype: conv_layer(
+        l_max, dtype, use_dst=False, aggregate="mean"
+    ),
     "so2conv_bipartite": bipartite_conv_layer,
     "rmsnorm": lambda l_max, dtype: pointwise(EquivariantRMSNorm, dtype, l_max, C),
     "gate": lambda l_max, dtype: pointwise(Gate, dtype, l_max, C),
@@ -243,7 +273,9 @@ class PerComponentLinear(nn.Module):
 class FrameFreeConvolution(SO2Convolution):
     """Not equivariant on purpose: the SO(2) maps applied without rotating into the edge frame."""
 
-    def forward(self, x: torch.Tensor, geometry: EdgeGeometry, x_dst: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, geometry: EdgeGeometry, x_dst: torch.Tensor | None = None
+    ) -> torch.Tensor:
         eye = torch.eye(x.shape[-2], dtype=x.dtype).expand_as(geometry.wigner).contiguous()
         return super().forward(x, dataclasses.replace(geometry, wigner=eye), x_dst)
 
@@ -256,7 +288,10 @@ def test_checker_detects_broken_equivariance() -> None:
     per_component = PerComponentLinear(2)
     frame_free = FrameFreeConvolution(C, C, max_dist=4.0)
     assert equivariance_error(lambda x, p: per_component(x), x, pos, rot, 2) > 1e-2
-    assert equivariance_error(lambda x, p: frame_free(x, edge_geometry(p, edges)), x, pos, rot, 2) > 1e-2
+    assert (
+        equivariance_error(lambda x, p: frame_free(x, edge_geometry(p, edges)), x, pos, rot, 2)
+        > 1e-2
+    )
 
 
 @pytest.mark.parametrize("dtype", DTYPES)
@@ -290,6 +325,7 @@ def test_sinusoidal_encoding() -> None:
     enc = sinusoidal_encoding(d, 8, max_dist=1.0)
     assert enc.shape == (3, 8)
     torch.testing.assert_close(enc[0], torch.tensor([0.0] * 4 + [1.0] * 4))
-    torch.testing.assert_close(enc[:, 0], torch.sin(math.pi * d))  # slowest: half a period over [0, max_dist]
+    # slowest: half a period over [0, max_dist]
+    torch.testing.assert_close(enc[:, 0], torch.sin(math.pi * d))
     with pytest.raises(ValueError):
         sinusoidal_encoding(d, 7, 1.0)

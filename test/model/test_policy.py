@@ -4,13 +4,23 @@ import numpy as np
 import pytest
 import torch
 
-from icgrasp_ros.model.flow_matching import FlowState, sample_prior
 from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
-from icgrasp_ros.sim.objects import load_object
+from icgrasp_ros.model.flow_matching import FlowState, sample_prior
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.sim.objects import load_object
 
-TINY = PolicyConfig(channels=8, num_points=128, level_sizes=(32, 8), k_points=8, k_nodes=4, k_query=8,
-                    k_query_coarse=4, query_layers=1, heads=2, flow_steps=20)
+TINY = PolicyConfig(
+    channels=8,
+    num_points=128,
+    level_sizes=(32, 8),
+    k_points=8,
+    k_nodes=4,
+    k_query=8,
+    k_query_coarse=4,
+    query_layers=1,
+    heads=2,
+    flow_steps=20,
+)
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +42,9 @@ def test_sampled_grasps_are_se3_equivariant(cloud, seed):
     g = make_pose(random_rotations(1, rng)[0], rng.uniform(-1, 1, 3))
     x0 = sample_prior(12, torch.Generator().manual_seed(seed), TINY.noise_std)
     poses, widths = policy.plan(cloud, 12, seed=seed, noise=x0)
-    poses_g, widths_g = policy.plan(cloud @ g[:3, :3].T + g[:3, 3], 12, seed=seed,
-                                    noise=transformed_noise(x0, g[:3, :3]))
+    poses_g, widths_g = policy.plan(
+        cloud @ g[:3, :3].T + g[:3, 3], 12, seed=seed, noise=transformed_noise(x0, g[:3, :3])
+    )
     expected = g @ poses
     assert np.abs(expected[:, :3, 3] - poses_g[:, :3, 3]).max() < 1e-3
     assert rotation_angle_between(expected[:, :3, :3], poses_g[:, :3, :3]).max() < 1e-3
@@ -83,12 +94,15 @@ def test_corrupted_and_mismatched_checkpoints_are_clear_errors(tmp_path):
         GraspPolicy.load(tmp_path / "missing.pt")
 
 
-@pytest.mark.parametrize("points, match", [
-    (np.zeros((0, 3)), "finite points"),
-    (np.full((100, 3), np.nan), "finite points"),
-    (np.zeros((100, 2)), "shape"),
-    (np.array([["a", "b", "c"]] * 20), "numeric"),
-])
+@pytest.mark.parametrize(
+    "points, match",
+    [
+        (np.zeros((0, 3)), "finite points"),
+        (np.full((100, 3), np.nan), "finite points"),
+        (np.zeros((100, 2)), "shape"),
+        (np.array([["a", "b", "c"]] * 20), "numeric"),
+    ],
+)
 def test_malformed_clouds_raise_value_error(points, match):
     with pytest.raises(ValueError, match=match):
         GraspPolicy(TINY).plan(points, 4)
@@ -104,8 +118,7 @@ def test_nan_points_are_dropped_not_fatal(cloud):
 def test_training_works_after_planning_built_the_cached_constants(cloud):
     """plan() runs under inference mode; the constants it caches first (Wigner coefficients,
     degree indices) must still be usable by a training step in the same process."""
-    from icgrasp_ros.model import irreps
-    from icgrasp_ros.model import wigner
+    from icgrasp_ros.model import irreps, wigner
 
     for cache in (irreps.degree_of_components, wigner._wigner_coefficients, wigner._l2_basis):
         cache.cache_clear()
@@ -114,6 +127,8 @@ def test_training_works_after_planning_built_the_cached_constants(cloud):
     policy.plan(cloud, 2, seed=0)
     encoded = policy.encode_scene(policy.prepare(cloud, np.random.default_rng(0)).graph)
     x = sample_prior(2, torch.Generator().manual_seed(1), 1.0)
-    loss = sum(part.square().sum() for part in policy.displacement(encoded, x, torch.full((2,), 0.5)))
+    loss = sum(
+        part.square().sum() for part in policy.displacement(encoded, x, torch.full((2,), 0.5))
+    )
     loss.backward()
     assert policy.gripper_encoder.embedding.grad is not None

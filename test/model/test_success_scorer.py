@@ -4,14 +4,14 @@ features, the checkpoint round trip, the ranking, and the resumable outcome coll
 import numpy as np
 import pytest
 import torch
+from ros_helpers import TINY
 
 from icgrasp_ros.geometry import make_pose, random_rotations
-from icgrasp_ros.sim.objects import load_object, resolve_objects
-from icgrasp_ros.planning.planner import clear_against_cloud, rank_against_cloud
 from icgrasp_ros.model.policy import GraspPolicy
-from icgrasp_ros.training.scorer import collect_outcomes, fit_outcomes
 from icgrasp_ros.model.success_scorer import CUES, feature_dim, fit_scorer, grasp_features
-from ros_helpers import TINY
+from icgrasp_ros.planning.planner import clear_against_cloud, rank_against_cloud
+from icgrasp_ros.sim.objects import load_object, resolve_objects
+from icgrasp_ros.training.scorer import collect_outcomes, fit_outcomes
 
 
 @pytest.fixture(scope="module")
@@ -40,11 +40,15 @@ def test_scorer_features_are_invariant_to_moving_cloud_and_grasps_together(plann
     rng = np.random.default_rng(1)
     g = make_pose(random_rotations(1, rng)[0], rng.uniform(-0.5, 0.5, 3))
     moved = cloud @ g[:3, :3].T + g[:3, 3]
-    before = grasp_features(policy, policy.encode_cloud(cloud, 0), refined.poses, refined.widths, cues)
-    after = grasp_features(policy, policy.encode_cloud(moved, 0), g @ refined.poses, refined.widths, cues)
+    before = grasp_features(
+        policy, policy.encode_cloud(cloud, 0), refined.poses, refined.widths, cues
+    )
+    after = grasp_features(
+        policy, policy.encode_cloud(moved, 0), g @ refined.poses, refined.widths, cues
+    )
     assert before.shape == (8, feature_dim(TINY.channels, TINY.l_max))
     np.testing.assert_allclose(after, before, atol=1e-4)
-    assert np.abs(before[:, len(CUES):]).max() > 1e-3   # not trivially zero
+    assert np.abs(before[:, len(CUES) :]).max() > 1e-3  # not trivially zero
 
 
 def test_a_checkpoint_keeps_its_scorer_and_one_without_says_so(planned, tmp_path):
@@ -59,9 +63,13 @@ def test_a_checkpoint_keeps_its_scorer_and_one_without_says_so(planned, tmp_path
     scored.save(tmp_path / "scored.pt")
     loaded = GraspPolicy.load(tmp_path / "scored.pt")
     assert loaded.config.success_scorer
-    np.testing.assert_allclose(loaded.success_probability(loaded.encode_cloud(cloud, 0), refined.poses,
-                                                          refined.widths, cues),
-                               scored.success_probability(encoded, refined.poses, refined.widths, cues), atol=1e-6)
+    np.testing.assert_allclose(
+        loaded.success_probability(
+            loaded.encode_cloud(cloud, 0), refined.poses, refined.widths, cues
+        ),
+        scored.success_probability(encoded, refined.poses, refined.widths, cues),
+        atol=1e-6,
+    )
 
 
 @pytest.mark.parametrize("favoured", [0, 1])
@@ -71,29 +79,47 @@ def test_ranking_follows_the_scorer_and_puts_colliding_grasps_last(favoured):
     down = np.diag([1.0, -1.0, -1.0])
     tcps = [np.array([0.0, 0.0, 0.3]), np.array([0.3, 0.0, 0.3])]
     rng = np.random.default_rng(1)
-    cloud = np.concatenate([t + rng.normal(0, 0.002, (30, 3)) for t in tcps] + [rng.normal(0, 0.01, (200, 3))])
-    poses = np.stack([make_pose(down, t + [0.0, 0.0, 0.1]) for t in tcps] + [make_pose(down, np.zeros(3))])
+    cloud = np.concatenate(
+        [t + rng.normal(0, 0.002, (30, 3)) for t in tcps] + [rng.normal(0, 0.01, (200, 3))]
+    )
+    poses = np.stack(
+        [make_pose(down, t + [0.0, 0.0, 0.1]) for t in tcps] + [make_pose(down, np.zeros(3))]
+    )
     prob = np.zeros(3)
     prob[favoured] = 0.9
-    prob[2] = 0.99   # the scorer likes it, but it collides
-    ranked, _, scores, clear = rank_against_cloud(cloud, poses, np.full(3, 0.04), seed=0,
-                                                  success_of=lambda P, W, C: prob.copy())   # input order
+    prob[2] = 0.99  # the scorer likes it, but it collides
+    ranked, _, scores, clear = rank_against_cloud(
+        cloud,
+        poses,
+        np.full(3, 0.04),
+        seed=0,
+        # input order
+        success_of=lambda P, W, C: prob.copy(),
+    )
     assert list(clear) == [True, True, False]
     assert scores[0] == pytest.approx(0.9) and scores[-1] < 0
     np.testing.assert_allclose(ranked[0, :3, 3], poses[favoured, :3, 3], atol=0.02)
     # with a context of equal affinity to both, the scorer still decides
-    ranked, _, scores, _ = rank_against_cloud(cloud, poses, np.full(3, 0.04), seed=0,
-                                              success_of=lambda P, W, C: prob.copy(),
-                                              affinity_of=lambda P, W: np.zeros(len(P)))
+    ranked, _, scores, _ = rank_against_cloud(
+        cloud,
+        poses,
+        np.full(3, 0.04),
+        seed=0,
+        success_of=lambda P, W, C: prob.copy(),
+        affinity_of=lambda P, W: np.zeros(len(P)),
+    )
     assert scores[0] == pytest.approx(0.5 * (0.9 + 0.5))
     np.testing.assert_allclose(ranked[0, :3, 3], poses[favoured, :3, 3], atol=0.02)
 
 
 def test_outcome_collection_resumes_where_it_stopped_and_refuses_other_settings(tmp_path):
-    policy = GraspPolicy.load("base")   # a trained ϕ: an untrained one leaves hardly any grasp clear
+    # a trained ϕ: an untrained one leaves hardly any grasp clear
+    policy = GraspPolicy.load("base")
     names = ["proc/box_000", "proc/cylinder_000"]
     path = tmp_path / "outcomes.npz"
-    whole = collect_outcomes(policy, names, 2, seed=0, path=tmp_path / "whole.npz", num_grasps=6, progress=False)
+    whole = collect_outcomes(
+        policy, names, 2, seed=0, path=tmp_path / "whole.npz", num_grasps=6, progress=False
+    )
     collect_outcomes(policy, names, 1, seed=0, path=path, num_grasps=6, progress=False)
     resumed = collect_outcomes(policy, names, 2, seed=0, path=path, num_grasps=6, progress=False)
     for key in ("features", "success", "plan"):

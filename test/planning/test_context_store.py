@@ -94,4 +94,5 @@ def test_kill_9_loses_no_acknowledged_entry(tmp_path):
     acknowledged = acked.value
     assert acknowledged >= 50
     stored = ContextStore(path, capacity=10_000).count()
-    assert stored >= acknowledged     # every acknowledged add is on disk (one more may be in flight)
+    # every acknowledged add is on disk (one more may be in flight)
+    assert stored >= acknowledged

@@ -7,17 +7,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from icgrasp_ros.geometry import gripper
-from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
-from icgrasp_ros.planning.alignment import SETTINGS
-from icgrasp_ros.planning.context_transfer import carry_grasps, transfer_grasps
-from icgrasp_ros.planning.registration import Registration, feasible_choice, register, register_entries
-from icgrasp_ros.sim.dataset import file_for, load_object_grasps
-from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
-from icgrasp_ros.planning.refinement import above_plane, turnable_above_plane
-from icgrasp_ros.sim.objects import load_object
-from icgrasp_ros.planning.planner import FALLBACK_T, GraspPlanner, held_in_place
+from icgrasp_ros.geometry import gripper, make_pose, random_rotations, rotation_angle_between
 from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.planning.alignment import SETTINGS
+from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
+from icgrasp_ros.planning.context_transfer import carry_grasps, transfer_grasps
+from icgrasp_ros.planning.planner import FALLBACK_T, GraspPlanner, held_in_place
+from icgrasp_ros.planning.refinement import above_plane, turnable_above_plane
+from icgrasp_ros.planning.registration import (
+    Registration,
+    feasible_choice,
+    register,
+    register_entries,
+)
+from icgrasp_ros.sim.dataset import file_for, load_object_grasps
+from icgrasp_ros.sim.objects import load_object
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"
 
@@ -55,9 +59,12 @@ def test_transfer_moves_with_the_current_scene(views):
     grasp = make_pose(np.eye(3), a[5] - np.array([0.0, 0.0, gripper.TCP_Z]))
     cloud = moved(b, motion(4))
     g = motion(5)
-    poses, widths = transfer_grasps(cloud, [a, a], np.stack([grasp, grasp]), np.array([0.04, 0.05]), seed=0)
-    poses_g, widths_g = transfer_grasps(moved(cloud, g), [a, a], np.stack([grasp, grasp]), np.array([0.04, 0.05]),
-                                        seed=0)
+    poses, widths = transfer_grasps(
+        cloud, [a, a], np.stack([grasp, grasp]), np.array([0.04, 0.05]), seed=0
+    )
+    poses_g, widths_g = transfer_grasps(
+        moved(cloud, g), [a, a], np.stack([grasp, grasp]), np.array([0.04, 0.05]), seed=0
+    )
     assert len(poses) >= 1
     # float32 ICP ends within a fraction of a degree and millimetre of the moved result; an
     # implementation tied to world axes would land on other candidates (cm, tens of degrees)
@@ -84,17 +91,24 @@ def test_plan_starts_on_the_way_to_the_given_grasps(shipped, views, verified):
     plain, _ = shipped.plan(a, 8, seed=3)
     np.testing.assert_array_equal(shipped.plan(a, 8, seed=3, start=start, start_t=0.0)[0], plain)
     late, _ = shipped.plan(a, 8, seed=3, start=start, start_t=0.9)
-    near = lambda P: np.linalg.norm(gripper.tcp_positions(P) - gripper.tcp_positions(target[None]), axis=1)
+    near = lambda P: np.linalg.norm(
+        gripper.tcp_positions(P) - gripper.tcp_positions(target[None]), axis=1
+    )
     assert np.median(near(late)) < 0.02 < np.median(near(plain))
 
 
 def test_plan_from_time_one_returns_the_given_grasps(shipped, views, verified):
     a, _ = views
     target, width = verified
-    poses, widths = shipped.plan(a, 3, seed=3, start=(target[None], np.array([width])), start_t=1.0)
+    poses, widths = shipped.plan(
+        a, 3, seed=3, start=(target[None], np.array([width])), start_t=1.0
+    )
     # the same grasp, as given or as its jaw-swapped twin (the flow's rotation targets are the nearer one)
-    np.testing.assert_allclose(gripper.tcp_positions(poses), np.repeat(gripper.tcp_positions(target[None]), 3, 0),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        gripper.tcp_positions(poses),
+        np.repeat(gripper.tcp_positions(target[None]), 3, 0),
+        atol=1e-5,
+    )
     np.testing.assert_allclose(poses[:, :3, 2], np.repeat(target[None, :3, 2], 3, 0), atol=1e-5)
     np.testing.assert_allclose(np.abs(poses[:, :3, 0] @ target[:3, 0]), 1.0, atol=1e-5)
     np.testing.assert_allclose(widths, width, atol=1e-6)
@@ -118,21 +132,25 @@ def test_registration_picks_the_right_side_of_a_near_symmetric_object():
     assert right >= 10
 
 
-def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(shipped, views, verified):
+def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(
+    shipped, views, verified
+):
     a, b = views
     grasp, width = verified
     store = ContextStore(None, capacity=8)
     store.add(ContextEntry(a.astype(np.float32), grasp, width, "world", True))
     Q = motion(6)
     expected = gripper.tcp_positions((Q @ grasp)[None])
-    dist = lambda planner: np.linalg.norm(gripper.tcp_positions(planner.plan(moved(b, Q), 16, 10, 0).poses)
-                                          - expected, axis=1)
+    dist = lambda planner: np.linalg.norm(
+        gripper.tcp_positions(planner.plan(moved(b, Q), 16, 10, 0).poses) - expected, axis=1
+    )
     assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.9))) < 0.02
     assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.0))) > 0.02
 
 
-def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_earlier(shipped, views, verified,
-                                                                                      monkeypatch):
+def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_earlier(
+    shipped, views, verified, monkeypatch
+):
     a, b = views
     grasp, width = verified
     store = ContextStore(None, capacity=8)
@@ -147,38 +165,46 @@ def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_ea
     start, start_t = planner._start(cloud, store.entries(), 0, plane)
     assert start_t == FALLBACK_T
     np.testing.assert_allclose(gripper.tcp_positions(start[0])[0], tcp, atol=0.02)
-    kept, kept_t = planner._start(cloud, store.entries(), 0, np.append(-jaw, jaw @ tcp + 0.5))   # far below
+    # far below
+    kept, kept_t = planner._start(cloud, store.entries(), 0, np.append(-jaw, jaw @ tcp + 0.5))
     assert kept_t == 0.9 and len(kept[0]) == 1
     used = []
     plan = shipped.plan
-    monkeypatch.setattr(shipped, "plan", lambda *a, **kw: used.append(kw["start_t"]) or plan(*a, **kw))
+    monkeypatch.setattr(
+        shipped, "plan", lambda *a, **kw: used.append(kw["start_t"]) or plan(*a, **kw)
+    )
     result = planner.plan(cloud, 8, 10, 0, support_plane=plane)
     assert used[0] == FALLBACK_T
     assert above_plane(result.poses, result.widths, plane).all()
 
 
-def test_a_stored_success_on_the_object_as_it_lies_is_planned_again_first(shipped, views, verified):
+def test_a_stored_success_on_the_object_as_it_lies_is_planned_again_first(
+    shipped, views, verified
+):
     """On a support, the entry's own cloud again: the registration leaves the object where it
     lay, and the grasp that held there comes first, as it was (the flow would move it)."""
     a, _ = views
     grasp, width = verified
     store = ContextStore(None, capacity=8)
     store.add(ContextEntry(a.astype(np.float32), grasp, width, "world", True))
-    below = np.array([0.0, 0.0, 1.0, 1.0])                # a table a metre down: every grasp clears it
+    # a table a metre down: every grasp clears it
+    below = np.array([0.0, 0.0, 1.0, 1.0])
     planner = GraspPlanner(shipped, store, transfer_t=0.99)
     result = planner.plan(a, 8, 10, 0, support_plane=below)
     np.testing.assert_allclose(result.poses[0], grasp, atol=1e-5)
     assert result.scores[0] >= 1.0 > result.scores[1] and np.all(np.diff(result.scores) <= 0)
     moved_away = planner.plan(moved(a, motion(6)), 8, 10, 0, support_plane=below)
-    assert moved_away.scores[0] < 1.0                        # moved: nothing is held in place
+    assert moved_away.scores[0] < 1.0  # moved: nothing is held in place
 
 
 def test_held_in_place_needs_the_stored_pose_within_a_tenth_of_a_millimetre():
     stored = make_pose(np.eye(3), np.array([0.1, 0.0, 0.2]))[None]
     shifted = stored.copy()
     shifted[0, 0, 3] += 5e-4
-    c, s = np.cos(0.01), np.sin(0.01)                        # turned by 0.6 degrees about z
-    turned = stored @ make_pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
+    c, s = np.cos(0.01), np.sin(0.01)  # turned by 0.6 degrees about z
+    turned = stored @ make_pose(
+        np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3)
+    )
     carried = np.concatenate([stored, shifted, turned])
     np.testing.assert_array_equal(held_in_place(carried, stored), [True, False, False])
     assert held_in_place(stored, np.zeros((0, 4, 4))).shape == (1,)
@@ -187,18 +213,24 @@ def test_held_in_place_needs_the_stored_pose_within_a_tenth_of_a_millimetre():
 def test_a_near_equal_alternative_that_keeps_the_grasp_off_the_table_replaces_the_best():
     """A symmetric shape about the grasp: the best motion sends the grasp through the table
     (z < 0), an alternative fits the grasp's surroundings about as well and keeps it above."""
-    grasp = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.2])          # top-down, above z = 0
-    flip = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.0])            # upside down: through it
+    grasp = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.2])  # top-down, above z = 0
+    # upside down: through it
+    flip = make_pose(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.0])
     table = np.array([0.0, 0.0, 1.0, 0.0])
     feasible = lambda P, W: turnable_above_plane(P, W, table)
-    assert not feasible((flip @ grasp)[None], np.array([0.05]))[0] and feasible(grasp[None], np.array([0.05]))[0]
+    assert (
+        not feasible((flip @ grasp)[None], np.array([0.05]))[0]
+        and feasible(grasp[None], np.array([0.05]))[0]
+    )
     bound = SETTINGS.symmetry_slack * 0.002 + SETTINGS.focus_tolerance
     best = Registration(flip, 0.001, 0.002, (Registration(np.eye(4), 0.003, bound - 1e-4),))
     assert np.array_equal(feasible_choice(best, grasp, 0.05, feasible).T, np.eye(4))
     far = Registration(flip, 0.001, 0.002, (Registration(np.eye(4), 0.003, bound + 1e-4),))
-    assert feasible_choice(far, grasp, 0.05, feasible) is far          # the grasp's surroundings fit worse
+    # the grasp's surroundings fit worse
+    assert feasible_choice(far, grasp, 0.05, feasible) is far
     none = Registration(flip, 0.001, 0.002, (Registration(flip, 0.001, 0.002),))
-    assert feasible_choice(none, grasp, 0.05, feasible) is none        # nothing better: as registered
+    # nothing better: as registered
+    assert feasible_choice(none, grasp, 0.05, feasible) is none
     poses, _ = carry_grasps([best], grasp[None], np.array([0.05]), feasible)
     np.testing.assert_allclose(poses[0], grasp)
 
@@ -213,18 +245,24 @@ def mug_on_table(rotation):
     pose = settle_on_table(obj, rotation)
     surface, _ = obj.sample_surface(2000, np.random.default_rng(0))
     grasps = load_object_grasps(file_for(DATASET, "proc/mug_001")).grasps
-    on_handle = grasp_hits(surface, task_region_mask(obj, surface, "handle"), grasps.poses, grasps.widths)
+    on_handle = grasp_hits(
+        surface, task_region_mask(obj, surface, "handle"), grasps.poses, grasps.widths
+    )
     world = pose @ grasps.poses[on_handle]
     i = np.flatnonzero(above_plane(world, grasps.widths[on_handle], [0.0, 0.0, 1.0, 0.0]))[0]
-    return GraspExecutor(Scene(obj, pose, table=True)), world[i], grasps.widths[on_handle][i:i + 1]
+    return (
+        GraspExecutor(Scene(obj, pose, table=True)),
+        world[i],
+        grasps.widths[on_handle][i : i + 1],
+    )
 
 
 def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
     """Two camera views of a mug that did not move: plain registration lays the first view's
     visible side on the second's (the handle grasp lands 4.6 cm off); on a support the motion
     that leaves the mug where it lies is decided on too, and wins."""
-    from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
     from icgrasp_ros.geometry.point_cloud import downsample
+    from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 
     rng = np.random.default_rng([1, 0])
     scene, grasp, width = mug_on_table(random_rotations(1, rng)[0])
@@ -232,15 +270,22 @@ def test_on_a_support_an_unmoved_object_is_registered_where_it_lies():
     second = capture_cloud(scene, 1, rng, DepthCamera(noise_std=0.001))
     tcp = gripper.tcp_positions(grasp[None])
     off = lambda reg: np.linalg.norm(gripper.tcp_positions((reg.T @ grasp)[None]) - tcp)
-    plain, = register_entries(second, [first], grasp[None], seed=0)
+    (plain,) = register_entries(second, [first], grasp[None], seed=0)
     table = lambda P, W: turnable_above_plane(P, W, np.array([0.0, 0.0, 1.0, 0.0]))
-    supported, = register_entries(second, [first], grasp[None], seed=0, widths=width, feasible=table)
+    (supported,) = register_entries(
+        second, [first], grasp[None], seed=0, widths=width, feasible=table
+    )
     assert off(plain) > 0.03 and off(supported) < 0.01
-    assert len(supported.alternatives) < len(SETTINGS.symmetry_turns)   # it keeps the grasp off the table: no twins
+    # it keeps the grasp off the table: no twins
+    assert len(supported.alternatives) < len(SETTINGS.symmetry_turns)
     never = lambda P, W: np.zeros(len(P), dtype=bool)
-    twinned, = register_entries(second, [first], grasp[None], seed=0, widths=width, feasible=never)
-    np.testing.assert_allclose(twinned.T, supported.T)                  # twins never win the registration
-    assert len(twinned.alternatives) >= 3 * len(SETTINGS.symmetry_turns)         # but join its alternatives
+    (twinned,) = register_entries(
+        second, [first], grasp[None], seed=0, widths=width, feasible=never
+    )
+    # twins never win the registration
+    np.testing.assert_allclose(twinned.T, supported.T)
+    # but join its alternatives
+    assert len(twinned.alternatives) >= 3 * len(SETTINGS.symmetry_turns)
 
 
 def test_on_a_support_opposite_single_views_of_an_unmoved_mug_register_where_it_lies():
@@ -252,14 +297,25 @@ def test_on_a_support_opposite_single_views_of_an_unmoved_mug_register_where_it_
 
     scene, grasp, width = mug_on_table(np.eye(3))
     centre, camera = scene.scene.pose[:3, 3], DepthCamera(noise_std=0.001)
-    eye = lambda azimuth: centre + 0.5 * np.array([np.cos(0.7) * np.cos(azimuth), np.cos(0.7) * np.sin(azimuth),
-                                                   np.sin(0.7)])
+    eye = lambda azimuth: (
+        centre
+        + 0.5
+        * np.array([np.cos(0.7) * np.cos(azimuth), np.cos(0.7) * np.sin(azimuth), np.sin(0.7)])
+    )
     first = camera.capture(scene, eye(0.0), centre, np.random.default_rng(1))
     second = camera.capture(scene, eye(np.pi), centre, np.random.default_rng(2))
     table = lambda P, W: turnable_above_plane(P, W, np.array([0.0, 0.0, 1.0, 0.0]))
-    off = lambda up: np.linalg.norm(gripper.tcp_positions((register_entries(
-        second, [first], grasp[None], seed=0, widths=width, feasible=table, up=up)[0].T @ grasp)[None])
-        - gripper.tcp_positions(grasp[None]))
+    off = lambda up: np.linalg.norm(
+        gripper.tcp_positions(
+            (
+                register_entries(
+                    second, [first], grasp[None], seed=0, widths=width, feasible=table, up=up
+                )[0].T
+                @ grasp
+            )[None]
+        )
+        - gripper.tcp_positions(grasp[None])
+    )
     assert off(None) > 0.05
     assert off(np.array([0.0, 0.0, 1.0])) < 0.005
 
@@ -272,7 +328,9 @@ def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):
     far = grasp.copy()
     far[:3, 3] += [0.0, 0.08, 0.0]
     cloud = moved(b, motion(7))
-    poses, _ = transfer_grasps(cloud, [a, a, a], np.stack([grasp, near, far]), np.full(3, width), seed=0)
+    poses, _ = transfer_grasps(
+        cloud, [a, a, a], np.stack([grasp, near, far]), np.full(3, width), seed=0
+    )
     tcp = gripper.tcp_positions(poses)
     assert len(poses) == 2
     expected = gripper.tcp_positions(motion(7)[None] @ np.stack([grasp, near]))
@@ -280,22 +338,28 @@ def test_a_transferred_grasp_that_lands_alone_is_outvoted(views, verified):
 
 
 def test_distance_field_pairs_are_the_nearest_points_to_the_voxel(views):
-    from icgrasp_ros.planning.alignment import DistanceField, exact_pairs
     import torch
+
+    from icgrasp_ros.planning.alignment import DistanceField, exact_pairs
+
     a, _ = views
     field = DistanceField(a)
-    queries = torch.as_tensor(a[::7] + np.random.default_rng(0).normal(0, 0.01, (len(a[::7]), 3)),
-                              dtype=torch.float32)[None]
+    queries = torch.as_tensor(
+        a[::7] + np.random.default_rng(0).normal(0, 0.01, (len(a[::7]), 3)), dtype=torch.float32
+    )[None]
     d_field, p_field = field.pairs(queries)
     d_exact, p_exact = exact_pairs(torch.as_tensor(a, dtype=torch.float32))(queries)
-    slack = np.sqrt(3) * SETTINGS.voxel   # the query rounds to its voxel, the pair is one point of the nearest voxel
+    # the query rounds to its voxel, the pair is one point of the nearest voxel
+    slack = np.sqrt(3) * SETTINGS.voxel
     assert torch.all((d_field - d_exact).abs() <= slack)
     assert torch.all(torch.linalg.norm(queries - p_field, dim=-1) <= d_exact + 2 * slack)
 
 
 def test_exact_pairs_are_the_brute_force_nearest_points():
-    from icgrasp_ros.planning.alignment import exact_pairs
     import torch
+
+    from icgrasp_ros.planning.alignment import exact_pairs
+
     rng = np.random.default_rng(4)
     target = torch.as_tensor(rng.normal(0, 0.05, (500, 3)), dtype=torch.float32)
     queries = torch.as_tensor(rng.normal(0, 0.06, (3, 40, 3)), dtype=torch.float32)
@@ -307,6 +371,7 @@ def test_exact_pairs_are_the_brute_force_nearest_points():
 
 def test_bench_transfer_measures_registrations_against_the_true_motions():
     from icgrasp_ros.bench.transfer import bench_transfer
+
     result = bench_transfer(["rand/0810", "rand/0811"], 2, (2,), 0, DATASET, progress=False)
     row = result["sizes"]["2"]
     assert result["scenes"] == 2 and row["entries"] == 4
@@ -320,10 +385,13 @@ def test_distinct_grasps_merges_near_copies_only():
 
     def at_tcp(R, tcp):
         return make_pose(R, np.asarray(tcp) - R @ np.array([0.0, 0.0, gripper.TCP_Z]))
+
     c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
     a = at_tcp(np.eye(3), [0.0, 0.0, 0.0])
-    copy = at_tcp(np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]), [0.002, 0.0, 0.0])  # turned about its approach, 2 mm off
-    tilted = at_tcp(np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]), [0.0, 0.0, 0.0])  # same centre, approach 30° off
+    # turned about its approach, 2 mm off
+    copy = at_tcp(np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]), [0.002, 0.0, 0.0])
+    # same centre, approach 30° off
+    tilted = at_tcp(np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]), [0.0, 0.0, 0.0])
     far = at_tcp(np.eye(3), [0.0, 0.03, 0.0])
     assert distinct_grasps(np.stack([a, copy])) == 1
     assert distinct_grasps(np.stack([a, copy, far])) == 2
@@ -334,7 +402,13 @@ def test_entries_register_the_same_batched_as_alone(views):
     """register_entries runs all entries' stages in one batch (grouped by subset sizes): each
     entry must land as it does registered on its own, a small cloud (smaller subsets, its own
     group) included; a batch that mixed entries' points or candidates would move them."""
-    from icgrasp_ros.planning.registration import _prepare_source, _prepare_target, _register, register_entries
+    from icgrasp_ros.planning.registration import (
+        _prepare_source,
+        _prepare_target,
+        _register,
+        register_entries,
+    )
+
     a, b = views
     target = moved(b, motion(8))
     entries = [moved(a, motion(9)), moved(a[:200], motion(10)), moved(a, motion(11))]
@@ -342,25 +416,35 @@ def test_entries_register_the_same_batched_as_alone(views):
     poses = np.stack([motion(9) @ grasp, motion(10) @ grasp, motion(11) @ grasp])
     batched = register_entries(target, entries, poses, seed=3)
     for i, (cloud, pose) in enumerate(zip(entries, poses)):
-        source = _prepare_source(cloud, np.random.default_rng([3, i]), gripper.tcp_positions(pose[None])[0])
+        source = _prepare_source(
+            cloud, np.random.default_rng([3, i]), gripper.tcp_positions(pose[None])[0]
+        )
         alone = _register(_prepare_target(target, np.random.default_rng(3)), [source])[0]
-        assert np.allclose(batched[i].T, alone.T, atol=1e-6) and abs(batched[i].residual - alone.residual) < 1e-7
+        assert (
+            np.allclose(batched[i].T, alone.T, atol=1e-6)
+            and abs(batched[i].residual - alone.residual) < 1e-7
+        )
 
 
 def test_distance_field_voxels_are_the_nearest_grid_voxels_clamped(views):
     """The field's flat voxel index (float arithmetic, one matmul) equals the integer rounding
     and clamping it replaced, for points inside and far outside the grid."""
-    from icgrasp_ros.planning.alignment import DistanceField
     import torch
+
+    from icgrasp_ros.planning.alignment import DistanceField
+
     a, _ = views
     field = DistanceField(a)
-    pts = torch.as_tensor(np.random.default_rng(5).uniform(a.min(0) - 0.2, a.max(0) + 0.2, (4000, 3)),
-                          dtype=torch.float32)
+    pts = torch.as_tensor(
+        np.random.default_rng(5).uniform(a.min(0) - 0.2, a.max(0) + 0.2, (4000, 3)),
+        dtype=torch.float32,
+    )
     top = field.top.long()
     i = torch.minimum(((pts - field.lo) / SETTINGS.voxel).round().long().clamp(min=0), top)
     expected = (i * torch.tensor([(top[1] + 1) * (top[2] + 1), top[2] + 1, 1])).sum(-1)
     assert torch.equal(field._voxel(pts), expected)
-    assert (expected == 0).any() and (expected == field.field.numel() - 1).any()   # both clamps exercised
+    # both clamps exercised
+    assert (expected == 0).any() and (expected == field.field.numel() - 1).any()
 
 
 def test_bench_view_pairs_carries_a_handle_grasp_onto_a_fresh_view_of_the_unmoved_mug():
@@ -370,8 +454,9 @@ def test_bench_view_pairs_carries_a_handle_grasp_onto_a_fresh_view_of_the_unmove
     pairs = result["pairs"]
     assert set(pairs) == {"mug unmoved", "mug moved"} and result["visibility"]
     assert pairs["mug unmoved"]["count"] == pairs["mug moved"]["count"] >= 1
-    assert pairs["mug unmoved"]["on_region"] == 1.0                 # the grasp stays on the handle
-    assert pairs["mug unmoved"]["allowed"] == 1.0                   # the shown grasp was above the table
+    assert pairs["mug unmoved"]["on_region"] == 1.0  # the grasp stays on the handle
+    # the shown grasp was above the table
+    assert pairs["mug unmoved"]["allowed"] == 1.0
     for r in pairs.values():
         assert 0.0 <= r["on_region_off_table"] <= r["on_region"] <= 1.0
         allowed = r["on_region_off_table_allowed"]

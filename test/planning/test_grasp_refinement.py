@@ -4,12 +4,18 @@ through the table about its jaw axis so it closes on the same contacts from abov
 import numpy as np
 import pytest
 
-from icgrasp_ros.geometry import gripper
-from icgrasp_ros.geometry import make_pose, random_rotations
-from icgrasp_ros.planning.refinement import OPEN_MARGIN, TURNS, _turned, above_plane, refine_against_cloud, turn_above_plane
+from icgrasp_ros.geometry import gripper, make_pose, random_rotations
+from icgrasp_ros.planning.refinement import (
+    OPEN_MARGIN,
+    TURNS,
+    _turned,
+    above_plane,
+    refine_against_cloud,
+    turn_above_plane,
+)
 
 TABLE = np.array([0.0, 0.0, 1.0, 0.0])
-FROM_BELOW = np.eye(3)                 # approach +z: the palm under the table
+FROM_BELOW = np.eye(3)  # approach +z: the palm under the table
 
 
 def grasp_at(tcp: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -23,25 +29,36 @@ def contact_cloud(tcp: np.ndarray) -> np.ndarray:
 
 def test_above_plane_checks_every_box_corner_at_the_executors_opening():
     rng = np.random.default_rng(0)
-    poses = np.stack([make_pose(R, rng.uniform(-0.1, 0.2, 3)) for R in random_rotations(2000, rng)])
+    poses = np.stack(
+        [make_pose(R, rng.uniform(-0.1, 0.2, 3)) for R in random_rotations(2000, rng)]
+    )
     widths = rng.uniform(0, gripper.MAX_WIDTH, 2000)
-    corners_above = lambda T, w: np.all((gripper.box_corners(w) @ T[:3, :3].T + T[:3, 3])[:, 2] >= 0)
-    expected = [corners_above(T, min(w + OPEN_MARGIN, gripper.MAX_WIDTH)) for T, w in zip(poses, widths)]
+    corners_above = lambda T, w: np.all(
+        (gripper.box_corners(w) @ T[:3, :3].T + T[:3, 3])[:, 2] >= 0
+    )
+    expected = [
+        corners_above(T, min(w + OPEN_MARGIN, gripper.MAX_WIDTH)) for T, w in zip(poses, widths)
+    ]
     at_width = [corners_above(T, w) for T, w in zip(poses, widths)]
     np.testing.assert_array_equal(above_plane(poses, widths, TABLE), expected)
-    np.testing.assert_array_equal(above_plane(poses, widths, 3 * TABLE), expected)   # any normal length
-    assert 0 < np.sum(expected) < 2000 and expected != at_width   # both kinds, and the opening matters
+    # any normal length
+    np.testing.assert_array_equal(above_plane(poses, widths, 3 * TABLE), expected)
+    # both kinds, and the opening matters
+    assert 0 < np.sum(expected) < 2000 and expected != at_width
 
 
 def test_a_grasp_from_under_the_table_is_turned_to_close_on_the_same_contacts():
     tcp = np.array([0.0, 0.0, 0.04])
     up = grasp_at(tcp, FROM_BELOW)
     assert not above_plane(up[None], np.array([0.04]), TABLE)[0]
-    poses, ok = turn_above_plane(contact_cloud(tcp), up[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    poses, ok = turn_above_plane(
+        contact_cloud(tcp), up[None], np.array([0.04]), TABLE, np.random.default_rng(0)
+    )
     assert ok[0] and above_plane(poses, np.array([0.04]), TABLE)[0]
-    np.testing.assert_allclose(gripper.tcp_positions(poses)[0], tcp, atol=1e-9)    # same contacts:
-    assert abs(poses[0, :3, 0] @ up[:3, 0]) > 1 - 1e-9                              # same jaw axis
-    assert poses[0, 2, 2] < 1e-9                                                    # not from below
+    np.testing.assert_allclose(gripper.tcp_positions(poses)[0], tcp, atol=1e-9)  # same contacts:
+    assert abs(poses[0, :3, 0] @ up[:3, 0]) > 1 - 1e-9  # same jaw axis
+    # not from below
+    assert poses[0, 2, 2] < 1e-9
 
 
 def test_the_smallest_turn_that_clears_the_plane_is_taken():
@@ -59,9 +76,11 @@ def test_the_smallest_turn_that_clears_the_plane_is_taken():
 
 
 def test_a_grasp_no_turn_can_save_is_flagged_and_left_as_it_was():
-    tcp = np.array([0.0, 0.0, -0.01])     # fingertip centre under the table
+    tcp = np.array([0.0, 0.0, -0.01])  # fingertip centre under the table
     T = grasp_at(tcp, np.diag([1.0, -1.0, -1.0]))
-    poses, ok = turn_above_plane(contact_cloud(tcp), T[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    poses, ok = turn_above_plane(
+        contact_cloud(tcp), T[None], np.array([0.04]), TABLE, np.random.default_rng(0)
+    )
     assert not ok[0]
     np.testing.assert_array_equal(poses[0], T)
 
@@ -70,12 +89,17 @@ def test_a_turn_into_the_cloud_is_not_taken():
     tcp = np.array([0.0, 0.0, 0.04])
     up = grasp_at(tcp, FROM_BELOW)
     # a tube about the jaw axis through the palm of every turn
-    ring = [[x, 0.07 * np.cos(a), tcp[2] + 0.07 * np.sin(a)] for x in np.linspace(-0.1, 0.1, 21)
-            for a in np.linspace(0, 2 * np.pi, 72, endpoint=False)]
+    ring = [
+        [x, 0.07 * np.cos(a), tcp[2] + 0.07 * np.sin(a)]
+        for x in np.linspace(-0.1, 0.1, 21)
+        for a in np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    ]
     cloud = np.vstack([contact_cloud(tcp), ring])
     _, ok = turn_above_plane(cloud, up[None], np.array([0.04]), TABLE, np.random.default_rng(0))
     assert not ok[0]
-    _, ok = turn_above_plane(contact_cloud(tcp), up[None], np.array([0.04]), TABLE, np.random.default_rng(0))
+    _, ok = turn_above_plane(
+        contact_cloud(tcp), up[None], np.array([0.04]), TABLE, np.random.default_rng(0)
+    )
     assert ok[0]
 
 
@@ -83,28 +107,32 @@ def test_a_turn_into_the_cloud_is_not_taken():
 def test_box_corners_span_the_palm_and_fingers(width):
     c = gripper.box_corners(width)
     assert c.shape == (24, 3)
-    assert np.isclose(c[:, 0].max(), gripper.PALM_HALF[0])            # the palm is the widest part
-    assert np.isclose(c[8:, 0].max(), width / 2 + gripper.FINGER_THICK)  # fingers just outside the opening
+    assert np.isclose(c[:, 0].max(), gripper.PALM_HALF[0])  # the palm is the widest part
+    # fingers just outside the opening
+    assert np.isclose(c[8:, 0].max(), width / 2 + gripper.FINGER_THICK)
     np.testing.assert_allclose(gripper.box_corners(np.array([width, width])), np.stack([c, c]))
 
 
 def test_refinement_with_a_plane_keeps_only_variants_above_it():
     rng = np.random.default_rng(1)
-    box = rng.uniform([-0.02, -0.03, 0.0], [0.02, 0.03, 0.05], (400, 3))          # an object on the table
+    # an object on the table
+    box = rng.uniform([-0.02, -0.03, 0.0], [0.02, 0.03, 0.05], (400, 3))
     tcps = box[rng.integers(len(box), size=600)] + rng.normal(0, 0.005, (600, 3))
     poses = np.stack([grasp_at(p, R) for p, R in zip(tcps, random_rotations(600, rng))])
     widths = rng.uniform(0.02, 0.06, 600)
     free = refine_against_cloud(box, poses, widths)
     held = refine_against_cloud(box, poses, widths, TABLE)
     assert np.all(above_plane(held.poses[held.clear], held.widths[held.clear], TABLE))
-    assert not np.all(above_plane(free.poses[free.clear], free.widths[free.clear], TABLE))   # it mattered
+    # it mattered
+    assert not np.all(above_plane(free.poses[free.clear], free.widths[free.clear], TABLE))
     assert held.clear.sum() > 0
 
 
 def test_clearance_counts_the_points_between_the_pads_of_the_kept_variant():
     tcp = np.array([0.0, 0.0, 0.3])
-    down = np.diag([1.0, -1.0, -1.0])           # approach -z, from above
-    poses = np.stack([grasp_at(tcp, down), grasp_at(tcp + [0.5, 0.0, 0.0], down)])   # the second holds air
+    down = np.diag([1.0, -1.0, -1.0])  # approach -z, from above
+    # the second holds air
+    poses = np.stack([grasp_at(tcp, down), grasp_at(tcp + [0.5, 0.0, 0.0], down)])
     refined = refine_against_cloud(contact_cloud(tcp), poses, np.full(2, 0.04))
     assert list(refined.clear) == [True, False]
     assert list(refined.enclosed) == [20, 0]
@@ -126,6 +154,7 @@ def test_ranking_puts_the_grasp_with_more_surface_between_the_pads_first(bigger)
     assert clear.all() and scores[0] > scores[1]
     np.testing.assert_allclose(gripper.tcp_positions(ranked[0]), tcps[bigger], atol=0.02)
     # with a context the affinity takes contact's place: equal affinity, equal scores
-    _, _, scores, _ = rank_against_cloud(cloud, poses, np.full(2, 0.04), seed=0,
-                                         affinity_of=lambda P, W: np.zeros(len(P)))
+    _, _, scores, _ = rank_against_cloud(
+        cloud, poses, np.full(2, 0.04), seed=0, affinity_of=lambda P, W: np.zeros(len(P))
+    )
     assert scores[0] == scores[1]

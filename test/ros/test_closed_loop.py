@@ -24,6 +24,7 @@ PLANNER = {"checkpoint": "base", "num_grasps": 8, "seed": 3}
 def domain():
     import os
     import random
+
     os.environ["ROS_DOMAIN_ID"] = str(random.Random(os.getpid()).randint(101, 200))
 
 
@@ -32,27 +33,35 @@ def test_buffer_grows_only_with_successes():
         rows = [loop.episode(r, new_pose=r > 0) for r in range(2)]
         store = loop.planner.planner.store
         results = [res for ep in loop.sim.history + [loop.sim.episode] for res in ep.executed]
-        assert all(0 < r.executed <= 4 for r in rows) and len(results) == sum(r.executed for r in rows)
+        assert all(0 < r.executed <= 4 for r in rows) and len(results) == sum(
+            r.executed for r in rows
+        )
         assert store.count(success=True) == sum(res.success for res in results)
         assert store.count(success=False) == sum(not res.success for res in results)
-        first = results[:rows[0].executed]
-        assert rows[0].context == 0 and rows[1].context == min(16, sum(res.success for res in first))
+        first = results[: rows[0].executed]
+        assert rows[0].context == 0 and rows[1].context == min(
+            16, sum(res.success for res in first)
+        )
 
 
 def test_task_mode_rejects_a_grasp_that_holds_outside_the_region():
-    far_away = "sphere:0.5,0.5,0.5,0.01"   # object frame: no surface point lies in it
-    with ClosedLoop(PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 4, "task_region": far_away}) as loop:
+    far_away = "sphere:0.5,0.5,0.5,0.01"  # object frame: no surface point lies in it
+    with ClosedLoop(
+        PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 4, "task_region": far_away}
+    ) as loop:
         row = loop.episode(0, new_pose=False)
         assert row.lift_success > 0, "the check needs a grasp that holds"
         assert row.task_hit == 0 and row.task_success == 0
         assert loop.planner.planner.store.count(success=True) == 0
         assert loop.planner.planner.store.count(success=False) == row.executed
         from icgrasp_ros.ros.experiment import _reachable
-        assert _reachable(loop, DATASET, seed=0) is False   # no verified grasp reaches that region
+
+        assert _reachable(loop, DATASET, seed=0) is False  # no verified grasp reaches that region
 
 
 def test_sim_rejects_a_malformed_task_region():
     from rclpy.parameter import Parameter
+
     with ClosedLoop(PLANNER, {"object": OBJECT}) as loop:
         result = loop.sim.set_parameters([Parameter("task_region", value="sphere:1,2")])[0]
         assert not result.successful and "sphere" in result.reason
@@ -60,27 +69,39 @@ def test_sim_rejects_a_malformed_task_region():
 
 
 def test_demonstrations_reach_the_context():
-    with ClosedLoop(PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 2, "task_region": "handle"}) as loop:
+    with ClosedLoop(
+        PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 2, "task_region": "handle"}
+    ) as loop:
         loop.episode(0, new_pose=False)
         loop.clear_context()
         from icgrasp_ros.ros.experiment import _demonstration_poses
+
         poses = _demonstration_poses(loop, DATASET, 3, seed=0)
         assert len(poses) == 3
         from icgrasp_ros.ros.experiment import _reachable
+
         assert _reachable(loop, DATASET, seed=0) is True
         assert loop.demonstrate(poses) == 3
-        assert loop.sim.batches == 1   # the demonstration's cloud was not planned on
-        pose, cloud, number = loop.sim.object_pose.copy(), loop.sim.cloud.copy(), loop.sim.episode.number
-        loop.sim.reset(keep_pose=True)   # the next grasps, on the object as it was demonstrated on
+        assert loop.sim.batches == 1  # the demonstration's cloud was not planned on
+        pose, cloud, number = (
+            loop.sim.object_pose.copy(),
+            loop.sim.cloud.copy(),
+            loop.sim.episode.number,
+        )
+        loop.sim.reset(keep_pose=True)  # the next grasps, on the object as it was demonstrated on
         assert np.array_equal(loop.sim.object_pose, pose) and loop.sim.episode.number == number + 1
-        assert not np.array_equal(loop.sim.cloud, cloud) and not loop.sim.episode.executed   # a fresh view
+        # a fresh view
+        assert not np.array_equal(loop.sim.cloud, cloud) and not loop.sim.episode.executed
         row = loop.episode(1, new_pose=False)
         assert row.context == 3 and row.executed > 0
 
 
 def test_demonstrations_put_the_object_down_anew_until_the_pose_allows_them(monkeypatch):
     from icgrasp_ros.ros import experiment
-    with ClosedLoop(PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 2, "task_region": "handle"}) as loop:
+
+    with ClosedLoop(
+        PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 2, "task_region": "handle"}
+    ) as loop:
         calls = []
 
         def fewer_at_first(loop_, dataset, count, seed):
@@ -89,21 +110,26 @@ def test_demonstrations_put_the_object_down_anew_until_the_pose_allows_them(monk
             if len(calls) < 3:
                 return np.zeros((0, 4, 4))
             tops = loop_.sim.cloud[np.argsort(-loop_.sim.cloud[:, 2])[:count]]
-            return np.stack([make_pose(np.diag([1.0, -1.0, -1.0]), p + [0.0, 0.0, TCP_Z]) for p in tops])
+            return np.stack(
+                [make_pose(np.diag([1.0, -1.0, -1.0]), p + [0.0, 0.0, TCP_Z]) for p in tops]
+            )
 
         monkeypatch.setattr(experiment, "_demonstration_poses", fewer_at_first)
         assert experiment._demonstrate(loop, DATASET, 2, seed=0) == 2
-        assert len(calls) == 3 and not np.allclose(calls[0], calls[1])   # put down anew each time
+        assert len(calls) == 3 and not np.allclose(calls[0], calls[1])  # put down anew each time
         assert loop.planner.planner.store.count(success=True) == 2
         from rclpy.parameter import Parameter
+
         loop.sim.set_parameters([Parameter("task_region", value="")])
-        loop.sim.reset()   # plain mode: no region, so nothing to demonstrate and no pose is tried
+        loop.sim.reset()  # plain mode: no region, so nothing to demonstrate and no pose is tried
         assert experiment._demonstrate(loop, DATASET, 2, seed=0) == 0 and len(calls) == 3
 
 
 def test_a_broken_object_is_left_out_of_the_draw_and_replaced(capsys):
     from icgrasp_ros.ros.experiment import draw_objects
-    assert draw_objects("rand/0168,proc/box_000", 2, seed=0) == ["proc/box_000"]   # nothing to replace it
+
+    # nothing to replace it
+    assert draw_objects("rand/0168,proc/box_000", 2, seed=0) == ["proc/box_000"]
     for seed in range(4):
         drawn = draw_objects("rand/0168,proc/box_000,proc/mug_000", 2, seed)
         assert drawn == ["proc/box_000", "proc/mug_000"]
@@ -113,8 +139,23 @@ def test_a_broken_object_is_left_out_of_the_draw_and_replaced(capsys):
 def test_self_improve_reports_each_round():
     parser = argparse.ArgumentParser()
     add_arguments(parser)
-    args = parser.parse_args(["--objects", "proc/box_000,proc/mug_000", "--num-objects", "2", "--rounds", "2",
-                              "--execute-top-k", "2", "--num-grasps", "8", "--checkpoint", "base", "--quiet"])
+    args = parser.parse_args(
+        [
+            "--objects",
+            "proc/box_000,proc/mug_000",
+            "--num-objects",
+            "2",
+            "--rounds",
+            "2",
+            "--execute-top-k",
+            "2",
+            "--num-grasps",
+            "8",
+            "--checkpoint",
+            "base",
+            "--quiet",
+        ]
+    )
     result = self_improve(args)
     assert result["objects"] == ["proc/box_000", "proc/mug_000"]
     assert [r["round"] for r in result["rounds"]] == [0, 1]
@@ -130,11 +171,17 @@ def test_round_means_over_reachable_poses_leave_the_others_out():
     grasps executed, as the plain means), and plain mode has none."""
     from icgrasp_ros.ros.closed_loop import EpisodeRow
     from icgrasp_ros.ros.experiment import _round_means
-    rows = [[EpisodeRow(0, "a", 0, 4, 1.0, 1.0, 1.0, 10.0, True)], [EpisodeRow(0, "b", 0, 2, 0.5, 0.0, 0.0, 10.0, False)],
-            [EpisodeRow(0, "c", 0, 4, 0.5, 0.5, 0.25, 10.0, True)]]
+
+    rows = [
+        [EpisodeRow(0, "a", 0, 4, 1.0, 1.0, 1.0, 10.0, True)],
+        [EpisodeRow(0, "b", 0, 2, 0.5, 0.0, 0.0, 10.0, False)],
+        [EpisodeRow(0, "c", 0, 4, 0.5, 0.5, 0.25, 10.0, True)],
+    ]
     r = _round_means(rows, 1)[0]
     assert r["task_hit"] == pytest.approx((4 * 1.0 + 0 + 4 * 0.5) / 10)
     assert r["reachable_share"] == pytest.approx(2 / 3)
-    assert r["task_hit_reachable"] == pytest.approx(0.75) and r["task_success_reachable"] == pytest.approx(0.625)
+    assert r["task_hit_reachable"] == pytest.approx(0.75) and r[
+        "task_success_reachable"
+    ] == pytest.approx(0.625)
     plain = [[EpisodeRow(0, "a", 0, 4, 1.0, 1.0, 1.0, 10.0)]]
     assert "task_hit_reachable" not in _round_means(plain, 1)[0]

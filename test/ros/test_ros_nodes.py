@@ -9,6 +9,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from ros_helpers import box_cloud, header, init_context, spin_until, tiny_checkpoint
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
@@ -17,8 +18,6 @@ from visualization_msgs.msg import MarkerArray
 from icgrasp_ros.ros.conversions import cloud_to_xyz, matrix_to_pose, xyz_to_cloud
 from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import SimNode
-
-from ros_helpers import box_cloud, header, init_context, spin_until, tiny_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -42,9 +41,12 @@ class Probe:
         self.success = self.node.create_publisher(PoseStamped, "grasp_success", 10)
         self.failure = self.node.create_publisher(PoseStamped, "grasp_failure", 10)
         self.got: dict[str, list] = {"grasps": [], "widths": [], "scores": [], "markers": []}
-        for topic, kind, key in (("grasps", PoseArray, "grasps"), ("grasps/widths", Float32MultiArray, "widths"),
-                                 ("grasps/scores", Float32MultiArray, "scores"),
-                                 ("grasps/markers", MarkerArray, "markers")):
+        for topic, kind, key in (
+            ("grasps", PoseArray, "grasps"),
+            ("grasps/widths", Float32MultiArray, "widths"),
+            ("grasps/scores", Float32MultiArray, "scores"),
+            ("grasps/markers", MarkerArray, "markers"),
+        ):
             self.node.create_subscription(kind, topic, lambda m, k=key: self.got[k].append(m), 10)
 
 
@@ -62,9 +64,13 @@ def rig(context, checkpoint, tmp_path):
 
 
 def make_planner(context, checkpoint, db, **params) -> PlannerNode:
-    overrides = [Parameter("checkpoint", value=checkpoint), Parameter("context_db", value=str(db)),
-                 Parameter("num_grasps", value=6), Parameter("flow_steps", value=4),
-                 *(Parameter(k, value=v) for k, v in params.items())]
+    overrides = [
+        Parameter("checkpoint", value=checkpoint),
+        Parameter("context_db", value=str(db)),
+        Parameter("num_grasps", value=6),
+        Parameter("flow_steps", value=4),
+        *(Parameter(k, value=v) for k, v in params.items()),
+    ]
     return PlannerNode(context=context, parameter_overrides=overrides)
 
 
@@ -73,7 +79,9 @@ def send_cloud(probe: Probe, ex, msg: PointCloud2, expect_plan: bool = True) -> 
     before = len(probe.got["grasps"])
     for _ in range(40):
         probe.points.publish(msg)
-        if spin_until(ex, lambda: len(probe.got["grasps"]) > before, timeout=0.5 if expect_plan else 0.1):
+        if spin_until(
+            ex, lambda: len(probe.got["grasps"]) > before, timeout=0.5 if expect_plan else 0.1
+        ):
             return True
         if not expect_plan:
             return False
@@ -84,15 +92,27 @@ def test_cloud_in_gives_grasps_widths_scores_markers(rig):
     planner, probe, ex = rig
     h = header(sec=5)
     assert send_cloud(probe, ex, xyz_to_cloud(box_cloud(), h))
-    assert spin_until(ex, lambda: probe.got["markers"] and probe.got["scores"] and probe.got["widths"])
-    grasps, widths, scores = probe.got["grasps"][-1], probe.got["widths"][-1], probe.got["scores"][-1]
+    assert spin_until(
+        ex, lambda: probe.got["markers"] and probe.got["scores"] and probe.got["widths"]
+    )
+    grasps, widths, scores = (
+        probe.got["grasps"][-1],
+        probe.got["widths"][-1],
+        probe.got["scores"][-1],
+    )
     assert grasps.header.frame_id == "world" and grasps.header.stamp.sec == 5
     assert len(grasps.poses) == len(widths.data) == len(scores.data) == 6
     assert list(scores.data) == sorted(scores.data, reverse=True)
-    q = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w] for p in grasps.poses])
+    q = np.array(
+        [
+            [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
+            for p in grasps.poses
+        ]
+    )
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-5)
     pos = np.array([[p.position.x, p.position.y, p.position.z] for p in grasps.poses])
-    assert np.linalg.norm(pos - box_cloud().mean(0), axis=1).max() < 1.0   # untrained test model: loosely near
+    # untrained test model: loosely near
+    assert np.linalg.norm(pos - box_cloud().mean(0), axis=1).max() < 1.0
     markers = probe.got["markers"][-1].markers
     assert len(markers) == 7 and all(m.header.frame_id == "world" for m in markers[1:])
 
@@ -127,7 +147,8 @@ def test_success_grows_context_and_survives_restart(context, checkpoint, tmp_pat
     again = make_planner(context, checkpoint, db)
     assert again.planner.store.count() == count
     (entry, *_) = again.planner.store.entries()
-    assert entry.frame_id == "world" and 0.04 < entry.width <= 0.08   # width estimated from the box (5 cm)
+    # width estimated from the box (5 cm)
+    assert entry.frame_id == "world" and 0.04 < entry.width <= 0.08
     ex.shutdown()
     probe.node.destroy_node()
     again.destroy_node()
@@ -141,14 +162,33 @@ def padded_big_endian_cloud(points: np.ndarray, h) -> PointCloud2:
     point_step, row_step = 32, 32 * width + 16
     buf = np.zeros((rows, row_step), np.uint8)
     for r in range(rows):
-        rec = np.zeros(width, dtype=np.dtype({"names": list("xyz"), "formats": [">f8"] * 3,
-                                              "offsets": [4, 12, 20], "itemsize": point_step}))
+        rec = np.zeros(
+            width,
+            dtype=np.dtype(
+                {
+                    "names": list("xyz"),
+                    "formats": [">f8"] * 3,
+                    "offsets": [4, 12, 20],
+                    "itemsize": point_step,
+                }
+            ),
+        )
         for i, n in enumerate("xyz"):
-            rec[n] = pts[r * width:(r + 1) * width, i]
+            rec[n] = pts[r * width : (r + 1) * width, i]
         buf[r, : width * point_step] = np.frombuffer(rec.tobytes(), np.uint8)
-    msg = PointCloud2(header=h, height=rows, width=width, is_bigendian=True, point_step=point_step,
-                      row_step=row_step, is_dense=True)
-    msg.fields = [PointField(name=n, offset=4 + 8 * i, datatype=PointField.FLOAT64, count=1) for i, n in enumerate("xyz")]
+    msg = PointCloud2(
+        header=h,
+        height=rows,
+        width=width,
+        is_bigendian=True,
+        point_step=point_step,
+        row_step=row_step,
+        is_dense=True,
+    )
+    msg.fields = [
+        PointField(name=n, offset=4 + 8 * i, datatype=PointField.FLOAT64, count=1)
+        for i, n in enumerate("xyz")
+    ]
     msg.data = buf.tobytes()
     return msg
 
@@ -167,8 +207,13 @@ def bad_clouds():
         f.datatype = PointField.INT32
     truncated = xyz_to_cloud(box_cloud(), h)
     truncated.data = bytes(truncated.data)[:100]
-    return {"empty": xyz_to_cloud(np.zeros((0, 3)), h), "all_nan": xyz_to_cloud(np.full((50, 3), np.nan), h),
-            "no_xyz": no_xyz, "int_fields": int_fields, "truncated": truncated}
+    return {
+        "empty": xyz_to_cloud(np.zeros((0, 3)), h),
+        "all_nan": xyz_to_cloud(np.full((50, 3), np.nan), h),
+        "no_xyz": no_xyz,
+        "int_fields": int_fields,
+        "truncated": truncated,
+    }
 
 
 @pytest.mark.parametrize("name", list(bad_clouds()))
@@ -190,7 +235,9 @@ def test_unusual_but_valid_clouds_are_planned(rig):
     assert len(planner.planner.clouds[31 * 10**9][1]) <= 2048
 
 
-@pytest.mark.parametrize("case", ["zero_quaternion", "far_pose", "unknown_stamp", "wrong_frame", "nan_pose"])
+@pytest.mark.parametrize(
+    "case", ["zero_quaternion", "far_pose", "unknown_stamp", "wrong_frame", "nan_pose"]
+)
 def test_bad_outcomes_are_rejected_without_touching_the_buffer(rig, case):
     planner, probe, ex = rig
     assert send_cloud(probe, ex, xyz_to_cloud(box_cloud(), header(sec=40)))
@@ -198,7 +245,9 @@ def test_bad_outcomes_are_rejected_without_touching_the_buffer(rig, case):
     T = grasp_on_box()
     msg = success_at(T, sec=40)
     if case == "zero_quaternion":
-        msg.pose.orientation.x = msg.pose.orientation.y = msg.pose.orientation.z = msg.pose.orientation.w = 0.0
+        msg.pose.orientation.x = msg.pose.orientation.y = msg.pose.orientation.z = (
+            msg.pose.orientation.w
+        ) = 0.0
     elif case == "far_pose":
         msg.pose.position.x = 3.0
     elif case == "unknown_stamp":
@@ -218,7 +267,7 @@ def test_bad_outcomes_are_rejected_without_touching_the_buffer(rig, case):
 def test_non_unit_quaternion_is_normalised_and_stored(rig):
     planner, probe, ex = rig
     assert send_cloud(probe, ex, xyz_to_cloud(box_cloud(), header(sec=50)))
-    msg = success_at(grasp_on_box(), sec=0)          # zero stamp: the latest cloud
+    msg = success_at(grasp_on_box(), sec=0)  # zero stamp: the latest cloud
     o = msg.pose.orientation
     o.x, o.y, o.z, o.w = 2 * o.x, 2 * o.y, 2 * o.z, 2 * o.w
     for _ in range(40):
@@ -231,13 +280,20 @@ def test_non_unit_quaternion_is_normalised_and_stored(rig):
 
 def test_parameters_out_of_range_are_refused(rig):
     planner, _, _ = rig
-    for name, value in (("num_grasps", 0), ("flow_steps", 1000), ("context_size", 65), ("checkpoint", "/nope.pt"),
-                        ("support_plane", [0.0, 1.0]), ("plane_topup", 17), ("explore_factor", 0)):
+    for name, value in (
+        ("num_grasps", 0),
+        ("flow_steps", 1000),
+        ("context_size", 65),
+        ("checkpoint", "/nope.pt"),
+        ("support_plane", [0.0, 1.0]),
+        ("plane_topup", 17),
+        ("explore_factor", 0),
+    ):
         (res,) = planner.set_parameters([Parameter(name, value=value)])
         assert not res.successful and res.reason, name
     (res,) = planner.set_parameters([Parameter("num_grasps", value=3)])
     assert res.successful
-    for topup in (0, 3):   # reaches the planner
+    for topup in (0, 3):  # reaches the planner
         assert planner.set_parameters([Parameter("plane_topup", value=topup)])[0].successful
         assert planner.planner.topup == topup
     assert planner.set_parameters([Parameter("explore_factor", value=2)])[0].successful
@@ -264,8 +320,13 @@ def test_services_plan_on_request_and_clear_context(rig):
 
 def test_sim_executes_grasps_and_outcomes_reach_the_buffer(context, checkpoint, tmp_path):
     planner = make_planner(context, checkpoint, tmp_path / "loop.sqlite", num_grasps=4)
-    sim = SimNode(context=context, parameter_overrides=[Parameter("object", value="proc/box_000"),
-                                                        Parameter("execute_top_k", value=4)])
+    sim = SimNode(
+        context=context,
+        parameter_overrides=[
+            Parameter("object", value="proc/box_000"),
+            Parameter("execute_top_k", value=4),
+        ],
+    )
     ex = SingleThreadedExecutor(context=context)
     for n in (planner, sim):
         ex.add_node(n)
@@ -276,9 +337,18 @@ def test_sim_executes_grasps_and_outcomes_reach_the_buffer(context, checkpoint, 
     assert len(sim.episode.executed) >= 4
     successes = sum(r.success for r in sim.episode.executed)
     failures = len(sim.episode.executed) - successes
-    assert spin_until(ex, lambda: planner.planner.store.count() + planner.planner.store.count(False)
-                      + planner.rejected >= len(sim.episode.executed), timeout=10)
-    assert planner.planner.store.count() <= successes and planner.planner.store.count(False) <= failures
+    assert spin_until(
+        ex,
+        lambda: (
+            planner.planner.store.count() + planner.planner.store.count(False) + planner.rejected
+            >= len(sim.episode.executed)
+        ),
+        timeout=10,
+    )
+    assert (
+        planner.planner.store.count() <= successes
+        and planner.planner.store.count(False) <= failures
+    )
     ex.shutdown()
     sim.destroy_node()
     planner.destroy_node()

@@ -1,12 +1,11 @@
 """Antipodal candidates: geometry of contacts, widths, frames and the pre-filter (issue 2)."""
 
 import numpy as np
+from conftest import BOX_SIZE
 
 from icgrasp_ros.geometry import gripper
 from icgrasp_ros.sim.antipodal import collision_free, grasp_frames, ray_exit, sample_antipodal
 from icgrasp_ros.sim.objects import load_object
-
-from conftest import BOX_SIZE
 
 
 def test_ray_exit_through_a_box(box):
@@ -33,7 +32,9 @@ def test_candidates_are_antipodal_and_fit(box):
     g = sample_antipodal(box, 200, np.random.default_rng(1))
     assert len(g) > 50
     assert np.all(g.widths < gripper.MAX_WIDTH) and np.all(g.widths > 0)
-    np.testing.assert_allclose(np.linalg.norm(g.contacts[:, 1] - g.contacts[:, 0], axis=1), g.widths, atol=1e-9)
+    np.testing.assert_allclose(
+        np.linalg.norm(g.contacts[:, 1] - g.contacts[:, 0], axis=1), g.widths, atol=1e-9
+    )
     # both contacts between the pads: in the gripper frame they sit on ±x with y = 0
     for T, c, w in zip(g.poses, g.contacts, g.widths):
         local = (c - T[:3, 3]) @ T[:3, :3]
@@ -46,7 +47,7 @@ def test_candidates_are_antipodal_and_fit(box):
 
 def test_prefilter_rejects_palm_through_object(box):
     c1, c2 = np.array([[-0.025, 0, 0.0]]), np.array([[0.025, 0, 0.0]])
-    deep = grasp_frames(c1, c2, np.zeros(1), np.array([0.06]))   # palm pushed into the box
+    deep = grasp_frames(c1, c2, np.zeros(1), np.array([0.06]))  # palm pushed into the box
     shallow = grasp_frames(c1, c2, np.zeros(1), np.array([0.0]))
     pts, _ = box.sample_surface(3000, np.random.default_rng(0))
     keep = collision_free(pts, np.concatenate([deep, shallow]), np.array([0.05, 0.05]), 0.01)

@@ -21,6 +21,7 @@ def test_build_two_objects_end_to_end(tmp_path):
     assert "rand/0168" in broken.error and len(broken.grasps) == 0
     # stored grasps really hold when executed again from the file
     from icgrasp_ros.sim.objects import load_object
+
     ex = GraspExecutor(Scene(load_object("proc/box_000"), np.eye(4), table=False))
     results = ex.execute_many(good.grasps.poses[:5], good.grasps.widths[:5])
     assert sum(r.success for r in results) >= 4

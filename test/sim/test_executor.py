@@ -2,16 +2,15 @@
 
 import numpy as np
 import pytest
-
-from icgrasp_ros.geometry import gripper
-from icgrasp_ros.bench.sim import PROTOCOL_VARIANTS
-from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
-from icgrasp_ros.sim.executor import GraspExecutor, Scene, settle_on_table
-from icgrasp_ros.geometry import make_pose, random_rotations
-
 from conftest import BOX_SIZE
 
-TOP_DOWN = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])  # approach -z world, close along world x
+from icgrasp_ros.bench.sim import PROTOCOL_VARIANTS
+from icgrasp_ros.geometry import gripper, make_pose, random_rotations
+from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
+from icgrasp_ros.sim.executor import GraspExecutor, Scene, settle_on_table
+
+# approach -z world, close along world x
+TOP_DOWN = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
 BOX_TOP = BOX_SIZE[2]
 
 
@@ -22,7 +21,9 @@ def top_down(center, R=TOP_DOWN):
 
 @pytest.fixture
 def on_table(box):
-    return GraspExecutor(Scene(box, make_pose(np.eye(3), np.array([0, 0, BOX_SIZE[2] / 2])), table=True))
+    return GraspExecutor(
+        Scene(box, make_pose(np.eye(3), np.array([0, 0, BOX_SIZE[2] / 2])), table=True)
+    )
 
 
 def test_grasp_across_short_side_holds(on_table):
@@ -42,7 +43,8 @@ def test_palm_inside_box_is_collision(on_table):
 
 
 def test_side_wider_than_opening_fails(on_table):
-    across_long_side = np.array([[0, 1.0, 0], [1.0, 0, 0], [0, 0, -1.0]])  # close along world y (12 cm)
+    # close along world y (12 cm)
+    across_long_side = np.array([[0, 1.0, 0], [1.0, 0, 0], [0, 0, -1.0]])
     r = on_table.execute(top_down([0, 0, BOX_TOP - 0.02], across_long_side), gripper.MAX_WIDTH)
     assert not r.success
 
@@ -73,6 +75,7 @@ def test_approach_is_plus_z_and_closing_is_plus_minus_x_in_sim(box):
     # closing moves the fingers towards each other along the hand's x axis
     d.ctrl[3:5] = -10.0
     import mujoco
+
     mujoco.mj_step(m, d, nstep=50)
     after = [(d.geom_xpos[g] - T[:3, 3]) @ R for g in ex.finger_geoms]
     assert after[0][0] < local[0][0] - 0.005 and after[1][0] > local[1][0] + 0.005
@@ -91,7 +94,9 @@ def test_executor_is_deterministic(box):
     poses = [top_down(np.array([0, 0, 0.02]) + rng.normal(0, 0.01, 3)) for _ in range(4)]
     first = [ex.execute(T, 0.05) for T in poses]
     again = [ex.execute(T, 0.05) for T in poses]
-    fresh = GraspExecutor(Scene(box, np.eye(4), table=False)).execute_many(np.array(poses), np.full(4, 0.05))
+    fresh = GraspExecutor(Scene(box, np.eye(4), table=False)).execute_many(
+        np.array(poses), np.full(4, 0.05)
+    )
     assert first == again == fresh
 
 
@@ -116,7 +121,9 @@ def test_camera_cloud_lies_on_the_surface(box):
     assert np.abs(outside).max() < 1e-4
     # a single view sees at most three faces of a box (points on edges aside)
     on_face = np.abs(np.abs(local) - half) < 1e-4
-    counts = [np.sum(on_face[:, i] & (np.sign(local[:, i]) == s)) for i in range(3) for s in (-1, 1)]
+    counts = [
+        np.sum(on_face[:, i] & (np.sign(local[:, i]) == s)) for i in range(3) for s in (-1, 1)
+    ]
     assert 1 <= sum(c > 0.05 * len(local) for c in counts) <= 3
 
 
@@ -149,11 +156,17 @@ def test_pads_chatter_on_a_held_object_and_the_window_sees_through_it():
     ex._fingers_touching = lambda: steps.append(touching()) or steps[-1]
     top = np.vstack(obj.parts)[:, 2].max()
     r = ex.execute(top_down([0, 0, top - 0.015]), gripper.MAX_WIDTH)
-    final = steps[-ex.protocol.window_steps():]
+    final = steps[-ex.protocol.window_steps() :]
     assert r.success and r.drift < 0.005 and r.lift_height > 0.09
-    assert not all(left and right for left, right in final), "no chatter: the window is not exercised"
-    one_step = GraspExecutor(Scene(obj, np.eye(4), table=False), PROTOCOL_VARIANTS["one_step_touch"])
-    assert one_step.execute(top_down([0, 0, top - 0.015]), gripper.MAX_WIDTH).success == all(final[-1])
+    assert not all(left and right for left, right in final), (
+        "no chatter: the window is not exercised"
+    )
+    one_step = GraspExecutor(
+        Scene(obj, np.eye(4), table=False), PROTOCOL_VARIANTS["one_step_touch"]
+    )
+    assert one_step.execute(top_down([0, 0, top - 0.015]), gripper.MAX_WIDTH).success == all(
+        final[-1]
+    )
 
 
 def test_touch_window_counts_a_pad_that_touched_at_any_step(box):

@@ -13,14 +13,21 @@ def test_catalogue_selection_and_split():
     assert len([n for n in ids if n.startswith("proc/")]) >= 100
     assert "rand/0000" in ids and "rand/0799" in ids and "rand/0800" not in ids
     assert ood[0] == "rand/0800" and ood[-1] == "rand/0899" and len(ood) == 100
-    assert resolve_objects("rand/0003-0005,proc/mug_001") == ["rand/0003", "rand/0004", "rand/0005", "proc/mug_001"]
+    assert resolve_objects("rand/0003-0005,proc/mug_001") == [
+        "rand/0003",
+        "rand/0004",
+        "rand/0005",
+        "proc/mug_001",
+    ]
 
 
 def test_random_urdf_loads_as_convex_parts():
     obj = load_object("rand/0000")
     assert len(obj.parts) > 1 and obj.mass == objects.RANDOM_URDF_MASS
     assert 0.02 < obj.extents.max() < 0.2
-    np.testing.assert_allclose(0.5 * (np.vstack(obj.parts).min(0) + np.vstack(obj.parts).max(0)), 0, atol=1e-9)
+    np.testing.assert_allclose(
+        0.5 * (np.vstack(obj.parts).min(0) + np.vstack(obj.parts).max(0)), 0, atol=1e-9
+    )
 
 
 def test_broken_random_urdf_is_rejected_by_name():
@@ -34,13 +41,16 @@ def test_procedural_object_with_regions():
     assert objects.MASS_RANGE[0] <= obj.mass <= objects.MASS_RANGE[1]
 
 
-@pytest.mark.parametrize("parts, match", [
-    ([np.full((8, 3), np.nan)], "non-finite"),
-    ([np.zeros((8, 3))], "degenerate|zero volume"),
-    ([np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]])], "degenerate|zero volume"),
-    ([], "no mesh parts"),
-    ([np.random.default_rng(0).random((20, 3)) * 2.0], "larger than"),
-])
+@pytest.mark.parametrize(
+    "parts, match",
+    [
+        ([np.full((8, 3), np.nan)], "non-finite"),
+        ([np.zeros((8, 3))], "degenerate|zero volume"),
+        ([np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.0]])], "degenerate|zero volume"),
+        ([], "no mesh parts"),
+        ([np.random.default_rng(0).random((20, 3)) * 2.0], "larger than"),
+    ],
+)
 def test_validate_rejects_broken_meshes(parts, match):
     with pytest.raises(BrokenMeshError, match=f"bad/thing.*({match})"):
         objects.validate("bad/thing", parts)

@@ -30,8 +30,19 @@ def _extents(parts) -> np.ndarray:
 def test_family_list():
     assert len(FAMILIES) >= 12
     assert len(set(FAMILIES)) == len(FAMILIES)
-    for family in ("box", "cylinder", "capsule", "cone", "torus", "mug", "bottle",
-                   "l_shape", "t_shape", "hammer", "cross"):
+    for family in (
+        "box",
+        "cylinder",
+        "capsule",
+        "cone",
+        "torus",
+        "mug",
+        "bottle",
+        "l_shape",
+        "t_shape",
+        "hammer",
+        "cross",
+    ):
         assert family in FAMILIES
 
 
@@ -77,8 +88,19 @@ def test_name_round_trip(family):
     assert procedural_name(family, 17) == f"proc/{family}_017"
 
 
-@pytest.mark.parametrize("name", ["", "mug_001", "proc/mug", "proc/mug_", "proc/teapot_001",
-                                  "proc/mug_01a", "other/mug_001", "proc/mug_0017"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "",
+        "mug_001",
+        "proc/mug",
+        "proc/mug_",
+        "proc/teapot_001",
+        "proc/mug_01a",
+        "other/mug_001",
+        "proc/mug_0017",
+    ],
+)
 def test_bad_names_rejected(name):
     with pytest.raises(ValueError):
         parse_procedural_name(name)
@@ -93,8 +115,9 @@ def test_unknown_family_and_bad_index_raise():
         make_procedural("mug", -1)
 
 
-@pytest.mark.parametrize("family,required",
-                         [("mug", {"handle", "body"}), ("hammer", {"head", "handle"})])
+@pytest.mark.parametrize(
+    "family,required", [("mug", {"handle", "body"}), ("hammer", {"head", "handle"})]
+)
 def test_region_maps(family, required):
     regions = named_region_parts(family)
     assert required <= set(regions)

@@ -10,21 +10,32 @@ import pytest
 import torch
 import yaml
 
-from icgrasp_ros.sim import dataset
 from icgrasp_ros.geometry.gripper import tcp_positions
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
-from icgrasp_ros.training.train import TrainConfig, train, training_loss
+from icgrasp_ros.sim import dataset
 from icgrasp_ros.training.data import draw_batch, load_samples
+from icgrasp_ros.training.train import TrainConfig, train, training_loss
 
-TINY = dict(channels=8, num_points=128, level_sizes=[32, 8], k_points=8, k_nodes=4, k_query=8,
-            k_query_coarse=4, query_layers=1, heads=2)
+TINY = dict(
+    channels=8,
+    num_points=128,
+    level_sizes=[32, 8],
+    k_points=8,
+    k_nodes=4,
+    k_query=8,
+    k_query_coarse=4,
+    query_layers=1,
+    heads=2,
+)
 OBJECT = "proc/cylinder_001"
 
 
 @pytest.fixture(scope="module")
 def one_object(tmp_path_factory):
     out = tmp_path_factory.mktemp("ds")
-    dataset.build([OBJECT], out, dataset.BuildConfig(max_grasps=64, max_candidates=300), progress=False)
+    dataset.build(
+        [OBJECT], out, dataset.BuildConfig(max_grasps=64, max_candidates=300), progress=False
+    )
     return out
 
 
@@ -36,7 +47,9 @@ def test_tiny_model_overfits_one_object(one_object):
     rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
     losses = []
     for _ in range(200):
-        loss = training_loss(policy, draw_batch(samples, 2, 16, 128, policy.config.pos_scale, 0.0, rng), gen)
+        loss = training_loss(
+            policy, draw_batch(samples, 2, 16, 128, policy.config.pos_scale, 0.0, rng), gen
+        )
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -49,13 +62,24 @@ def test_tiny_model_overfits_one_object(one_object):
     poses, _ = policy.plan(s.surface, 32, seed=1)
     ref = s.positions + 0.1034 * s.rotations[:, :, 2]
     d = np.linalg.norm(tcp_positions(poses)[:, None] - ref[None], axis=-1).min(1)
-    assert np.median(d) < 0.02                                        # stated distance: 2 cm
+    assert np.median(d) < 0.02  # stated distance: 2 cm
 
 
 def _config(path, one_object, steps):
-    cfg = dict(dataset=str(one_object), objects=OBJECT, val_objects=OBJECT, policy=TINY, steps=steps,
-               scenes_per_batch=2, grasps_per_scene=4, checkpoint_every=3, val_every=3, val_scenes=1,
-               val_grasps=2, threads=1)
+    cfg = dict(
+        dataset=str(one_object),
+        objects=OBJECT,
+        val_objects=OBJECT,
+        policy=TINY,
+        steps=steps,
+        scenes_per_batch=2,
+        grasps_per_scene=4,
+        checkpoint_every=3,
+        val_every=3,
+        val_scenes=1,
+        val_grasps=2,
+        threads=1,
+    )
     path.write_text(yaml.safe_dump(cfg))
     return path
 
@@ -65,7 +89,8 @@ def test_train_resume_continues_the_same_run(one_object, tmp_path):
     full = tmp_path / "full"
     train(TrainConfig.from_file(cfg_path), full, progress=False)
     part = tmp_path / "part"
-    train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)   # an interrupted run
+    # an interrupted run
+    train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)
     train(TrainConfig.from_file(cfg_path), part, resume=True, progress=False)
     a, b = GraspPolicy.load(full / "last.pt"), GraspPolicy.load(part / "last.pt")
     for (name, pa), pb in zip(a.state_dict().items(), b.state_dict().values()):
@@ -78,9 +103,21 @@ def test_train_resume_continues_the_same_run(one_object, tmp_path):
 def test_two_process_ddp_training(one_object, tmp_path):
     cfg_path = _config(tmp_path / "c.yaml", one_object, 3)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "icgrasp_ros.training.train", "--config", str(cfg_path), "--out", str(tmp_path / "ddp"), "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "icgrasp_ros.training.train",
+        "--config",
+        str(cfg_path),
+        "--out",
+        str(tmp_path / "ddp"),
+        "--no-progress",
+    ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert GraspPolicy.load(tmp_path / "ddp" / "last.pt").meta["step"] == 3
-
