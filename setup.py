@@ -22,23 +22,33 @@ setup(
         "ros-jazzy-common-interfaces",
         "ros-jazzy-rmw-fastrtps-cpp",
         "torch>=2.2,<3",
-        "mujoco>=3.1",
-        "numpy>=1.24",
+        "mujoco>=4.1,<5",
+        "numpy>=1.24,<3",
         "scipy>=1.10",
         "trimesh>=4.0",
         "tqdm>=4.60",
         "matplotlib>=3.7",
-        "e3nn>=0.5",
         "pyyaml>=5",
     ],
     extras_require={
-        "test": ["pytest>=7", "colcon-common-extensions", "ros-jazzy-ament-package"],
+        # e3nn: the reference the equivariant layer is tested and benchmarked against
+        "test": [
+            "pytest>=7",
+            "colcon-common-extensions",
+            "ros-jazzy-ament-package",
+            "e3nn>=0.5",
+            "ruff>=0.6",
+        ],
+        "bench": ["e3nn>=0.5"],
         "data": ["pybullet>=3.2"],
     },
     zip_safe=True,
     maintainer="icgrasp_ros developers",
     maintainer_email="dev@icgrasp.invalid",
-    description="SE(3)-equivariant flow-matching grasp planner with in-context adaptation, and its MuJoCo twin.",
+    description=(
+        "SE(3)-equivariant flow-matching grasp planner with in-context adaptation, and its "
+        "MuJoCo twin."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -3,8 +3,9 @@
 By default glibc serves every allocation above 128 KiB (a threshold that adapts upwards only
 after such blocks are freed) with its own ``mmap`` and returns it to the kernel on ``free``,
 so each flow step's temporaries fault their pages in anew. Keeping freed memory in the heap
-instead made ``policy.plan`` 1.3-1.6x faster on the 2-core CPU (``icgrasp [--default-allocator]
-bench plan``, README). The price: the process keeps its peak heap instead of shrinking after a plan.
+spares those page faults and makes ``policy.plan`` faster (``icgrasp [--default-allocator]
+bench plan`` compares the two; docs/how_it_works.md). The price: the process keeps its peak
+heap instead of shrinking after a plan.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from icgrasp_ros.sim.objects import GraspObject
+from icgrasp_ros.sim.objects import GraspObject, load_object
 
 BOX_SIZE = (0.05, 0.12, 0.08)
 
@@ -19,3 +19,11 @@ def box_object(size=BOX_SIZE, mass=0.2) -> GraspObject:
 @pytest.fixture
 def box() -> GraspObject:
     return box_object()
+
+
+@pytest.fixture(scope="module")
+def views():
+    """rand/0810 (no symmetry) sampled twice: the same object, two point samplings."""
+    obj = load_object("rand/0810")
+    rng = np.random.default_rng(0)
+    return obj.sample_surface(2048, rng)[0], obj.sample_surface(2048, rng)[0]

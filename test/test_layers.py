@@ -10,6 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "icgrasp_ros"
 # lowest first; a module may import its own layer and those before it
 LAYERS = [
     "allocator",
+    "provenance",
     "geometry",
     "sim",
     "model",
@@ -20,7 +21,7 @@ LAYERS = [
     "ros",
     "cli",
 ]
-RANK = {name: (0 if name in ("allocator", "geometry") else i) for i, name in enumerate(LAYERS)}
+RANK = {name: max(0, i - 2) for i, name in enumerate(LAYERS)}  # the first three share rank 0
 MAX_LINES = 400
 
 

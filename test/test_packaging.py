@@ -1,4 +1,4 @@
-"""The package installs as an ament_python package: colcon build, ament index, ros2-run layout (issue 5)."""
+"""The package installs as an ament_python package: colcon build, ament index, ros2-run layout."""
 
 import os
 import shutil
@@ -38,7 +38,8 @@ def test_colcon_build_gives_the_ros2_run_layout(tmp_path):
     # ros2 run PKG EXE is $(ament get_package_prefix PKG)/lib/PKG/EXE: resolve it the same way
     resolve = (
         "from ament_index_python.packages import get_package_prefix, get_package_share_directory;"
-        "print(get_package_prefix('icgrasp_ros')); print(get_package_share_directory('icgrasp_ros'))"
+        "print(get_package_prefix('icgrasp_ros')); "
+        "print(get_package_share_directory('icgrasp_ros'))"
     )
     env = {**os.environ, "AMENT_PREFIX_PATH": str(prefix)}
     out = subprocess.run(

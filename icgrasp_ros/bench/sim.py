@@ -11,7 +11,7 @@ from icgrasp_ros.sim.executor import GraspExecutor, Protocol, Scene
 from icgrasp_ros.sim.objects import BrokenMeshError, load_object
 
 # The same candidates under variants of the protocol, to show what the touch window decides:
-# the check at a single control step it replaced, and half a second more of holding still.
+# a check at a single control step, and half a second more of holding still.
 PROTOCOL_VARIANTS = {
     "one_step_touch": Protocol(touch_window=Protocol().timestep * Protocol().control_every),
     "hold_0.5s": Protocol(hold_time=0.5),

@@ -52,7 +52,8 @@ def distinct_grasps(poses: np.ndarray) -> int:
 def _planned(
     policy, task, encoded, size: int, start_t: float, num_grasps: int
 ) -> tuple[float, list[bool], int]:
-    """Hit rate, outcomes and distinct count of the published grasps (``context_evaluation.run_task``)."""
+    """Hit rate, outcomes and distinct count of the published grasps
+    (``context_evaluation.run_task``)."""
     poses, _, hits, ok = run_task(policy, task, size, num_grasps, encoded, start_t)
     return float(hits.mean()) if len(hits) else 0.0, list(ok), distinct_grasps(poses)
 

@@ -11,9 +11,9 @@ whose grasp, carried by the true motion, is turnable off the table at all (*allo
 grasp shown from one side may point into the table in the new pose), with the on-region-off-table
 share over those (a symmetric object's twin of a grasp the true motion does not allow may still
 be executable, so the share over all pairs can be the higher). With ``visibility`` off
-the support's normal is not given, so points one view could not see count against a motion as
-before. The poses are seeded by (seed, the object's place in ``names``, pose index), so another
-object list draws other poses.
+the support's normal is not given, so points one view could not see count against a motion
+like any other. The poses are seeded by (seed, the object's place in ``names``, pose index),
+so another object list draws other poses.
 """
 
 from __future__ import annotations

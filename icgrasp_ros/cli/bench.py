@@ -24,12 +24,16 @@ def _cmd_bench_sim(args: argparse.Namespace) -> int:
         result,
         args.json,
         f"{result['grasps_per_s']:.1f} grasps/s on one core over {result['grasps']} "
-        f"grasps, {result['objects']} objects (success rate {result['success_rate']:.3f}{variants})",
+        f"grasps, {result['objects']} objects (success rate "
+        f"{result['success_rate']:.3f}{variants})",
     )
 
 
 def _cmd_bench_layers(args: argparse.Namespace) -> int:
-    from icgrasp_ros.bench.layers import bench_layers
+    try:
+        from icgrasp_ros.bench.layers import bench_layers
+    except ImportError as err:  # e3nn is the reference and comes with the bench extra
+        raise SystemExit(f"bench layers needs e3nn: pip install 'icgrasp_ros[bench]' ({err})")
 
     result = bench_layers(
         edges=args.edges, channels=args.channels, repeats=args.repeats, threads=args.threads
@@ -37,9 +41,11 @@ def _cmd_bench_layers(args: argparse.Namespace) -> int:
     return report(
         result,
         args.json,
-        f"{result['edges']} edges, {result['irreps']}: forward {result['ours_fwd_ms']:.1f} ms vs e3nn "
+        f"{result['edges']} edges, {result['irreps']}: forward {result['ours_fwd_ms']:.1f} ms vs "
+        "e3nn "
         f"{result['e3nn_fwd_ms']:.1f} ms ({result['fwd_ratio']:.1f}x); forward+backward "
-        f"{result['ours_fwdbwd_ms']:.1f} vs {result['e3nn_fwdbwd_ms']:.1f} ms ({result['fwdbwd_ratio']:.1f}x)",
+        f"{result['ours_fwdbwd_ms']:.1f} vs {result['e3nn_fwdbwd_ms']:.1f} ms "
+        f"({result['fwdbwd_ratio']:.1f}x)",
     )
 
 
@@ -62,8 +68,10 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
         result,
         args.json,
         "\n".join(
-            f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} (transfer "
-            f"{c['transfer_t']:g}), {c['steps']} steps: p50 {c['p50_ms']:.0f} ms, p95 {c['p95_ms']:.0f} ms"
+            f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} "
+            "(transfer "
+            f"{c['transfer_t']:g}), {c['steps']} steps: p50 {c['p50_ms']:.0f} ms, p95 "
+            f"{c['p95_ms']:.0f} ms"
             + (
                 f" (without the scorer p50 {c['p50_ms_without_scorer']:.0f} ms)"
                 if "p50_ms_without_scorer" in c
@@ -96,11 +104,13 @@ def _cmd_bench_transfer(args: argparse.Namespace) -> int:
     for b, r in result["sizes"].items():
         lines.append(
             f"context {b}: {r['entries']} entries, {r['off_share']:.3f} off by > 1 cm (median "
-            f"{r['median_error_mm']:.1f} mm), transferred hit {r['transferred_hit']:.3f} (true motions "
+            f"{r['median_error_mm']:.1f} mm), transferred hit {r['transferred_hit']:.3f} (true "
+            "motions "
             f"{r['transferred_hit_true_motion']:.3f}), {r['ms_per_entry']:.1f} ms per entry"
         )
         lines += [
-            f"  {k}: hit {v['hit']:.3f}, success {v['success']:.3f}, distinct {v['distinct']:.1f} of "
+            f"  {k}: hit {v['hit']:.3f}, success {v['success']:.3f}, distinct {v['distinct']:.1f} "
+            "of "
             f"{result['grasps']}"
             for k, v in r.items()
             if k.startswith("planned_")
@@ -129,8 +139,10 @@ def _cmd_bench_view_pairs(args: argparse.Namespace) -> int:
         result,
         args.json,
         "\n".join(
-            f"{key}: {r['count']} pairs, on the {result['region']} {r['on_region']:.2f}, and turnable off the table "
-            f"{r['on_region_off_table']:.2f}; the true motion allows the grasp in {r['allowed']:.2f}, "
+            f"{key}: {r['count']} pairs, on the {result['region']} {r['on_region']:.2f}, and "
+            "turnable off the table "
+            f"{r['on_region_off_table']:.2f}; the true motion allows the grasp in "
+            f"{r['allowed']:.2f}, "
             f"of those {_share(r['on_region_off_table_allowed'])}"
             for key, r in result["pairs"].items()
         ),
@@ -159,10 +171,12 @@ def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
         policies, Path(args.dataset), resolve_objects(args.objects), args.batches, seed=args.seed
     )
     lines = [
-        f"{result['batches']} region batches on {result['objects']} objects, seed {result['seed']}:"
+        f"{result['batches']} region batches on {result['objects']} objects, seed "
+        f"{result['seed']}:"
     ]
     lines += [
-        f"  {name}: loss with context {r['loss_context']:.3f}, context masked {r['loss_no_context']:.3f}, "
+        f"  {name}: loss with context {r['loss_context']:.3f}, context masked "
+        f"{r['loss_no_context']:.3f}, "
         f"ratio {r['ratio']:.3f}"
         for name, r in result["policies"].items()
     ]
@@ -178,9 +192,11 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
     return report(
         result,
         args.json,
-        f"end to end p50 {result['e2e_p50_ms']:.0f} ms / p95 {result['e2e_p95_ms']:.0f} ms; in-process "
+        f"end to end p50 {result['e2e_p50_ms']:.0f} ms / p95 {result['e2e_p95_ms']:.0f} ms; "
+        "in-process "
         f"plan p50 {result['plan_p50_ms']:.0f} / p95 {result['plan_p95_ms']:.0f} ms; load "
-        f"{result['load_rate_hz']:.0f} Hz for {result['load_duration_s']:.0f} s: {result['plans_completed']} "
+        f"{result['load_rate_hz']:.0f} Hz for {result['load_duration_s']:.0f} s: "
+        f"{result['plans_completed']} "
         f"plans, {result['clouds_dropped']} clouds dropped, RSS {result['rss_start_mb']:.0f} -> "
         f"{result['rss_end_mb']:.0f} MB",
     )
@@ -188,7 +204,7 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
 
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     """The ``bench`` command and its subcommands."""
-    from icgrasp_ros.planning.context_transfer import TRANSFER_T
+    from icgrasp_ros.planning.config import DEFAULTS
 
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -201,7 +217,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bs.add_argument(
         "--protocol-variants",
         action="store_true",
-        help="also run the same candidates with the touch checked at one control step and with 0.5 s "
+        help="also run the same candidates with the touch checked at one control step and with "
+        "0.5 s "
         "more holding still, and report their success rates",
     )
     bs.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
@@ -233,14 +250,16 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bp.add_argument(
         "--transfer-t",
         type=float,
-        default=TRANSFER_T,
-        help="with context: include context transfer from this flow time, as the planner node does "
+        default=DEFAULTS.context_transfer,
+        help="with context: include context transfer from this flow time, as the planner node "
+        "does "
         "(0: the learned context encoder alone)",
     )
     bp.add_argument(
         "--ranked",
         action="store_true",
-        help="time the planner's whole plan (flow, clearance, ranking with the success scorer if the "
+        help="time the planner's whole plan (flow, clearance, ranking with the success scorer if "
+        "the "
         "checkpoint has one) instead of the flow alone; context 0 only",
     )
     bp.add_argument("--repeats", type=int, default=10)
@@ -263,7 +282,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bt.add_argument(
         "--start-times",
         default="",
-        help="comma-separated flow start times: also plan from each and report the published grasps' "
+        help="comma-separated flow start times: also plan from each and report the published "
+        "grasps' "
         "hit rate, success and distinct count (e.g. 0.95,0.975,1)",
     )
     bt.add_argument("--checkpoint", default="incontext", help="policy for --start-times")
@@ -293,7 +313,8 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bv.add_argument(
         "--no-visibility",
         action="store_true",
-        help="leave out the support's normal: points one view could not see count against a motion",
+        help="leave out the support's normal: points one view could not see count against a "
+        "motion",
     )
     _registration_bench_args(bv, seed=7)
     bv.set_defaults(func=_cmd_bench_view_pairs)

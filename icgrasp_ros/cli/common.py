@@ -5,14 +5,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from icgrasp_ros.provenance import provenance
+
 DEFAULT_DATASET = "data/grasps"
 JSON_HELP = "print the result as one JSON line last (and write it to the file if one is given)"
 
 
 def emit_json(result: dict, path: str | None) -> None:
-    """DESIGN §6: one JSON object as the last line on stdout, and in the file when given
-    (``-`` means stdout only)."""
-    line = json.dumps(result)
+    """The result as one JSON object, the last line on stdout, and in the file when given
+    (``-`` means stdout only), with its ``provenance`` block added."""
+    line = json.dumps({**result, "provenance": provenance()})
     if path and path != "-":
         Path(path).write_text(line + "\n")
     print(line)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from icgrasp_ros.allocator import keep_freed_memory
 from icgrasp_ros.cli.bench import add_bench_parser
-from icgrasp_ros.cli.common import DEFAULT_DATASET, emit_json, load_policy
+from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json, load_policy
 
 
 def _cmd_dataset_build(args: argparse.Namespace) -> int:
@@ -52,8 +52,10 @@ def _cmd_train_scorer(args: argparse.Namespace) -> int:
 
     result = run(args)
     print(
-        f"success scorer fitted on {result['grasps']} grasps of {result['plans']} plans (success rate "
-        f"{result['success_rate']:.3f}): within-plan AUROC {result['fit_auroc']:.3f}, best 4 by score "
+        f"success scorer fitted on {result['grasps']} grasps of {result['plans']} plans (success "
+        "rate "
+        f"{result['success_rate']:.3f}): within-plan AUROC {result['fit_auroc']:.3f}, best 4 by "
+        "score "
         f"{result['fit_top4_success']:.3f}; wrote {result['out']}",
         file=sys.stderr,
     )
@@ -92,7 +94,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
                 )
     elif args.hold_time:
         raise SystemExit(
-            "--hold-time applies to a checkpoint without a context encoder (the issue-3 evaluation)"
+            "--hold-time applies to a checkpoint without a context encoder (the base evaluation)"
         )
     else:
         _eval_context(policy, args, result)
@@ -159,10 +161,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         if args.task
         else ""
     )
+    latency = float(np.median([r["latency_ms"] for r in rows]))
     print(
-        f"{len(rows)} episodes, {executed} grasps executed, lift success {rate('lift_success'):.2f}{task}, "
-        f"median latency {np.median([r['latency_ms'] for r in rows]):.0f} ms"
+        f"{len(rows)} episodes, {executed} grasps executed, lift success "
+        f"{rate('lift_success'):.2f}{task}, median latency {latency:.0f} ms"
     )
+    if args.json:
+        summary = {
+            "episodes": len(rows),
+            "grasps": executed,
+            "lift_success": rate("lift_success"),
+            "median_latency_ms": latency,
+            "object": args.object,
+            "seed": args.seed,
+        }
+        emit_json({**summary, "rows": rows}, args.json)
     return 0
 
 
@@ -173,7 +186,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--default-allocator",
         action="store_true",
-        help="leave glibc's allocator as it is (by default freed memory is kept in the heap, which "
+        help="leave glibc's allocator as it is (by default freed memory is kept in the heap, "
+        "which "
         "made planning 1.3-1.6x faster here; this flag is for comparing)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -187,7 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--objects",
         default="id,ood",
-        help="selection: id, ood, proc, rand, proc:N, proc:A-B, rand/A-B, names or mesh paths (comma-separated)",
+        help="selection: id, ood, proc, rand, proc:N, proc:A-B, rand/A-B, names or mesh paths "
+        "(comma-separated)",
     )
     b.add_argument(
         "--out", default=DEFAULT_DATASET, help="dataset folder (objects already there are skipped)"
@@ -235,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     scorer_arguments(ts)
     ts.set_defaults(func=_cmd_train_scorer)
 
-    from icgrasp_ros.planning.context_transfer import TRANSFER_T
+    from icgrasp_ros.planning.config import DEFAULTS
 
     ev = sub.add_parser(
         "eval",
@@ -269,8 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--transfer-t",
         type=float,
-        default=TRANSFER_T,
-        help="context transfer: flow time at which planning starts near the context grasps carried onto "
+        default=DEFAULTS.context_transfer,
+        help="context transfer: flow time at which planning starts near the context grasps "
+        "carried onto "
         "the cloud, as the planner node does (0: pure noise, the learned context encoder alone)",
     )
     ev.add_argument("--plot", default=None, help="PNG of hit rate and success by context size")
@@ -289,14 +305,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--dataset",
         default=DEFAULT_DATASET,
-        help="dataset folder: coverage reference, and the verified grasps the context is drawn from",
+        help="dataset folder: coverage reference, and the verified grasps the context is drawn "
+        "from",
     )
     ev.add_argument("--threads", type=int, default=2, help="torch threads")
     ev.add_argument(
         "--hold-time",
         type=float,
         default=0.0,
-        help="s the executor holds still after the shake before its last check: a stricter protocol "
+        help="s the executor holds still after the shake before its last check: a stricter "
+        "protocol "
         "than the documented one (0), for checkpoints without a context encoder",
     )
     ev.add_argument("--seed", type=int, default=0)
@@ -310,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     from icgrasp_ros.ros.demo import add_arguments as demo_arguments
 
     demo_arguments(de)
+    de.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     de.set_defaults(func=_cmd_demo)
 
     exp = sub.add_parser("experiment", help="closed-loop experiments through the real nodes")

@@ -134,7 +134,7 @@ def evaluate_base(
     top_k: int = 4,
     protocol: Protocol | None = None,
 ) -> dict:
-    """Issue 3's protocol on the same scenes and grasp counts, per cloud kind: the policy's raw
+    """The base evaluation on the same scenes and grasp counts, per cloud kind: the policy's raw
     grasps; the same after clearance against the cloud (``grasp_refinement``, what the planner
     node publishes) with the share found clear and the success among the top ``top_k`` by the
     planner's score, beside the best ``top_k`` by outcome (``oracle``: what a perfect
@@ -143,7 +143,7 @@ def evaluate_base(
     kind with a warning (``skipped`` counts them). ``protocol``: the executor's (None: default)."""
     from tqdm import tqdm
 
-    from icgrasp_ros.planning.planner import rank_against_cloud, scorer_of
+    from icgrasp_ros.planning.ranking import rank_against_cloud, scorer_of
 
     scenes = make_scenes(names, num_scenes, seed, protocol)
     keys = (

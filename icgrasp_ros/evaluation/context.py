@@ -28,7 +28,7 @@ from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.model.context_encoder import ContextQueries
 from icgrasp_ros.planning.context_affinity import entry_shapes, grasp_affinity
 from icgrasp_ros.planning.context_transfer import transfer_grasps
-from icgrasp_ros.planning.planner import rank_against_cloud, scorer_of
+from icgrasp_ros.planning.ranking import rank_against_cloud, scorer_of
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.regions import grasp_hits, sample_region
 
@@ -164,7 +164,7 @@ def run_task(
     encoded: EncodedContext | None = None,
     transfer_t: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Published grasps (poses, widths; ranked as the planner does, ``planner.rank_against_cloud``:
+    """Published grasps (poses, widths; ranked as the planner does, ``ranking.rank_against_cloud``:
     by the success scorer, or consensus, with the affinity to the context centred on this
     plan's grasps), their hit mask and their success.
     ``encoded`` (at least ``size`` entries of this task, same policy) skips re-encoding."""
@@ -266,7 +266,10 @@ def tables_markdown(result: dict) -> str:
     sizes = list(next(iter(sets.values()))["context_sizes"])
     head = "| set | scenes | " + " | ".join(sizes) + " |\n|---|---|" + "---|" * len(sizes) + "\n"
     t1 = "Target-region hit rate, mean (std) over scenes, by context size:\n\n" + head
-    t2 = "Grasp success rate by context size, and without a context encoder (`wo`, the base checkpoint):\n\n"
+    t2 = (
+        "Grasp success rate by context size, and without a context encoder "
+        "(`wo`, the base checkpoint):\n\n"
+    )
     t2 += (
         "| set | scenes | "
         + " | ".join(sizes)
@@ -289,8 +292,8 @@ def tables_markdown(result: dict) -> str:
     if top:
         k = top[0][: -len("_hit")]
         t3 = (
-            f"\nHit rate / success of the best {k[3:]} by the planner's ranking (the success scorer or "
-            f"consensus, with the affinity to the context):\n\n" + head
+            f"\nHit rate / success of the best {k[3:]} by the planner's ranking "
+            f"(the success scorer or consensus, with the affinity to the context):\n\n" + head
         )
         for name, r in sets.items():
             cs = r["context_sizes"]

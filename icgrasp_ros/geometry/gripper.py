@@ -1,4 +1,4 @@
-"""The parallel-jaw gripper (Franka-hand-like), DESIGN §1: the one place its numbers live.
+"""The parallel-jaw gripper (Franka-hand-like): the one place its numbers live.
 
 Gripper frame: origin at the gripper base, +z is the approach direction, the fingers close
 along ±x, the fingertip centre (TCP) lies at z = TCP_Z. Width is the finger opening.
@@ -19,7 +19,7 @@ FINGER_THICK = 0.010  # along x (closing direction)
 FINGER_DEPTH = 0.020  # along y
 FINGER_HALF = np.array([FINGER_THICK / 2, FINGER_DEPTH / 2, (FINGER_TIP_Z - FINGER_BASE_Z) / 2])
 FINGER_CENTER_Z = (FINGER_BASE_Z + FINGER_TIP_Z) / 2
-# Gripper joints modelled by the policy (DESIGN §1): left and right pad, so D_g = 2.
+# Gripper joints modelled by the policy (paper §II): left and right pad, so D_g = 2.
 NUM_JOINTS = 2
 NUM_QUERIES = NUM_JOINTS + 2
 
@@ -73,7 +73,8 @@ def points_between_fingers(points_gripper: np.ndarray, width: np.ndarray | float
     """Mask (..., N) of points (..., N, 3, gripper frame) in the closing volume between the pads.
 
     This is the volume swept by the finger pads as they close: |x| < width/2, |y| within the
-    pad depth, z along the finger length. The hit definition (DESIGN §1) builds on it."""
+    pad depth, z along the finger length. The hit definition (``regions.grasp_hits``) builds on
+    it."""
     half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)[..., None]
     p = np.asarray(points_gripper)
     return (
@@ -85,12 +86,15 @@ def points_between_fingers(points_gripper: np.ndarray, width: np.ndarray | float
 
 
 def gripper_mjcf(name: str = "gripper") -> str:
-    """MJCF for the hand: a gravity-compensated body on three world slide joints (lift/shake) and two
-    finger slide joints closing along ±x. Its pose is set per grasp through ``body_pos`` and
+    """MJCF for the hand: a gravity-compensated body on three world slide joints (lift/shake) and
+    two finger slide joints closing along ±x. Its pose is set per grasp through ``body_pos`` and
     ``body_quat`` of the ``{name}_hand`` body, its opening through the finger joints."""
     ph, fh = PALM_HALF, FINGER_HALF
     fz = FINGER_CENTER_Z
     ft = FINGER_THICK / 2
+    palm_pos = f"{PALM_CENTER[0]} {PALM_CENTER[1]} {PALM_CENTER[2]}"
+    finger_size = f"{fh[0]} {fh[1]} {fh[2]}"
+    slide = f'range="0 {MAX_WIDTH / 2}" damping="60" armature="0.01"'
     return f"""
     <body name="{name}_base" gravcomp="1">
       <joint name="{name}_x" type="slide" axis="1 0 0" damping="50"/>
@@ -98,16 +102,16 @@ def gripper_mjcf(name: str = "gripper") -> str:
       <joint name="{name}_z" type="slide" axis="0 0 1" damping="50"/>
       <inertial pos="0 0 0" mass="1.0" diaginertia="0.01 0.01 0.01"/>
       <body name="{name}_hand" gravcomp="1">
-        <geom name="{name}_palm" type="box" pos="{PALM_CENTER[0]} {PALM_CENTER[1]} {PALM_CENTER[2]}"
+        <geom name="{name}_palm" type="box" pos="{palm_pos}"
               size="{ph[0]} {ph[1]} {ph[2]}" class="gripper"/>
         <body name="{name}_finger_left" gravcomp="1">
-          <joint name="{name}_left" type="slide" axis="1 0 0" range="0 {MAX_WIDTH / 2}" damping="60" armature="0.01"/>
-          <geom name="{name}_finger_left" type="box" pos="{ft} 0 {fz}" size="{fh[0]} {fh[1]} {fh[2]}"
+          <joint name="{name}_left" type="slide" axis="1 0 0" {slide}/>
+          <geom name="{name}_finger_left" type="box" pos="{ft} 0 {fz}" size="{finger_size}"
                 class="finger"/>
         </body>
         <body name="{name}_finger_right" gravcomp="1">
-          <joint name="{name}_right" type="slide" axis="-1 0 0" range="0 {MAX_WIDTH / 2}" damping="60" armature="0.01"/>
-          <geom name="{name}_finger_right" type="box" pos="{-ft} 0 {fz}" size="{fh[0]} {fh[1]} {fh[2]}"
+          <joint name="{name}_right" type="slide" axis="-1 0 0" {slide}/>
+          <geom name="{name}_finger_right" type="box" pos="{-ft} 0 {fz}" size="{finger_size}"
                 class="finger"/>
         </body>
       </body>
@@ -115,7 +119,7 @@ def gripper_mjcf(name: str = "gripper") -> str:
 
 
 def skeleton_segments(width: float) -> np.ndarray:
-    """Line segments (4, 2, 3) drawing the gripper in its frame: approach stem, palm, two fingers."""
+    """Line segments (4, 2, 3) of the gripper in its frame: approach stem, palm, two fingers."""
     h, zb, zt = 0.5 * float(width), FINGER_BASE_Z, FINGER_TIP_Z
     return np.array(
         [

@@ -46,7 +46,8 @@ def farthest_point_sampling(points: np.ndarray, num: int) -> np.ndarray:
 
 
 def knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
-    """Indices (..., Q, k) of the k nearest ``ref`` points (..., R, 3) for each query (..., Q, 3)."""
+    """Indices (..., Q, k) of the k nearest ``ref`` points (..., R, 3) for each query
+    (..., Q, 3)."""
     d = torch.cdist(query, ref)
     return d.topk(min(k, ref.shape[-2]), dim=-1, largest=False).indices
 

@@ -12,8 +12,9 @@ The direction is estimated from the cloud alone (no camera pose is needed): of D
 spread over a hemisphere, the one along which the fewest points of a pinhole image lie over
 one another (``view_direction``), on the side of the support's normal (a camera looks down on
 a table). A cloud fused from several views is no height field along any direction; it gets no
-direction (None) and is scored as before. The test uses SAMPLE points in CELL-wide cells, so
-a fused cloud of an object much larger than the sim's (tens of cm) may pass for one view.
+direction (None) and is scored without this test. The test uses SAMPLE points in CELL-wide
+cells, so a fused cloud of an object much larger than the sim's (tens of cm) may pass for one
+view.
 """
 
 from __future__ import annotations
@@ -66,7 +67,7 @@ def _image(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pinhole image of points (N, 3) from each ``eye`` (D, 3) looking along -``direction``
     (D, 3) with image ``axes`` (D, 2, 3): cells (D, N, 2) of CELL at CAMERA_DISTANCE and depths
-    (D, N), with matmuls for all cameras at once (an einsum took 4x as long)."""
+    (D, N), with matmuls for all cameras at once (cheaper than an einsum)."""
     depth = (eye * direction).sum(1)[:, None] - direction @ points.T
     plane = (axes.reshape(-1, 3) @ points.T).reshape(len(eye), 2, -1) - (axes @ eye[:, :, None])
     return np.floor(

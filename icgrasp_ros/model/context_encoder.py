@@ -12,11 +12,11 @@ context queries per current query, a message MLP enriches the edge scalars, the 
 refined by multi-head attention over the four current queries, and the result gives one
 weight w_i^l per channel and degree that scales each irrep uniformly (eq. 5).
 
-Two choices the paper leaves open, both measured on a two-region mug (test_context_steering
-and the README): the edge scalars also carry the context queries' own invariants (the paper
-lists similarity, distance, direction and time; without them the context barely changed the
-loss), and w = 1 + linear(·) is unbounded and may change sign (with 1 + tanh(·) in (0, 2) the
-flow could only reweight, never flip, a channel's vote, and steering was not learnt).
+Two choices the paper leaves open (docs/how_it_works.md, section 3): the edge scalars also
+carry the context queries' own invariants (the paper lists similarity, distance, direction and
+time; without them the context barely informs the loss), and w = 1 + linear(·) is unbounded
+and may change sign (a bounded 1 + tanh(·) in (0, 2) could only reweight, never flip, a
+channel's vote, and does not learn to steer).
 """
 
 from __future__ import annotations
@@ -99,7 +99,8 @@ def _first_layer(
 
 
 def raw_descriptors(q: ContextQueries) -> np.ndarray:
-    """(B, D) flattened features of B encoded grasps (the context affinity's and the success scorer's input)."""
+    """(B, D) flattened features of B encoded grasps (the context affinity's and the success
+    scorer's input)."""
     return q.feat.reshape(len(q), -1).double().numpy()
 
 
@@ -121,7 +122,7 @@ class ContextEncoder(nn.Module):
         self.refine = nn.MultiheadAttention(channels, heads, batch_first=True)
         self.out = nn.Linear(channels, (l_max + 1) * channels)
         # near the identity modulation (w = 1) at the start, but not at it: with zero weights no
-        # gradient reaches the gate and message MLPs, and steering was not learnt (measured)
+        # gradient reaches the gate and message MLPs
         nn.init.normal_(self.out.weight, std=0.05)
         nn.init.zeros_(self.out.bias)
 
@@ -188,7 +189,8 @@ class ContextEncoder(nn.Module):
         return self._from_aggregate(agg.flatten(-2).flatten(0, 1)).unflatten(0, (sc, g))
 
     def _from_aggregate(self, agg: torch.Tensor) -> torch.Tensor:
-        """Gated sums (N, 4, C) -> w (N, 4, l_max+1, C): attention over the four queries, then eq. 5's weights."""
+        """Gated sums (N, 4, C) -> w (N, 4, l_max+1, C): attention over the four queries, then
+        eq. 5's weights."""
         agg = agg + self.refine(agg, agg, agg, need_weights=False)[0]
         return 1.0 + self.out(agg).unflatten(-1, (self.l_max + 1, -1))
 

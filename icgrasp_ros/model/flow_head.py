@@ -1,4 +1,4 @@
-"""The flow head: remaining displacement to the grasp from the joint queries (DESIGN §2.1).
+"""The flow head: remaining displacement to the grasp from the joint queries.
 
 Rotation and translation come from the l = 1 parts of the two origin queries (equivariant
 vectors in the world frame), the width from the rotation-invariant features of all queries."""

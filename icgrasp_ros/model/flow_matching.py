@@ -1,4 +1,4 @@
-"""Flow matching on SE(3) x width (DESIGN §2.1, the base method [8]).
+"""Flow matching on SE(3) x width (the base method, the paper's reference [8]).
 
 State x = (R, p, w): world rotation, position in network units (centred on the cloud,
 divided by ``pos_scale``), width in metres. Prior: R0 uniform on SO(3), p0 ~ N(0, σ²I),

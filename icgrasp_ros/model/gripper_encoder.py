@@ -1,10 +1,10 @@
 """The gripper-scene encoder ϕ (paper §II): joint queries of the gripper at its current pose.
 
-Four queries (DESIGN §1): the two finger pads, whose positions follow the width, then two
-anchored at the gripper-frame origin. Each starts from a learned embedding rotated into the
-world by the gripper's rotation (Wigner-D of R), gathers its nearest scene nodes on both
-pyramid levels, exchanges messages with the other queries, and passes a scalar multi-head
-attention. The returned ``JointQueries`` are what the context encoder modulates.
+Four queries (``gripper.query_positions``): the two finger pads, whose positions follow the
+width, then two anchored at the gripper-frame origin. Each starts from a learned embedding
+rotated into the world by the gripper's rotation (Wigner-D of R), gathers its nearest scene
+nodes on both pyramid levels, exchanges messages with the other queries, and passes a scalar
+multi-head attention. The returned ``JointQueries`` are what the context encoder modulates.
 """
 
 from __future__ import annotations

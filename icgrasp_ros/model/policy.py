@@ -1,8 +1,8 @@
 """The grasp policy: scene encoder + gripper-scene encoder ϕ + flow head, sampled by Euler steps.
 
 ``GraspPolicy.plan(points, num_grasps, seed)`` turns one cloud (metres, any frame) into
-gripper-base poses (DESIGN §1) in that frame and widths. Checkpoints hold the config, the
-weights and a format version, and load with ``weights_only=True``.
+gripper-base poses (``geometry.gripper``) in that frame and widths. Checkpoints hold the
+config, the weights and a format version, and load with ``weights_only=True``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ CHECKPOINT_DIR = Path(__file__).parents[1] / "checkpoints"
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    """Model sizes; the defaults were chosen by measuring speed and accuracy on 2 CPU cores."""
+    """Model sizes; the defaults balance speed and accuracy on 2 CPU cores."""
 
     l_max: int = 2
     channels: int = 16
@@ -190,7 +190,8 @@ class GraspPolicy(nn.Module):
         )
 
     def context_queries(self, graph: SceneGraph, x: FlowState) -> ContextQueries:
-        """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's frame."""
+        """ϕ at the context grasps x (grouped by scene, network units) at t = 1, in each grasp's
+        frame."""
         return self._queries_in_grasp_frames(self.encode_scene(graph), x)
 
     def _queries_in_grasp_frames(self, scene: EncodedScene, x: FlowState) -> ContextQueries:
@@ -243,7 +244,8 @@ class GraspPolicy(nn.Module):
         context: ContextQueries | None = None,
         t0: float = 0.0,
     ) -> FlowState:
-        """Euler integration in ``steps`` equal steps from x0 at ``t0`` (grasps grouped by scene) to t = 1."""
+        """Euler integration in ``steps`` equal steps from x0 at ``t0`` (grasps grouped by scene)
+        to t = 1."""
         x, dt = x0, (1.0 - t0) / steps
         for k in range(steps):
             t = t0 + k * dt
@@ -333,7 +335,8 @@ class GraspPolicy(nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> "GraspPolicy":
-        """Load a checkpoint by path or shipped name (``incontext``, ``base``); ValueError if it is not one."""
+        """Load a checkpoint by path or shipped name (``incontext``, ``base``); ValueError if it is
+        not one."""
         path = resolve_checkpoint(path)
         try:
             blob = torch.load(path, map_location="cpu", weights_only=True)
@@ -345,7 +348,8 @@ class GraspPolicy(nn.Module):
             raise ValueError(f"{path}: not an icgrasp policy checkpoint")
         if blob.get("format") != FORMAT_VERSION:
             raise ValueError(
-                f"{path}: checkpoint format {blob.get('format')}, this version reads {FORMAT_VERSION}"
+                f"{path}: checkpoint format {blob.get('format')}, "
+                f"this version reads {FORMAT_VERSION}"
             )
         policy = cls(PolicyConfig.from_dict(blob["config"]))
         try:

@@ -1,8 +1,9 @@
 """The equivariant scene encoder: an FPS pyramid with kNN graphs and SO(2) convolutions.
 
-Points -> level-1 nodes (FPS) -> level-2 nodes (FPS of level 1), DESIGN §2.1 scaled down
-for a CPU. The graph is built once per cloud (numpy FPS, torch kNN) and the encoder runs
-once per plan: the flow steps only re-run the gripper part.
+Points -> level-1 nodes (FPS) -> level-2 nodes (FPS of level 1), the base method's pyramid
+scaled down for a CPU (docs/how_it_works.md, section 2). The graph is built once per cloud
+(numpy FPS, torch kNN) and the encoder runs once per plan: the flow steps only re-run the
+gripper part.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The flow proposes grasps, the clearance step (``planning.refinement``) makes them collision-free
 against the cloud, and this ranks them, the role the discriminator plays in generate-then-rank
-planners (GraspGen, GPD; DESIGN §4). It is a logistic model over
+planners (GraspGen, GPD). It is a logistic model over
 
 - ϕ's joint queries at the cleared grasp in the grasp's own frame (4 queries × all irreps
   components × channels): exactly what a context entry of that grasp would hold, and invariant
@@ -36,7 +36,8 @@ def grasp_features(
     policy, encoded, poses: np.ndarray, widths: np.ndarray, cues: np.ndarray
 ) -> np.ndarray:
     """(N, feature_dim) scorer inputs of N grasps (4x4 and widths in the frame of the cloud that
-    ``policy.encode_cloud`` gave ``encoded``): their cues, then ϕ's joint queries in each grasp's frame."""
+    ``policy.encode_cloud`` gave ``encoded``): their cues, then ϕ's joint queries in each grasp's
+    frame."""
     return np.concatenate(
         [cues, raw_descriptors(policy.grasp_queries(encoded, poses, widths))], axis=1
     )

@@ -106,7 +106,8 @@ def kabsch(
 
 
 def seeded_subset(points: np.ndarray, size: int, rng: np.random.Generator) -> torch.Tensor:
-    """A seeded random subset of at most ``size`` points (by index: rigid motions commute with it)."""
+    """A seeded random subset of at most ``size`` points (by index: rigid motions commute with
+    it)."""
     return torch.as_tensor(downsample(points, size, rng), dtype=torch.float32)
 
 
@@ -127,7 +128,7 @@ class DistanceField:
         owner = np.zeros(occupied.size, dtype=np.int64)
         owner[voxels] = np.arange(len(points))  # one target point per occupied voxel
         # voxel indices in floats (exact below 2**24 in float32), one matmul to the flat index:
-        # five times faster than integer clamps and sums on the first score's 24 points x 3024 candidates
+        # much cheaper than integer clamps and sums over every candidate's points
         index_type = torch.float32 if occupied.size < 2**24 else torch.float64
         self.top = torch.as_tensor(shape - 1, dtype=index_type)
         self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1], dtype=index_type)
@@ -152,8 +153,9 @@ class DistanceField:
         return self.field[self._voxel(pts)]
 
     def pairs(self, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Distance (...) and the nearest target point (..., 3) of each point (K, N, 3), to the voxel
-        (a point outside the grid gets its border voxel's: at least S.margin, so trimmed first)."""
+        """Distance (...) and the nearest target point (..., 3) of each point (K, N, 3), to the
+        voxel (a point outside the grid gets its border voxel's: at least S.margin, so trimmed
+        first)."""
         v = self._voxel(pts)
         return self.field[v], self.points[self.nearest[v]]
 
@@ -178,8 +180,8 @@ Pairs = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 def exact_pairs(target: torch.Tensor) -> Pairs:
     """As ``DistanceField.pairs``, exact: a k-d tree over ``target`` (M, 3), built once per
-    target (brute force over all pairs took most of a registration). One thread: scipy's
-    ``workers=2`` made the batched transfer 1.4x slower here (threads started per query)."""
+    target (brute force over all pairs would dominate a registration). One thread: scipy's
+    ``workers`` start their threads per query, which costs more than it saves here."""
     tree = cKDTree(target.numpy())
 
     def pairs(pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -224,8 +226,9 @@ def icp(
 def distinct_candidates(
     R: torch.Tensor, t: torch.Tensor, order: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The first S.decide_candidates candidates in ``order`` that differ from every earlier kept one by
-    more than S.distinct_angle / S.distinct_shift in rotation or shift (ICP brings many candidates to the same motion)."""
+    """The first S.decide_candidates candidates in ``order`` that differ from every earlier kept
+    one by more than S.distinct_angle / S.distinct_shift in rotation or shift (ICP brings many
+    candidates to the same motion)."""
     R, t = R[order], t[order]
     cos = (((R[:, None] * R[None]).sum((-1, -2)) - 1) / 2).clamp(-1, 1)
     same = (

@@ -5,16 +5,14 @@ both jaw orientations (the gripper is the same after a half turn about its appro
 - ϕ's joint-query features in the grasp's own frame, as a context entry is encoded
   (``ContextQueries``; planned grasps through ``GraspPolicy.grasp_queries``), taken relative
   to a centre (the mean descriptor of the grasps planned so far: raw features share a large
-  common part, so raw cosines all exceed 0.95; centred, grasps within a mug's handle have a
-  median of 0.61 and across handle and body -0.05, measured with ``base``). They see the
-  local geometry.
+  common part, so raw cosines are all near 1; centred, they tell a mug's handle grasps from its
+  body grasps). They see the local geometry.
 - a coarse histogram of the cloud in the grasp's frame (``shape_descriptors``): where the rest
   of the object lies as seen from the grasp, which ϕ's receptive field does not reach.
 The affinity of a grasp to the context is the mean of the two best matches among the context
-entries. On 16 OOD region tasks (seed 0, 4 context grasps, 32 planned) the share of the top 4
-in the region rose from 0.16 (consensus only) to 0.27 (ϕ), 0.34 (shape) and 0.30 (both); on
-15 procedural ones 0.35 → 0.50, 0.37, 0.50; both is the default. The context selection uses
-ϕ's descriptors to find successes that sit among failures.
+entries. Both descriptors are used by default: either one puts more of the top grasps in the
+context's region than consensus alone (docs/how_it_works.md, section 7). The context
+selection uses ϕ's descriptors to find successes that sit among failures.
 """
 
 from __future__ import annotations
@@ -42,14 +40,16 @@ def unit(raw: np.ndarray, centre: np.ndarray | None) -> np.ndarray:
 def planned_descriptors(
     policy, cloud: EncodedCloud, poses: np.ndarray, widths: np.ndarray
 ) -> np.ndarray:
-    """(2, N, D) raw descriptors of grasps planned on an encoded cloud, as planned and half-turned."""
+    """(2, N, D) raw descriptors of grasps planned on an encoded cloud, as planned and
+    half-turned."""
     both = np.concatenate([poses, poses @ HALF_TURN])
     d = raw_descriptors(policy.grasp_queries(cloud, both, np.concatenate([widths, widths])))
     return d.reshape(2, len(poses), -1)
 
 
 def affinity(planned: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """(N,) best cosine similarity of each planned grasp (2, N, D, unit) to the reference (M, D, unit)."""
+    """(N,) best cosine similarity of each planned grasp (2, N, D, unit) to the reference
+    (M, D, unit)."""
     if not len(reference):
         return np.zeros(planned.shape[1])
     return (planned @ reference.T).max(axis=(0, 2))

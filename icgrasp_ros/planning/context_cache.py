@@ -1,5 +1,6 @@
-"""Context joint queries cached per stored entry (DESIGN §2.2: they do not depend on the flow
-state). Each entry is encoded once, by the policy it was encoded with; a new policy (another
+"""Context joint queries cached per stored entry (they do not depend on the flow state).
+
+Each entry is encoded once, by the policy it was encoded with; a new policy (another
 checkpoint) empties the cache."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""Which stored successes enter the context (issue 6; the paper's stated limitation: regions
-that hold both successes and failures need a more informed choice).
+"""Which stored successes enter the context (the paper's stated limitation: regions that hold
+both successes and failures need a more informed choice).
 
 All policies pick up to ``size`` of the stored successes, newest first where they tie:
 - ``fifo``: the newest successes (the plain rolling buffer).
@@ -16,7 +16,7 @@ import numpy as np
 SELECTIONS = ("fifo", "clean", "diverse")
 NEIGHBOURS = 3  # stored grasps a success is judged by (clean)
 NEIGHBOUR_SIMILARITY = 0.8  # centred cosine above which a stored grasp counts as a neighbour
-# (nearest-neighbour median 0.9 among a mug's verified grasps)
+# (below the usual nearest-neighbour similarity among an object's verified grasps)
 
 
 def select(method: str, successes: np.ndarray, failures: np.ndarray, size: int) -> np.ndarray:

@@ -3,9 +3,10 @@
 Each entry is what the context encoder needs (paper §II): the scene cloud the grasp was
 planned on, the grasp pose in that cloud's frame and its width. Successes and failures each
 form a rolling buffer of ``capacity`` entries (oldest out first): the successes are the
-candidates for the context, the failures inform its selection (``context_selection``). Every ``add`` is committed before it returns (synchronous=FULL), so an
-acknowledged entry survives a crash or kill -9. A database that cannot be read is moved
-aside (``<name>.corrupt-<time>``) with a warning and a fresh one is started.
+candidates for the context, the failures inform its selection (``context_selection``). Every
+``add`` is committed before it returns (synchronous=FULL), so an acknowledged entry survives a
+crash or kill -9. A database that cannot be read is moved aside (``<name>.corrupt-<time>``)
+with a warning and a fresh one is started.
 """
 
 from __future__ import annotations
@@ -77,9 +78,12 @@ class ContextStore:
     def _init(conn: sqlite3.Connection) -> sqlite3.Connection:
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=FULL")
-        conn.execute("""CREATE TABLE IF NOT EXISTS entries (
+        conn.execute(
+            """CREATE TABLE IF NOT EXISTS entries (
             id INTEGER PRIMARY KEY AUTOINCREMENT, created REAL NOT NULL, success INTEGER NOT NULL,
-            frame_id TEXT NOT NULL, pose BLOB NOT NULL, width REAL NOT NULL, cloud BLOB NOT NULL)""")
+            frame_id TEXT NOT NULL, pose BLOB NOT NULL, width REAL NOT NULL, """
+            "cloud BLOB NOT NULL)"
+        )
         conn.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
         conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
         conn.commit()
@@ -87,7 +91,8 @@ class ContextStore:
 
     # -- writing ----------------------------------------------------------------------
     def add(self, entry: ContextEntry) -> int:
-        """Store one entry durably; beyond ``capacity`` of its kind the oldest of that kind goes."""
+        """Store one entry durably; beyond ``capacity`` of its kind the oldest of that kind
+        goes."""
         pose = np.asarray(entry.pose, np.float64)
         cloud = np.ascontiguousarray(entry.cloud, np.float32)
         if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
@@ -96,7 +101,8 @@ class ContextStore:
             raise ValueError("context cloud must be a non-empty (N, 3) array")
         with self.conn:
             cur = self.conn.execute(
-                "INSERT INTO entries (created, success, frame_id, pose, width, cloud) VALUES (?, ?, ?, ?, ?, ?)",
+                "INSERT INTO entries (created, success, frame_id, pose, width, cloud) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
                 (
                     time.time(),
                     int(entry.success),
@@ -130,7 +136,8 @@ class ContextStore:
     # -- reading ----------------------------------------------------------------------
     def entries(self, success: bool = True) -> list[ContextEntry]:
         rows = self.conn.execute(
-            "SELECT id, created, success, frame_id, pose, width, cloud FROM entries WHERE success = ? ORDER BY id",
+            "SELECT id, created, success, frame_id, pose, width, cloud FROM entries "
+            "WHERE success = ? ORDER BY id",
             (int(success),),
         ).fetchall()
         return [

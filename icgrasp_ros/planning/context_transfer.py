@@ -20,7 +20,6 @@ from icgrasp_ros.planning.registration import (
     register_entries,
 )
 
-TRANSFER_T = 0.99  # flow time the transferred grasps start at (docs/results/context.md)
 MAX_ENTRIES = 8  # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
 VOTE_RADIUS = 0.04  # m: of 3+ transferred grasps, those with the most others this close are kept

@@ -1,48 +1,17 @@
 """The planning service behind the ROS planner node (no ROS here): clouds in, ranked grasps out,
 outcomes in as context.
 
-It keeps a bounded history of recent clouds so an outcome can name the cloud its grasp was
-planned on, validates outcomes before they reach the persistent context store, picks the
-context from the stored successes (``context_selection``), clears each grasp against the
-cloud (``grasp_refinement``) and ranks grasps by their score (below).
-
-With a support plane (an object on a table) most flow samples go through the table: of 32,
-often under 8 could be turned off it, and fewer than 4 in many plans, so the robot had
-little to choose from. While fewer than half are left, the planner samples more batches
-(``sample_above_plane``); the closed loop's round-0 lift success rose from 0.51 to 0.68 on
-the task objects and from 0.60 to 0.73 on unseen ones (README). And where the context's
-grasps, carried onto the cloud, all go through the table and no turn about the jaw axis gets
-one off it (a bar that lay on its side now pinched from above and below), the flow starts on
-them at FALLBACK_T instead of 0.99: far enough back to find a grasp nearby that clears the
-table, close enough to stay near them.
-
-The score:
-
-    score = P(success)                                 with a success scorer,
-    score = (P(success) + (1 + affinity) / 2) / 2      and with context (``context_affinity``);
-    score = (consensus + contact) / 2                  without a scorer,
-    score = (consensus + (1 + affinity) / 2) / 2       and with context,
-    with -aversion in affinity's place                 while exploring,
-    minus 1 for grasps that still collide with the cloud, or cross the support plane (score < 0),
-    plus 1 for a clear stored success the registration left where it held (``held_in_place``),
-
-where P(success) is the checkpoint's fitted success scorer (``success_scorer``: ϕ's joint
-queries at the cleared grasp and the clearance cues); consensus is the share of the other
-planned grasps that agree with it (fingertip centre within 2 cm, approach and jaw axes within
-20°, fingers swapped or not): a flow that lands many samples on one grasp marks a
-well-supported mode; contact is the number of cloud points between the pads relative to the
-plan's largest (more surface under the pads holds better); affinity is the grasp's best feature
-similarity to the context's successes; aversion is the same similarity to the newest stored
-failures. While the planner explores (failures stored, no success yet) it samples
-``explore_factor`` times as many grasps (a small part is rare among the flow's samples: a mug's
-handle got 0-13 of 128 on 19 resting poses, so a plan of 32 published a clear grasp on it in a
-quarter of them), the grasps least like what failed rank first, and a clear one whose
-fingertip centre lies within 3 cm of a better-ranked clear grasp's (itself not halved) has its
-score halved (``spread_out``), so the executed grasps move on over the object and lie apart (a
-hammer's handle after its head held but missed the task) instead of repeating one mode. With a
-context the context says where to grasp, and contact favours the bulky parts of an object (a
-mug's body, a hammer's head): with it in that score, handle hits fell by 7–10 points; the
-scorer in consensus' place kept them and lifted success (README).
+``GraspPlanner`` keeps a bounded history of recent clouds so that an outcome can name the cloud
+its grasp was planned on, validates outcomes before they reach the persistent context store,
+picks the context from the stored successes (``context_selection``), starts the flow near the
+context's grasps carried onto the cloud (``context_transfer``), clears each grasp against the
+cloud (``refinement``) and ranks the grasps (``ranking``). With a support plane, grasps through
+it are turned about their jaw axis or dropped, and more flow batches are sampled while too few
+are left; where every carried grasp goes through the plane, the flow starts on them at
+``FALLBACK_T``. While only failures are stored (exploring) the flow samples ``explore_factor``
+times as many grasps, the ranking moves away from the failures and the best grasps are spread
+apart (``ranking.spread_out``). Defaults: ``config.PlannerConfig``. Poses are (N, 4, 4)
+gripper-base poses in the cloud's frame, widths (N,) in metres.
 """
 
 from __future__ import annotations
@@ -59,6 +28,7 @@ from icgrasp_ros.geometry import gripper
 from icgrasp_ros.geometry.point_cloud import downsample, validate_cloud
 from icgrasp_ros.model.context_encoder import ContextQueries
 from icgrasp_ros.model.policy import EncodedCloud
+from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_affinity import (
     DescriptorCentre,
     entry_shapes,
@@ -69,35 +39,27 @@ from icgrasp_ros.planning.context_affinity import (
 from icgrasp_ros.planning.context_cache import ContextCache
 from icgrasp_ros.planning.context_selection import select
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
-from icgrasp_ros.planning.context_transfer import TRANSFER_T, transfer_grasps
+from icgrasp_ros.planning.context_transfer import transfer_grasps
+from icgrasp_ros.planning.ranking import (
+    held_in_place,
+    rank_against_cloud,
+    sample_above_plane,
+    scorer_of,
+    spread_out,
+)
 from icgrasp_ros.planning.refinement import (
-    Refined,
-    clearance_cues,
-    refine_against_cloud,
     turn_above_plane,
     turnable_above_plane,
 )
 
-CONSENSUS_RADIUS = 0.02  # m between fingertip centres
-CONSENSUS_ANGLE = np.radians(20.0)  # between approach axes and between jaw axes
 MAX_CONTEXT_DISTANCE = 0.10  # m from the fingertip centre to the nearest cloud point
 CONTEXT_CLOUD_POINTS = 2048  # points of a cloud stored with a context entry
-CLEARANCE_POINTS = 1024  # cloud points the clearance check uses
 # stored grasps whose mean may centre descriptors before any plan
 MIN_POOL_FOR_CENTRE = 8
-# default of the more flow batches while fewer than half clear the support plane
-TOPUP_BATCHES = 3
-TOPUP_SEED_STRIDE = 1_000_003  # between the flow seeds of those batches
 # flow start on the carried grasps when no turn gets one off the support plane
 FALLBACK_T = 0.5
-# m between fingertip centres of grasps executed apart while exploring
-SPREAD_RADIUS = 0.03
-# default of how many times num_grasps the flow samples while exploring
-EXPLORE_FACTOR = 4
 # newest stored failures the ranking moves away from while no success is stored
 AVERSION_FAILURES = 16
-# m, and largest |R - R'| entry: this close to its stored pose, a grasp did not move
-HELD_TOLERANCE = (1e-4, 1e-3)
 
 
 @dataclass
@@ -110,141 +72,6 @@ class PlanResult:
     context_size: int
     # grasps through the support plane that no turn cleared, summed over the batches
     dropped_by_plane: int = 0
-
-
-def consensus_scores(poses: np.ndarray) -> np.ndarray:
-    """Fraction of the other grasps agreeing with each grasp (see module docstring)."""
-    n = len(poses)
-    if n < 2:
-        return np.ones(n)
-    close = (
-        np.linalg.norm(
-            gripper.tcp_positions(poses)[:, None] - gripper.tcp_positions(poses)[None], axis=-1
-        )
-        < CONSENSUS_RADIUS
-    )
-    cos = np.cos(CONSENSUS_ANGLE)
-    approach = poses[:, :3, 2] @ poses[:, :3, 2].T > cos
-    jaw = np.abs(poses[:, :3, 0] @ poses[:, :3, 0].T) > cos  # ±x: the jaw is symmetric
-    agree = close & approach & jaw
-    return (agree.sum(1) - 1) / (n - 1)
-
-
-def sample_above_plane(
-    points: np.ndarray,
-    sample: Callable[[int], tuple[np.ndarray, np.ndarray]],
-    num_grasps: int,
-    seed: int,
-    plane: np.ndarray | None,
-    topup: int = TOPUP_BATCHES,
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Grasps from ``sample(seed)`` (poses, widths), with a ``plane`` turned off it about their jaw
-    axis and those no turn clears dropped; while fewer than half of ``num_grasps`` are left, up to
-    ``topup`` more batches (new seeds) are sampled and added. Returns poses, widths and how many
-    were dropped."""
-    poses, widths = sample(seed)
-    if plane is None:
-        return poses, widths, 0
-    kept_p, kept_w, dropped = [], [], 0
-    for batch in range(topup + 1):
-        if batch:
-            if sum(map(len, kept_w)) >= num_grasps / 2:
-                break
-            poses, widths = sample(seed + TOPUP_SEED_STRIDE * batch)
-        turned, keep = turn_above_plane(
-            points, poses, widths, plane, np.random.default_rng(seed + batch)
-        )
-        kept_p.append(turned[keep])
-        kept_w.append(widths[keep])
-        dropped += int((~keep).sum())
-    return np.concatenate(kept_p), np.concatenate(kept_w), dropped
-
-
-# (poses, widths, cues) -> P(success)
-SuccessOf = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-
-
-def clear_against_cloud(
-    points: np.ndarray,
-    poses: np.ndarray,
-    widths: np.ndarray,
-    seed: int,
-    plane: np.ndarray | None = None,
-) -> tuple[Refined, np.ndarray]:
-    """The clearance step on a seeded subset of the cloud (above ``plane`` if given), and the
-    clearance cues of the cleared grasps (``success_scorer.CUES``)."""
-    check = downsample(points, CLEARANCE_POINTS, np.random.default_rng(seed))
-    refined = refine_against_cloud(check, poses, widths, plane)
-    return refined, clearance_cues(poses, widths, refined, consensus_scores(refined.poses))
-
-
-def scorer_of(policy, encoded: EncodedCloud) -> SuccessOf | None:
-    """The policy's success scorer on one encoded cloud, or None if its checkpoint has none."""
-    if policy.success_scorer is None:
-        return None
-    return lambda poses, widths, cues: policy.success_probability(encoded, poses, widths, cues)
-
-
-def rank_against_cloud(
-    points: np.ndarray,
-    poses: np.ndarray,
-    widths: np.ndarray,
-    seed: int,
-    affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-    plane: np.ndarray | None = None,
-    success_of: SuccessOf | None = None,
-    held: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
-    them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
-    cleared grasps if given, else ``success_of`` if given; plus 1 where the mask ``held`` is set
-    and the grasp is clear). Returns poses, widths, scores and the clear mask, in that order."""
-    refined, cues = clear_against_cloud(points, poses, widths, seed, plane)
-    contact, consensus = cues[:, 0], cues[:, 2]
-    success = (
-        success_of(refined.poses, refined.widths, cues)
-        if success_of is not None and len(cues)
-        else None
-    )
-    if affinity_of is not None and len(refined.poses):
-        support = success if success is not None else consensus
-        scores = 0.5 * (support + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
-    else:
-        scores = success if success is not None else 0.5 * (consensus + contact)
-    scores = scores - (~refined.clear) + (refined.clear & held if held is not None else 0)
-    order = np.argsort(-scores, kind="stable")
-    return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
-
-
-def held_in_place(carried: np.ndarray, stored: np.ndarray) -> np.ndarray:
-    """Mask of carried grasps (K, 4, 4) equal to one of the stored grasps (B, 4, 4) within
-    HELD_TOLERANCE: the registration found the object where it lay when that grasp held (its
-    unmoved motion won, ``context_transfer._stay``), so the grasp is planned again as it was;
-    the flow would move it by up to 2 cm (a mug's handle, seen anew from another side). Both
-    are in the planner's one frame, as the support plane is."""
-    if not len(carried) or not len(stored):
-        return np.zeros(len(carried), dtype=bool)
-    shift = np.linalg.norm(carried[:, None, :3, 3] - stored[None, :, :3, 3], axis=-1)
-    turn = np.abs(carried[:, None, :3, :3] - stored[None, :, :3, :3]).max((-1, -2))
-    return ((shift <= HELD_TOLERANCE[0]) & (turn <= HELD_TOLERANCE[1])).any(1)
-
-
-def spread_out(
-    poses: np.ndarray, widths: np.ndarray, scores: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ranked grasps with the score of each clear one (score ≥ 0) whose fingertip centre lies
-    within SPREAD_RADIUS of a better-ranked clear grasp whose score was not halved, halved; best
-    first again: the first grasps executed lie apart."""
-    tcp = gripper.tcp_positions(poses)
-    leaders: list[int] = []
-    scores = scores.copy()
-    for i in np.flatnonzero(scores >= 0):
-        if leaders and np.linalg.norm(tcp[leaders] - tcp[i], axis=1).min() < SPREAD_RADIUS:
-            scores[i] *= 0.5
-        else:
-            leaders.append(i)
-    order = np.argsort(-scores, kind="stable")
-    return poses[order], widths[order], scores[order]
 
 
 class GraspPlanner:
@@ -261,12 +88,12 @@ class GraspPlanner:
         policy,
         store: ContextStore,
         history: int = 16,
-        context_size: int = 16,
-        selection: str = "diverse",
-        rank_by_context: bool = True,
-        transfer_t: float = TRANSFER_T,
-        topup: int = TOPUP_BATCHES,
-        explore_factor: int = EXPLORE_FACTOR,
+        context_size: int = DEFAULTS.context_size,
+        selection: str = DEFAULTS.context_selection,
+        rank_by_context: bool = DEFAULTS.context_ranking,
+        transfer_t: float = DEFAULTS.context_transfer,
+        topup: int = DEFAULTS.plane_topup,
+        explore_factor: int = DEFAULTS.explore_factor,
     ):
         self.policy = policy
         self.transfer_t = transfer_t

@@ -42,7 +42,8 @@ class Refined:
 
 
 def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per grasp (local points (G, P, 3)): collision-free, and how many points lie between the pads."""
+    """Per grasp (local points (G, P, 3)): collision-free, and how many points lie between the
+    pads."""
     opening = np.minimum(widths + OPEN_MARGIN, gripper.MAX_WIDTH)
     free = ~gripper.points_in_gripper(local, opening, CLEARANCE).any(-1)
     enclosed = gripper.points_between_fingers(local, opening).sum(-1)
@@ -143,7 +144,8 @@ def turn_above_plane(
 def clearance_cues(
     planned: np.ndarray, planned_widths: np.ndarray, refined: Refined, consensus: np.ndarray
 ) -> np.ndarray:
-    """(N, 6) cues of the clearance step, in the order of ``model.success_scorer.CUES``, for N planned grasps and their cleared variants."""
+    """(N, 6) cues of the clearance step, in the order of ``model.success_scorer.CUES``, for N
+    planned grasps and their cleared variants."""
     enclosed = refined.enclosed.astype(float)
     retreat = np.einsum("gi,gi->g", planned[:, :3, 3] - refined.poses[:, :3, 3], planned[:, :3, 2])
     return np.stack(

@@ -11,7 +11,7 @@ could not have seen (behind what it saw, ``geometry.visibility``) counts as matc
 views from opposite sides share little surface. Points near a focus (the grasp's fingertip
 centre) are never trimmed and count on top, so the part the grasp held must land on the same
 shape. A plan's entries go through every stage together (``register_entries``); each draws its
-own seeded subsets (``_Source``), so it lands as it would registered alone. Settings:
+own seeded subsets (``Source``), so it lands as it would registered alone. Settings:
 ``alignment.RegistrationSettings``.
 """
 
@@ -25,22 +25,21 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from icgrasp_ros.geometry import gripper, random_rotations
-from icgrasp_ros.geometry.point_cloud import validate_cloud
-from icgrasp_ros.geometry.visibility import DepthMap, view_direction
+from icgrasp_ros.geometry import gripper
 from icgrasp_ros.planning.alignment import (
-    CANDIDATES,
-    DistanceField,
-    Pairs,
     S,
     distinct_candidates,
-    exact_pairs,
     field_score,
     icp,
     move_points,
-    principal_axes,
-    seeded_subset,
     take_candidates,
+)
+from icgrasp_ros.planning.prepared import (
+    Source,
+    Target,
+    prepare_source,
+    prepare_target,
+    unseen_capped,
 )
 
 # (poses (N, 4, 4), widths (N,)) -> (N,) mask
@@ -62,29 +61,8 @@ class Registration:
     alternatives: tuple["Registration", ...] = ()
 
 
-@dataclass
-class _Source:
-    """A cloud prepared to be registered: its principal frame and seeded subsets, all drawn here
-    in one order, so a source registers the same alone or batched with others."""
-
-    centroid: np.ndarray
-    axes: np.ndarray  # principal axes as columns
-    points: np.ndarray  # the cloud in its principal frame
-    score: torch.Tensor  # S.score_points of them, the candidates are scored with
-    local: torch.Tensor  # S.focus_points nearest the focus (none without a focus)
-    rotations: torch.Tensor  # the candidate rotations (principal frames)
-    icp: torch.Tensor  # S.icp_points points paired by ICP
-    decide: torch.Tensor  # S.decide_points points the distinct candidates are decided with
-    focus: torch.Tensor  # (3,) the focus in the principal frame (the centroid without one)
-    # what its camera saw (principal frame); None unless on a support and one view
-    view: DepthMap | None
-
-    def shapes(self) -> tuple[int, ...]:
-        return len(self.score), len(self.local), len(self.icp), len(self.decide)
-
-
 def _decide(
-    target: _Target, sources: list[_Source], R: list[torch.Tensor], t: list[torch.Tensor]
+    target: Target, sources: list[Source], R: list[torch.Tensor], t: list[torch.Tensor]
 ) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Exact two-way score of each source's candidates (R[e] (K_e, 3, 3), t[e] (K_e, 3)): the
     capped mean distance of the moved source points to the target and of the target's points to
@@ -93,7 +71,7 @@ def _decide(
     target one way can leave part of it bare the other way (on 80 + 80 seed-0 entries,
     registrations > 1 cm off: 0.26 -> 0.23 ID, 0.20 -> 0.10 OOD). Where a cloud's ``view`` is
     known, every distance of a point that view could not have seen, the focus points' too, is
-    capped at S.hidden_cap (``_unseen_capped``): a handle hidden behind the body is no evidence
+    capped at S.hidden_cap (``unseen_capped``): a handle hidden behind the body is no evidence
     against the motion that puts it there. Returns the scores and, apart, the focus points'
     mean distance (zeros without a focus)."""
     owner = torch.cat([torch.full((len(r),), e) for e, r in enumerate(R)])
@@ -102,7 +80,7 @@ def _decide(
     # (M, n + L, 3)
     pts = torch.stack([torch.cat([s.decide, s.local]) for s in sources])[owner]
     moved = move_points(pts, Rs, ts)
-    d_all = _unseen_capped(target.view, moved, target.exact(moved)[0])
+    d_all = unseen_capped(target.view, moved, target.exact(moved)[0])
     focus = d_all[:, n:].mean(1) if d_all.shape[1] > n else torch.zeros(len(d_all))
     d = d_all[:, :n].clamp(max=S.cap).mean(1) + focus
     # target points in each source's frame
@@ -111,115 +89,9 @@ def _decide(
     for e, s in enumerate(sources):
         d_back, _ = cKDTree(s.points).query(back[owner == e].reshape(-1, 3).numpy())
         d_back = torch.as_tensor(d_back, dtype=torch.float32).reshape(len(R[e]), -1)
-        d_back = _unseen_capped(s.view, back[owner == e], d_back)
+        d_back = unseen_capped(s.view, back[owner == e], d_back)
         scores.append(d[owner == e] + d_back.clamp(max=S.cap).mean(1))
     return scores, [focus[owner == e] for e in range(len(sources))]
-
-
-def _unseen_capped(view: DepthMap | None, pts: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
-    """``dist`` (...) of points ``pts`` (..., 3) to a cloud, capped at S.hidden_cap where the cloud's
-    view could not have seen them (``visibility``): no evidence against the motion."""
-    if view is None:
-        return dist
-    return torch.where(
-        torch.as_tensor(view.hidden(pts.numpy())), dist.clamp(max=S.hidden_cap), dist
-    )
-
-
-def _near(points: np.ndarray, focus: np.ndarray | None, k: int) -> torch.Tensor:
-    """The k points nearest ``focus`` (none without a focus)."""
-    if focus is None:
-        return torch.zeros(0, 3)
-    order = np.argsort(np.linalg.norm(points - focus, axis=1))[:k]
-    return torch.as_tensor(points[order], dtype=torch.float32)
-
-
-@dataclass
-class _Target:
-    """A cloud prepared once to register any number of sources onto it."""
-
-    centroid: np.ndarray
-    axes: np.ndarray  # principal axes as columns
-    field: DistanceField  # of the cloud in its principal frame
-    # nearest of S.exact_points of the cloud (principal frame), for the last ICP pairs
-    exact: Pairs
-    # S.decide_points of the cloud's points (principal frame), scored against each source
-    back: torch.Tensor
-    # what its camera saw (principal frame); None unless on a support and one view
-    view: DepthMap | None
-
-
-def _principal_frame(
-    points: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """Centroid and principal axes (``principal_axes``) of a cloud."""
-    c = points.mean(0)
-    return c, principal_axes(
-        seeded_subset(points, 1024, rng) - torch.as_tensor(c, dtype=torch.float32)
-    ).double().numpy()
-
-
-def _prepare_target(
-    target: np.ndarray, rng: np.random.Generator, up: np.ndarray | None = None
-) -> _Target:
-    target = validate_cloud(target)
-    c, axes = _principal_frame(target, rng)
-    local = (target - c) @ axes
-    return _Target(
-        c,
-        axes,
-        DistanceField(local),
-        exact_pairs(seeded_subset(local, S.exact_points, rng)),
-        seeded_subset(local, S.decide_points, rng),
-        _view(target, local, axes, up),
-    )
-
-
-def _prepare_source(
-    source: np.ndarray,
-    rng: np.random.Generator,
-    focus: np.ndarray | None,
-    up: np.ndarray | None = None,
-) -> _Source:
-    source = validate_cloud(source)
-    c, axes = _principal_frame(source, rng)
-    local = (source - c) @ axes
-    score = seeded_subset(local, S.score_points, rng)
-    near = _near(local, None if focus is None else (focus - c) @ axes, S.focus_points)
-    R = torch.cat(
-        [
-            CANDIDATES,
-            torch.as_tensor(random_rotations(S.random_candidates, rng), dtype=torch.float32),
-        ]
-    )
-    centre = (
-        torch.zeros(3)
-        if focus is None
-        else torch.as_tensor((focus - c) @ axes, dtype=torch.float32)
-    )
-    return _Source(
-        c,
-        axes,
-        local,
-        score,
-        near,
-        R,
-        seeded_subset(local, S.icp_points, rng),
-        seeded_subset(local, S.decide_points, rng),
-        centre,
-        _view(source, local, axes, up),
-    )
-
-
-def _view(
-    cloud: np.ndarray, local: np.ndarray, axes: np.ndarray, up: np.ndarray | None
-) -> DepthMap | None:
-    """What the camera of a cloud saw, in its principal frame (``local`` = the cloud there, its
-    ``axes``), with the support's normal ``up`` (the cloud's frame): the direction is found on
-    the cloud as given (the same bytes at every plan, so it is remembered) and turned into the
-    principal frame. None without a support or where ``view_direction`` finds none."""
-    d = None if up is None else view_direction(cloud, up)
-    return None if d is None else DepthMap(local, axes.T @ d)
 
 
 def register(
@@ -232,12 +104,12 @@ def register(
     centre) the points around it are never trimmed and their fit counts on top: the part a grasp
     held must land on the same shape (a mug's handle, not its body)."""
     rng = np.random.default_rng(seed)
-    target_ = _prepare_target(target, rng)
-    return _register(target_, [_prepare_source(source, rng, focus)])[0]
+    target_ = prepare_target(target, rng)
+    return _register(target_, [prepare_source(source, rng, focus)])[0]
 
 
 def _register(
-    target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None
+    target: Target, sources: list[Source], keeps: list[Keeps] | None = None
 ) -> list[Registration]:
     """Every source registered onto ``target``, those with the same subset sizes in one batch
     (one pass of each stage for all of them; with the float voxel index, 0.67-0.72x the time of
@@ -256,14 +128,15 @@ def _register(
 
 
 def _register_batch(
-    target: _Target, sources: list[_Source], keeps: list[Keeps] | None = None
+    target: Target, sources: list[Source], keeps: list[Keeps] | None = None
 ) -> list[Registration]:
     """``_register`` for sources of equal subset sizes. With ``keeps`` (per source: whether a
     motion keeps its grasp where it can be executed, e.g. off the table) the object rests on a
     support, so it may have stayed where it was (the motion that leaves it there is decided on
     with the others, as it is and refined by ICP: between two partial views ICP slides it
     towards more overlap, 1-3 cm off) and a grasp that held came from free space: where the best
-    motion does not keep the grasp, its ``_twins`` join its alternatives for ``feasible_choice``."""
+    motion does not keep the grasp, its ``_twins`` join its alternatives for
+    ``feasible_choice``."""
     src, local, R = (
         torch.stack([getattr(s, k) for s in sources]) for k in ("score", "local", "rotations")
     )
@@ -306,8 +179,9 @@ def _register_batch(
             target, [sources[e] for e in todo], [k[0] for k in twin], [k[1] for k in twin]
         )
         for e, (Rw, tw), b, f in zip(todo, twin, twin_scores, twin_focus):
-            # a twin never wins the registration (it is an alternative only): one that fits better than the best
-            # gets the best's residual, so such twins follow it in the order they are made (axis, then angle)
+            # a twin never wins the registration (it is an alternative only): one that fits
+            # better than the best gets the best's residual, so such twins follow it in the
+            # order they are made (axis, then angle)
             regs[e] = _registration(
                 target,
                 sources[e],
@@ -320,16 +194,18 @@ def _register_batch(
 
 
 def _refine(
-    target: _Target, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, local: torch.Tensor
+    target: Target, src: torch.Tensor, R: torch.Tensor, t: torch.Tensor, local: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``icp`` of the candidates: S.icp_field_iterations iterations with pairs from the target's distance field,
+    """``icp`` of the candidates: S.icp_field_iterations iterations with pairs from the
+    target's distance field,
     then S.icp_exact_iterations with exact pairs."""
     R, t = icp(target.field.pairs, src, R, t, S.icp_field_iterations, local)
     return icp(target.exact, src, R, t, S.icp_exact_iterations, local)
 
 
-def _stay(target: _Target, sources: list[_Source]) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, 1, 3, 3), (B, 1, 3): the motion that leaves each source where it is, in the principal frames."""
+def _stay(target: Target, sources: list[Source]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 1, 3, 3), (B, 1, 3): the motion that leaves each source where it is, in the
+    principal frames."""
     R = np.stack([target.axes.T @ s.axes for s in sources])
     t = np.stack([target.axes.T @ (s.centroid - target.centroid) for s in sources])
     return torch.as_tensor(R, dtype=torch.float32)[:, None], torch.as_tensor(
@@ -358,8 +234,8 @@ def _axis_turns(axis: int) -> np.ndarray:
 
 
 def _registration(
-    target: _Target,
-    source: _Source,
+    target: Target,
+    source: Source,
     R: torch.Tensor,
     t: torch.Tensor,
     score: torch.Tensor,
@@ -382,7 +258,8 @@ def feasible_choice(
     reg: Registration, pose: np.ndarray, width: float, feasible: Feasible
 ) -> Registration:
     """Of a registration and its alternatives whose points about the grasp fit within
-    S.symmetry_slack of its own (plus S.focus_tolerance), the first one (by residual) that carries the entry's grasp
+    S.symmetry_slack of its own (plus S.focus_tolerance), the first one (by residual) that
+    carries the entry's grasp
     (``pose``, ``width``) to where ``feasible`` allows it (e.g. off the table); ``reg`` if none
     does. Where the shape about the grasp is symmetric (a bar), two views of it fit as well
     turned about its axis (``_twins``), and a grasp that held came from free space: the turn
@@ -397,7 +274,8 @@ def feasible_choice(
 
 
 def _keeps_grasp(feasible: Feasible, pose: np.ndarray, width: float, T: np.ndarray) -> bool:
-    """Whether the motion ``T`` carries the grasp (``pose``, ``width``) to where ``feasible`` allows it."""
+    """Whether the motion ``T`` carries the grasp (``pose``, ``width``) to where ``feasible``
+    allows it."""
     return bool(feasible((T @ pose)[None], np.array([width]))[0])
 
 
@@ -415,8 +293,8 @@ def register_entries(
     centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``). With
     ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``);
     with the support's normal ``up`` (all clouds in one frame, the camera above the support),
-    a point one view could not have seen is no evidence against a motion (``_unseen_capped``)."""
-    target = _prepare_target(cloud, np.random.default_rng(seed), up)
+    a point one view could not have seen is no evidence against a motion (``unseen_capped``)."""
+    target = prepare_target(cloud, np.random.default_rng(seed), up)
     index = list(range(len(entry_clouds))) if index is None else index
     keeps = (
         None
@@ -426,7 +304,7 @@ def register_entries(
     return _register(
         target,
         [
-            _prepare_source(
+            prepare_source(
                 c, np.random.default_rng([seed, i]), gripper.tcp_positions(P[None])[0], up
             )
             for c, P, i in zip(entry_clouds, poses, index)

@@ -1,4 +1,4 @@
-"""Message <-> numpy conversions at the ROS boundary (quaternions become (x, y, z, w) here only)."""
+"""Message <-> numpy conversions at the ROS boundary (quaternions to (x, y, z, w) here only)."""
 
 from __future__ import annotations
 

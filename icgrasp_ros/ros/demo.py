@@ -16,8 +16,8 @@ from dataclasses import asdict
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
 HEADER = (
-    f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} {'lift':>5} {'hit':>5} {'task':>5} "
-    f"{'latency_ms':>10}"
+    f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} "
+    f"{'lift':>5} {'hit':>5} {'task':>5} {'latency_ms':>10}"
 )
 
 
@@ -69,8 +69,8 @@ def sim_parameters(args: argparse.Namespace, object_name: str) -> dict:
 
 def format_row(r: EpisodeRow) -> str:
     return (
-        f"{r.episode:>7} {r.object[-16:]:>16} {r.context:>7} {r.executed:>8} {r.lift_success:>5.2f} "
-        f"{r.task_hit:>5.2f} {r.task_success:>5.2f} {r.latency_ms:>10.0f}"
+        f"{r.episode:>7} {r.object[-16:]:>16} {r.context:>7} {r.executed:>8} "
+        f"{r.lift_success:>5.2f} {r.task_hit:>5.2f} {r.task_success:>5.2f} {r.latency_ms:>10.0f}"
     )
 
 

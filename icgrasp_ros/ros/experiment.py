@@ -22,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from icgrasp_ros.planning.context_transfer import TRANSFER_T
-from icgrasp_ros.planning.planner import EXPLORE_FACTOR
+from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
@@ -55,7 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=0,
         help="after round 0, clear the context and publish this many verified in-region grasps; "
-        "round 1 then plans on the object as demonstrated (a fresh view), later rounds in new poses",
+        "round 1 then plans on the object as demonstrated (a fresh view), later rounds in new "
+        "poses",
     )
     parser.add_argument(
         "--selection",
@@ -71,13 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--transfer-t",
         type=float,
-        default=TRANSFER_T,
+        default=DEFAULTS.context_transfer,
         help="planner context_transfer (0: the learned context encoder alone)",
     )
     parser.add_argument(
         "--explore-factor",
         type=int,
-        default=EXPLORE_FACTOR,
+        default=DEFAULTS.explore_factor,
         help="planner explore_factor: times num_grasps sampled while only failures are stored "
         "(1: as many as asked)",
     )
@@ -122,7 +122,8 @@ def _loads(name: str) -> bool:
 
 
 def _dataset_file(loop: ClosedLoop, dataset: str) -> Path | None:
-    """The sim object's verified grasps to demonstrate from; None in plain mode or without a file."""
+    """The sim object's verified grasps to demonstrate from; None in plain mode or without a
+    file."""
     path = file_for(Path(dataset), loop.sim.obj.name)
     return path if loop.sim.region is not None and path.exists() else None
 
@@ -307,7 +308,8 @@ def plot_rounds(result: dict, out_png: str) -> None:
     ax.set_xlabel("round")
     ax.set_ylim(0, 1.02)
     ax.set_title(
-        f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed {result['seed']}, "
+        f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed "
+        f"{result['seed']}, "
         f"{result['selection']}, context {result['context_size']}",
         fontsize=9,
     )
@@ -325,7 +327,8 @@ def run(args: argparse.Namespace) -> dict:
             hit = "-" if r["task_hit_reachable"] is None else f"{r['task_hit_reachable']:.3f}"
             reach = f" (poses that allow the task: {r['reachable_share']:.2f}, their hit {hit})"
         print(
-            f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}{reach}, "
+            f"round {r['round']}: lift {r['lift_success']:.3f}, task hit "
+            f"{r['task_hit']:.3f}{reach}, "
             f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms",
             file=sys.stderr,
         )

@@ -1,4 +1,5 @@
-"""ROS 2 planner node ``icgrasp_planner``: PointCloud2 in, ranked grasps out, outcomes in as context.
+"""ROS 2 planner node ``icgrasp_planner``: PointCloud2 in, ranked grasps out, outcomes in as
+context.
 
 A thin shell over ``icgrasp_ros.planning.planner.GraspPlanner``: it converts messages, declares and
 validates parameters, and logs why it rejects an input. No input can stop it.
@@ -26,10 +27,9 @@ from visualization_msgs.msg import MarkerArray
 
 from icgrasp_ros.geometry import gripper
 from icgrasp_ros.model.policy import GraspPolicy
-from icgrasp_ros.planning.context_selection import SELECTIONS
-from icgrasp_ros.planning.context_store import ContextStore, default_db_path
-from icgrasp_ros.planning.context_transfer import TRANSFER_T
-from icgrasp_ros.planning.planner import EXPLORE_FACTOR, TOPUP_BATCHES, GraspPlanner
+from icgrasp_ros.planning.config import FIELDS, check
+from icgrasp_ros.planning.context_store import ContextStore
+from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.ros.conversions import (
     cloud_to_xyz,
     floats,
@@ -41,131 +41,48 @@ from icgrasp_ros.ros.conversions import (
 from icgrasp_ros.ros.entry import spin_node
 
 DEFAULT_CHECKPOINT = "incontext"
-DEVICES = ("auto", "cpu", "cuda")
-RELIABILITIES = ("best_effort", "reliable")
-
-
-def _int(desc: str, lo: int, hi: int) -> ParameterDescriptor:
-    return ParameterDescriptor(
-        description=desc, integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)]
-    )
-
-
-PARAMETERS = {
-    "num_grasps": (32, _int("grasps planned per cloud", 1, 512)),
-    "flow_steps": (20, _int("Euler steps of the flow (more: slower, finer)", 1, 200)),
-    "context_size": (
-        16,
-        _int("stored successes chosen as context for each plan (0: no context)", 0, 64),
-    ),
-    "context_pool": (
-        64,
-        _int("successes and failures kept in the context store (each a rolling buffer)", 1, 4096),
-    ),
-    "context_selection": (
-        "diverse",
-        ParameterDescriptor(
-            description="how the context is chosen from the stored successes: fifo (newest), clean (leave out "
-            "successes among failures) or diverse (spread over feature space)"
-        ),
-    ),
-    "context_ranking": (
-        True,
-        ParameterDescriptor(
-            description="rank grasps by their feature similarity to the context as well as by the success "
-            "scorer (or consensus, for a checkpoint without one); while only failures are stored, "
-            "rank away from them and spread the best grasps apart"
-        ),
-    ),
-    "context_transfer": (
-        TRANSFER_T,
-        ParameterDescriptor(
-            description="flow time (0..1) at which planning starts on the paths to the context's grasps carried onto "
-            "the cloud by registration; 0: from pure noise (the learned context encoder alone), 1: the "
-            "carried grasps as they are (no flow step fits them to the cloud)",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)],
-        ),
-    ),
-    "context_db": (
-        str(default_db_path()),
-        ParameterDescriptor(
-            description="SQLite file of the context buffer; empty string keeps it in memory only",
-            read_only=True,
-        ),
-    ),
-    "checkpoint": (
-        "",
-        ParameterDescriptor(
-            description="policy checkpoint path or shipped name; empty = shipped default"
-        ),
-    ),
-    "device": (
-        "auto",
-        ParameterDescriptor(description="torch device: auto, cpu or cuda", read_only=True),
-    ),
-    "max_points": (
-        200000,
-        _int(
-            "larger clouds are randomly downsampled to this size (with a warning)", 100, 10_000_000
-        ),
-    ),
-    "seed": (
-        0,
-        _int("seed of the flow's initial noise (each plan adds the cloud count)", 0, 2**31 - 1),
-    ),
-    "plan_on_cloud": (
-        True,
-        ParameterDescriptor(description="plan on every cloud; false: only when ~/plan is called"),
-    ),
-    "reliability": (
-        "best_effort",
-        ParameterDescriptor(
-            description="QoS reliability of the points subscription: best_effort (sensor data) or reliable",
-            read_only=True,
-        ),
-    ),
-    "plane_topup": (
-        TOPUP_BATCHES,
-        _int(
-            "more flow batches (new seeds) sampled while the support plane leaves fewer "
-            "than half of a batch (num_grasps, or explore_factor times it while "
-            "exploring); 0: none (faster on a table, fewer grasps to rank)",
-            0,
-            16,
-        ),
-    ),
-    "explore_factor": (
-        EXPLORE_FACTOR,
-        _int(
-            "while only failures are stored (exploring), the flow samples this many "
-            "times num_grasps, so that a small part (a mug's handle) is among them; "
-            "1: as many as asked (faster)",
-            1,
-            16,
-        ),
-    ),
-    "support_plane": (
-        [0.0, 0.0, 0.0, 0.0],
-        ParameterDescriptor(
-            description="a,b,c,d of a plane in the cloud frame the gripper must stay above (a·x+b·y+c·z+d ≥ 0); "
-            "a grasp crossing it is turned about its jaw axis until it clears, or dropped; all zero = no plane"
-        ),
-    ),
+# parameter -> GraspPlanner attribute, changed in place when the parameter is set
+PLANNER_ATTRIBUTES = {
+    "context_size": "context_size",
+    "context_selection": "selection",
+    "context_ranking": "rank_by_context",
+    "context_transfer": "transfer_t",
+    "plane_topup": "topup",
+    "explore_factor": "explore_factor",
 }
+
+
+def descriptor(name: str) -> ParameterDescriptor:
+    """The ROS descriptor of planner parameter ``name`` from its ``PlannerConfig`` field."""
+    meta = FIELDS[name].metadata
+    desc = ParameterDescriptor(description=meta["description"], read_only=meta["read_only"])
+    if meta["lo"] is not None and FIELDS[name].type == "int":
+        desc.integer_range = [IntegerRange(from_value=meta["lo"], to_value=meta["hi"], step=1)]
+    elif meta["lo"] is not None:
+        desc.floating_point_range = [
+            FloatingPointRange(from_value=meta["lo"], to_value=meta["hi"], step=0.0)
+        ]
+    return desc
+
+
+def ros_default(name: str):
+    """A field's default as a ROS parameter value (tuples become lists)."""
+    value = FIELDS[name].default
+    return list(value) if isinstance(value, tuple) else value
 
 
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("icgrasp_planner", **kwargs)
-        for name, (default, desc) in PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
+        for name in FIELDS:
+            self.declare_parameter(name, ros_default(name), descriptor(name))
         self.rejected = 0
         self.plans = 0
         self.last_latency_ms = float("nan")
         self.last_context_size = 0
         self.outcomes = 0  # outcome messages handled (stored or rejected)
-        if self._p("context_selection") not in SELECTIONS:
-            raise ValueError(f"context_selection must be one of {SELECTIONS}")
+        for name in FIELDS:
+            check(name, self._p(name))
         self.planner = GraspPlanner(
             self._load_policy(self._p("checkpoint")),
             self._open_store(),
@@ -176,10 +93,10 @@ class PlannerNode(Node):
             topup=self._p("plane_topup"),
             explore_factor=self._p("explore_factor"),
         )
+        self._pending_policy: GraspPolicy | None = None
         self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
         reliability = self._p("reliability")
-        if reliability not in RELIABILITIES:
-            raise ValueError(f"reliability must be one of {RELIABILITIES}, got {reliability!r}")
         # depth 1: a slow plan never builds a backlog, the next plan takes the latest cloud
         qos = QoSProfile(
             depth=1,
@@ -209,7 +126,8 @@ class PlannerNode(Node):
             else "consensus and contact"
         )
         self.get_logger().info(
-            f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by {ranking}), "
+            f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by "
+            f"{ranking}), "
             f"context {self.planner.store.count()} entries in {self._p('context_db') or 'memory'}"
         )
 
@@ -219,9 +137,6 @@ class PlannerNode(Node):
 
     def _load_policy(self, checkpoint: str) -> GraspPolicy:
         policy = GraspPolicy.load(checkpoint or DEFAULT_CHECKPOINT)
-        device = self._p("device")
-        if device not in DEVICES:
-            raise ValueError(f"device must be one of {DEVICES}")
         # the policy runs on the CPU; cuda is accepted for configs shared with GPU hosts
         return policy
 
@@ -230,35 +145,29 @@ class PlannerNode(Node):
         return ContextStore(Path(path) if path else None, capacity=self._p("context_pool"))
 
     def _on_set(self, params) -> SetParametersResult:
+        """Validate a whole batch of changes; nothing is applied unless all of them pass
+        (applied in ``_post_set``). A new checkpoint is loaded here, to refuse one that fails."""
+        self._pending_policy = None
+        try:
+            for p in params:
+                check(p.name, p.value)
+                if p.name == "checkpoint":
+                    self._pending_policy = self._load_policy(p.value)
+        except (ValueError, OSError) as err:
+            self._pending_policy = None
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, params) -> None:
+        """Apply a batch that ``_on_set`` accepted to the planner."""
         for p in params:
-            if p.name == "checkpoint":
-                try:
-                    self.planner.policy = self._load_policy(p.value)
-                except (ValueError, OSError) as err:
-                    return SetParametersResult(successful=False, reason=str(err))
-            elif p.name == "context_size":
-                self.planner.context_size = p.value
+            if p.name == "checkpoint" and self._pending_policy is not None:
+                self.planner.policy, self._pending_policy = self._pending_policy, None
             elif p.name == "context_pool":
                 self.planner.store.set_capacity(p.value)
-            elif p.name == "context_selection":
-                if p.value not in SELECTIONS:
-                    return SetParametersResult(
-                        successful=False, reason=f"context_selection must be one of {SELECTIONS}"
-                    )
-                self.planner.selection = p.value
-            elif p.name == "context_ranking":
-                self.planner.rank_by_context = bool(p.value)
-            elif p.name == "context_transfer":
-                self.planner.transfer_t = float(p.value)
-            elif p.name == "plane_topup":
-                self.planner.topup = p.value
-            elif p.name == "explore_factor":
-                self.planner.explore_factor = p.value
-            elif p.name == "support_plane" and len(p.value) != 4:
-                return SetParametersResult(
-                    successful=False, reason="support_plane needs 4 numbers a,b,c,d"
-                )
-        return SetParametersResult(successful=True)
+            elif p.name in PLANNER_ATTRIBUTES:
+                value = float(p.value) if p.name == "context_transfer" else p.value
+                setattr(self.planner, PLANNER_ATTRIBUTES[p.name], value)
 
     # -- clouds and plans ------------------------------------------------------------
     def _reject(self, what: str, why: str) -> None:

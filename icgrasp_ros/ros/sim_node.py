@@ -105,9 +105,9 @@ class SimNode(Node):
             "task_region",
             "",
             ParameterDescriptor(
-                description="task mode: a named region (handle on mugs, head on hammers), sphere:x,y,z,r or "
-                "halfspace:nx,ny,nz,d in the object frame (m); a grasp succeeds only if it holds "
-                "and hits it; empty: plain mode"
+                description="task mode: a named region (handle on mugs, head on hammers), "
+                "sphere:x,y,z,r or halfspace:nx,ny,nz,d in the object frame (m); a grasp succeeds "
+                "only if it holds and hits it; empty: plain mode"
             ),
         )
         self.pub_points = self.create_publisher(PointCloud2, "points", 10)

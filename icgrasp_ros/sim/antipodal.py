@@ -1,4 +1,4 @@
-"""Antipodal grasp candidates on a union of convex parts (the dataset's and the baseline's sampler).
+"""Antipodal grasp candidates on a union of convex parts (the dataset's and baseline's sampler).
 
 A surface point and its normal give the first contact; a ray into the object finds the
 opposite contact where it leaves the union of parts; the pair must fit the opening and lie in
@@ -126,7 +126,8 @@ def grasp_frames(
 def collision_free(
     obj_points: np.ndarray, poses: np.ndarray, widths: np.ndarray, open_margin: float
 ) -> np.ndarray:
-    """Pre-filter: no object point inside the palm or the opened fingers (points in gripper frame)."""
+    """Pre-filter: no object point inside the palm or the opened fingers (points in gripper
+    frame)."""
     keep = np.ones(len(poses), dtype=bool)
     for i, (T, w) in enumerate(zip(poses, widths)):
         local = (obj_points - T[:3, 3]) @ T[:3, :3]

@@ -1,4 +1,4 @@
-"""The MuJoCo grasp executor: says honestly whether a grasp holds (DESIGN §1 "Success").
+"""The MuJoCo grasp executor: says honestly whether a grasp holds (the one test of success).
 
 Protocol, per grasp (numbers in ``Protocol``):
 1. open the fingers to the commanded width plus ``open_margin`` (capped at the maximum);
@@ -12,7 +12,7 @@ Protocol, per grasp (numbers in ``Protocol``):
 "Touching" at the end of a phase means touching at some control step of its last
 ``touch_window`` seconds: a pinched object chatters against the pads, and a single step often
 shows one pad a fraction of a millimetre off an object that rises with the hand and stays in
-it (a check at one control step called a fifth of the held antipodal candidates dropped).
+it (a check at one control step would call many held grasps dropped).
 Every grasp starts from ``mj_resetData``, so the same input gives the same output.
 """
 
@@ -187,7 +187,8 @@ class GraspExecutor:
         return any(left for left, _ in self._touches), any(right for _, right in self._touches)
 
     def _fingers_touching(self) -> tuple[bool, bool]:
-        """Whether each pad touches the object now (array ops: this runs at every step of a window)."""
+        """Whether each pad touches the object now (array ops: this runs at every step of a
+        window)."""
         pairs = self.data.contact.geom  # (ncon, 2) geom ids
         on_object = self.is_object_geom[pairs]
 

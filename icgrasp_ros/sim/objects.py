@@ -1,4 +1,4 @@
-"""The object catalogue (DESIGN §3): procedural shapes, pybullet's random_urdfs, user meshes.
+"""The object catalogue: procedural shapes, pybullet's random_urdfs, user meshes.
 
 Every object is a union of convex parts in its own frame (metres), because MuJoCo collides
 against each geom's convex hull. Names are stable: ``proc/mug_017``, ``rand/0421`` or a path.
@@ -198,7 +198,8 @@ def _load_mesh_file(path: str) -> GraspObject:
 
 
 def load_object(name: str) -> GraspObject:
-    """Load ``proc/<family>_<index>``, ``rand/<index>`` or a mesh path; BrokenMeshError if unusable."""
+    """Load ``proc/<family>_<index>``, ``rand/<index>`` or a mesh path; BrokenMeshError if
+    unusable."""
     if name.startswith("proc/"):
         family, index = procedural.parse_procedural_name(name)
         meshes = procedural.make_procedural(family, index)
@@ -224,8 +225,8 @@ def resolve_objects(spec: str) -> list[str]:
     """Object names from a comma-separated selection.
 
     Tokens: ``id`` (procedural + random_urdfs 0000–0799), ``ood`` (0800–0899), ``proc``,
-    ``rand``, ``rand/A-B`` (inclusive range), ``proc:N`` (N per family), ``proc:A-B`` (indices A to B
-    of each family), or names and paths."""
+    ``rand``, ``rand/A-B`` (inclusive range), ``proc:N`` (N per family), ``proc:A-B`` (indices A
+    to B of each family), or names and paths."""
     names: list[str] = []
     for tok in filter(None, (t.strip() for t in spec.split(","))):
         names.extend(_resolve_token(tok))

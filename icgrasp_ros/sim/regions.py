@@ -1,4 +1,4 @@
-"""Target regions on an object's surface and the one definition of a "hit" (DESIGN §1).
+"""Target regions on an object's surface and the one definition of a "hit".
 
 A grasp *hits* a target region when the object points enclosed between its two fingers at
 the grasp pose lie in majority inside the region. Training labels, evaluation and the demo

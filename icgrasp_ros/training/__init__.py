@@ -3,6 +3,7 @@ verified dataset (``data``, the paper's §III-B region-steering samples), and th
 scorer fitted on executed outcomes (``scorer``).
 """
 
-from icgrasp_ros.training.train import TrainConfig, train
+# ``train`` stays the module's name here (``icgrasp_ros.training.train.train`` is the loop)
+from icgrasp_ros.training.train import TrainConfig
 
-__all__ = ["TrainConfig", "train"]
+__all__ = ["TrainConfig"]

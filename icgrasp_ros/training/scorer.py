@@ -1,6 +1,6 @@
 """Fitting the success scorer (``success_scorer``) on outcomes the executor reports.
 
-``collect_outcomes`` plans on scenes as the issue-3 evaluation does (an object in a random
+``collect_outcomes`` plans on scenes as the base evaluation does (an object in a random
 pose, a full-surface cloud and a single camera view), clears every grasp against its cloud
 as the planner does, executes it, and stores the scorer features and the outcome of each
 clear grasp. The file is written every ``SAVE_EVERY`` scenes and resumed from where it
@@ -21,11 +21,11 @@ import torch
 
 from icgrasp_ros.evaluation.base import CLOUD_KINDS, encode_or_skip, make_scenes, score_auroc
 from icgrasp_ros.model.success_scorer import SuccessScorer, feature_dim, fit_scorer, grasp_features
-from icgrasp_ros.planning.planner import clear_against_cloud
+from icgrasp_ros.planning.ranking import clear_against_cloud
 from icgrasp_ros.sim.executor import Protocol
 
 SAVE_EVERY = 25  # scenes between writes of the outcome file
-# training objects, none of them in the issue-3 eval scenes
+# training objects, none of them in the base evaluation's scenes
 DEFAULT_OBJECTS = "rand/0000-0799,proc:10-19"
 
 
@@ -40,7 +40,8 @@ def weights_fingerprint(policy) -> str:
 
 
 def _load_outcomes(path: Path, settings: dict, dim: int) -> dict:
-    """The outcome file's arrays if its settings match, an empty start (``dim`` features) if there is none."""
+    """The outcome file's arrays if its settings match, an empty start (``dim`` features) if there
+    is none."""
     if not path.exists():
         return {
             "features": [np.zeros((0, dim), np.float32)],
@@ -167,7 +168,8 @@ def fit_outcomes(outcomes: dict, l2: float) -> tuple[SuccessScorer, dict]:
 
 
 def run(args) -> dict:
-    """``icgrasp train-scorer``: collect (or resume) outcomes, fit, save the checkpoint with the scorer."""
+    """``icgrasp train-scorer``: collect (or resume) outcomes, fit, save the checkpoint with the
+    scorer."""
     from icgrasp_ros.model.policy import GraspPolicy
     from icgrasp_ros.sim.objects import resolve_objects
 
@@ -204,8 +206,8 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--objects",
         default=DEFAULT_OBJECTS,
-        help="object selection (see dataset build); the default leaves out every object of the issue-3 "
-        "eval scenes (the first procedural ones and random_urdfs 800-899)",
+        help="object selection (see dataset build); the default leaves out every object of the "
+        "evaluation scenes (the first procedural ones and random_urdfs 800-899)",
     )
     p.add_argument(
         "--scenes", type=int, default=600, help="scenes (each: a full cloud and a camera view)"

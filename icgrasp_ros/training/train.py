@@ -75,8 +75,8 @@ def _dist_info() -> tuple[int, int]:
 
 
 def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> torch.Tensor:
-    """Flow-matching loss of one batch (DESIGN §2.1), conditioned on the batch's context
-    when it has one (paper §III-B: trained end to end)."""
+    """Flow-matching loss of one batch (``flow_matching.flow_loss``), conditioned on the batch's
+    context when it has one (paper §III-B: trained end to end)."""
     cfg = policy.config
     scene = policy.encode_scene(build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes))
     x1 = batch.x1
@@ -172,7 +172,8 @@ def train(
             GraspPolicy.load(cfg.init_from).state_dict(), strict=False
         ).missing_keys
         print(
-            f"initialised from {cfg.init_from}; new: {len(missing)} tensors (e.g. the context encoder)"
+            f"initialised from {cfg.init_from}; new: {len(missing)} tensors "
+            "(e.g. the context encoder)"
         )
     opt = torch.optim.AdamW(
         _param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay

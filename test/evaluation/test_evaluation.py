@@ -1,4 +1,4 @@
-"""Issue 3's evaluation: the ranking figures (oracle, score AUROC) beside the success rates."""
+"""The base evaluation: the ranking figures (oracle, score AUROC) beside the success rates."""
 
 import numpy as np
 import torch

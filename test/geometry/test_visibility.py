@@ -1,4 +1,4 @@
-"""What a single view saw: its direction estimated from the cloud, and the points it could not see."""
+"""A single view: its direction estimated from the cloud, and the points it could not see."""
 
 import numpy as np
 import pytest

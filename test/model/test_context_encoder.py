@@ -1,4 +1,4 @@
-"""The context encoder: invariance of cached context, equivariant modulation, B = 0..64 (issue 4)."""
+"""The context encoder: invariance of cached context, equivariant modulation, B = 0..64."""
 
 import numpy as np
 import pytest
@@ -131,7 +131,8 @@ def test_context_checkpoint_round_trip(policy, scene, tmp_path):
 
 def test_factored_edge_layers_equal_the_concatenated_ones(policy):
     """The gate and message MLPs see [v, s, d, time, current invariants, context invariants];
-    their first layer is applied without building that concatenation (context_encoder._first_layer)."""
+    their first layer is applied without building that concatenation
+    (context_encoder._first_layer)."""
     from icgrasp_ros.model.context_encoder import _first_layer
 
     torch.manual_seed(1)

@@ -38,7 +38,8 @@ Y_AXIS = (0.0, 1.0, 0.0)
 
 @contextmanager
 def e3nn_float64() -> Iterator[None]:
-    """e3nn builds its Wigner generators in the default dtype: float32 ones are only ~1e-6 exact."""
+    """e3nn builds its Wigner generators in the default dtype: float32 ones are only ~1e-6
+    exact."""
     previous = torch.get_default_dtype()
     torch.set_default_dtype(torch.float64)
     try:
@@ -206,7 +207,8 @@ def equivariance_error(
 
 
 def randomized(module: nn.Module) -> nn.Module:
-    """Perturb every parameter so that trivial initial values (unit scales, zero biases) hide nothing."""
+    """Perturb every parameter so that trivial initial values (unit scales, zero biases) hide
+    nothing."""
     with torch.no_grad():
         for p in module.parameters():
             p.add_(0.3 * torch.randn_like(p))

@@ -1,4 +1,4 @@
-"""The equivariant flow policy: equivariance, checkpoints, malformed input, overfitting (issue 3)."""
+"""The equivariant flow policy: equivariance, checkpoints, malformed input, overfitting."""
 
 import numpy as np
 import pytest

@@ -9,14 +9,15 @@ from ros_helpers import TINY
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.model.success_scorer import CUES, feature_dim, fit_scorer, grasp_features
-from icgrasp_ros.planning.planner import clear_against_cloud, rank_against_cloud
+from icgrasp_ros.planning.ranking import clear_against_cloud, rank_against_cloud
 from icgrasp_ros.sim.objects import load_object, resolve_objects
 from icgrasp_ros.training.scorer import collect_outcomes, fit_outcomes
 
 
 @pytest.fixture(scope="module")
 def planned():
-    """An untrained tiny policy, a mug's cloud, and 8 grasps planned and cleared on it with their cues."""
+    """An untrained tiny policy, a mug's cloud, and 8 grasps planned and cleared on it with their
+    cues."""
     torch.manual_seed(0)
     policy = GraspPolicy(TINY).eval()
     cloud, _ = load_object("proc/mug_001").sample_surface(400, np.random.default_rng(0))

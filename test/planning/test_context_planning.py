@@ -1,5 +1,5 @@
 """Context in the planner: cached queries, selection, affinity ranking, and the paper's
-evaluation protocol (issues 4 and 6)."""
+evaluation protocol."""
 
 from pathlib import Path
 
@@ -20,7 +20,8 @@ from icgrasp_ros.planning.context_affinity import (
 )
 from icgrasp_ros.planning.context_selection import select, sits_among_failures
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
-from icgrasp_ros.planning.planner import GraspPlanner, sample_above_plane, spread_out
+from icgrasp_ros.planning.planner import GraspPlanner
+from icgrasp_ros.planning.ranking import sample_above_plane, spread_out
 from icgrasp_ros.sim.objects import load_object
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"

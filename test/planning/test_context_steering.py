@@ -1,10 +1,10 @@
-"""On a small synthetic case the context measurably steers (issue 4): a tiny model trained on one
-mug whose two regions are its handle and its body; with four handle grasps as context (seen in
+"""On a small synthetic case the context measurably steers: a tiny model trained on one mug
+whose two regions are its handle and its body; with four handle grasps as context (seen in
 another pose) the planner's best grasps land on the handle far more often than at context 0.
 
 What is asserted is the planner's output (the flow conditioned on the context, then ranked
 with the affinity to it). The flow's own share is printed beside it: in a few hundred steps
-the tiny model's modulation moves it little (README, in-context section)."""
+the tiny model's modulation moves it little (docs/how_it_works.md, section 3)."""
 
 from pathlib import Path
 
@@ -70,7 +70,8 @@ def _train(samples) -> tuple[GraspPolicy, list[float]]:
 def _handle_shares(
     policy, s, handle: np.ndarray, store: ContextStore, seed: int
 ) -> tuple[float, float]:
-    """(planner's top-TOP share, the flow's share over all grasps) on the handle, object in a random pose."""
+    """(planner's top-TOP share, the flow's share over all grasps) on the handle, object in a
+    random pose."""
     rng = np.random.default_rng(seed)
     P = make_pose(random_rotations(1, rng)[0], rng.uniform(-0.1, 0.1, 3))
     result = GraspPlanner(policy, store).plan(
@@ -109,6 +110,7 @@ def test_handle_context_puts_more_grasps_on_the_handle():
     top_with, top_without = np.mean([w[0] for w in with_ctx]), np.mean([w[0] for w in without])
     print(
         f"handle share, top {TOP}: {top_with:.2f} with context vs {top_without:.2f} without; "
-        f"flow only: {np.mean([w[1] for w in with_ctx]):.2f} vs {np.mean([w[1] for w in without]):.2f}"
+        f"flow only: {np.mean([w[1] for w in with_ctx]):.2f} "
+        f"vs {np.mean([w[1] for w in without]):.2f}"
     )
     assert top_with - top_without >= MARGIN, (with_ctx, without)

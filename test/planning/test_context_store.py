@@ -1,4 +1,4 @@
-"""The persistent context buffer: rolling, durable, recovers from corruption (issue 5)."""
+"""The persistent context buffer: rolling, durable, recovers from corruption."""
 
 import multiprocessing as mp
 import os

@@ -142,7 +142,7 @@ def test_clearance_counts_the_points_between_the_pads_of_the_kept_variant():
 def test_ranking_puts_the_grasp_with_more_surface_between_the_pads_first(bigger):
     """Two grasps far apart (no consensus between them) on blobs of 60 and 15 points: the one on
     the larger blob ranks first, whichever it is."""
-    from icgrasp_ros.planning.planner import rank_against_cloud
+    from icgrasp_ros.planning.ranking import rank_against_cloud
 
     down = np.diag([1.0, -1.0, -1.0])
     tcps = [np.array([0.0, 0.0, 0.3]), np.array([0.3, 0.0, 0.3])]

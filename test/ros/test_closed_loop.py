@@ -1,6 +1,6 @@
-"""The closed loop through the real nodes in-process (issue 6): the buffer grows only with
-successes, task mode turns a grasp that holds outside the region into a failure,
-demonstrations reach the context, and the experiment reports per round."""
+"""The closed loop through the real nodes in-process: the buffer grows only with successes,
+task mode turns a grasp that holds outside the region into a failure, demonstrations reach the
+context, and the experiment reports per round."""
 
 from __future__ import annotations
 

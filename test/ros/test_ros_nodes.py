@@ -1,4 +1,4 @@
-"""The planner and sim nodes in-process: outputs, context, bad input, closed loop (issue 5)."""
+"""The planner and sim nodes in-process: outputs, context, bad input, closed loop."""
 
 from __future__ import annotations
 

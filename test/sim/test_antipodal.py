@@ -1,4 +1,4 @@
-"""Antipodal candidates: geometry of contacts, widths, frames and the pre-filter (issue 2)."""
+"""Antipodal candidates: geometry of contacts, widths, frames and the pre-filter."""
 
 import numpy as np
 from conftest import BOX_SIZE

@@ -1,4 +1,4 @@
-"""Dataset build of two objects end to end: files, format, resume, shards (issue 2)."""
+"""Dataset build of two objects end to end: files, format, resume, shards."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The MuJoCo executor tells success from the failure modes of DESIGN §1 (issue 2 tests)."""
+"""The MuJoCo executor tells success from its failure modes (``executor.REASONS``)."""
 
 import numpy as np
 import pytest

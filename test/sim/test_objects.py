@@ -1,4 +1,4 @@
-"""The object catalogue: names, sources, surfaces and broken-mesh rejection (issue 2 tests)."""
+"""The object catalogue: names, sources, surfaces and broken-mesh rejection."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The hit definition and random target regions (DESIGN §1, used by issue 4 and 6)."""
+"""The hit definition and random target regions."""
 
 import numpy as np
 

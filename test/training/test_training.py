@@ -1,4 +1,4 @@
-"""Training: a tiny model overfits one object; resume; two-process DDP (issue 3)."""
+"""Training: a tiny model overfits one object; resume; two-process DDP."""
 
 import json
 import os
@@ -55,14 +55,14 @@ def test_tiny_model_overfits_one_object(one_object):
         opt.step()
         losses.append(loss.item())
     # flow matching has an irreducible loss floor (the conditional mean at small t), so the
-    # stated factor is 1.5x; the sampled grasps are the real check
+    # loss need only fall by 1.5x; the sampled grasps are the real check
     assert np.mean(losses[-30:]) < np.mean(losses[:5]) / 1.5
     policy.eval()
     s = samples[0]
     poses, _ = policy.plan(s.surface, 32, seed=1)
     ref = s.positions + 0.1034 * s.rotations[:, :, 2]
     d = np.linalg.norm(tcp_positions(poses)[:, None] - ref[None], axis=-1).min(1)
-    assert np.median(d) < 0.02  # stated distance: 2 cm
+    assert np.median(d) < 0.02  # median fingertip distance to a verified grasp: 2 cm
 
 
 def _config(path, one_object, steps):

@@ -1,0 +1,256 @@
+"""The planner's settings, one source for every default.
+
+``PlannerConfig`` is a frozen dataclass with one field per parameter of the planner node. Each
+field's metadata carries its description, range or choices, unit and whether it is read-only;
+the node declares its ROS parameters from it, ``config/planner.yaml`` and the parameter table in
+``docs/configuration.md`` are generated from it (``python -m icgrasp_ros.planning.config``), and
+a test checks that they agree. ``DEFAULTS`` is the instance every other module takes its
+defaults from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from icgrasp_ros.planning.context_selection import SELECTIONS
+from icgrasp_ros.planning.context_store import default_db_path
+
+DEVICES = ("auto", "cpu", "cuda")
+RELIABILITIES = ("best_effort", "reliable")
+REPO = Path(__file__).resolve().parents[2]
+YAML_PATH = REPO / "config" / "planner.yaml"
+TABLE_PATH = REPO / "docs" / "configuration.md"
+TABLE_BAR = " \\| "  # a | inside a Markdown table cell
+TABLE_BEGIN, TABLE_END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
+
+
+def param(
+    default: Any,
+    description: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    choices: tuple[str, ...] = (),
+    unit: str = "",
+    read_only: bool = False,
+    length: int | None = None,
+) -> Any:
+    """A dataclass field with the metadata a ROS parameter declaration needs."""
+    meta = dict(
+        description=description,
+        lo=lo,
+        hi=hi,
+        choices=choices,
+        unit=unit,
+        read_only=read_only,
+        length=length,
+    )
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of one planner (node parameters of the same names)."""
+
+    num_grasps: int = param(32, "grasps planned per cloud", lo=1, hi=512)
+    flow_steps: int = param(20, "Euler steps of the flow (more: slower, finer)", lo=1, hi=200)
+    context_size: int = param(
+        16, "stored successes chosen as context for each plan (0: no context)", lo=0, hi=64
+    )
+    context_pool: int = param(
+        64,
+        "successes and failures kept in the context store (each a rolling buffer)",
+        lo=1,
+        hi=4096,
+    )
+    context_selection: str = param(
+        "diverse",
+        "how the context is chosen from the stored successes: fifo (newest), clean (leave out "
+        "successes among failures) or diverse (spread over feature space)",
+        choices=SELECTIONS,
+    )
+    context_ranking: bool = param(
+        True,
+        "rank grasps by their feature similarity to the context as well as by the success "
+        "scorer (or consensus, for a checkpoint without one); while only failures are stored, "
+        "rank away from them and spread the best grasps apart",
+    )
+    context_transfer: float = param(
+        0.99,
+        "flow time (0..1) at which planning starts on the paths to the context's grasps "
+        "carried onto the cloud by registration; 0: from pure noise (the learned context "
+        "encoder alone), 1: the carried grasps as they are (no flow step fits them to the cloud)",
+        lo=0.0,
+        hi=1.0,
+    )
+    context_db: str = param(
+        str(default_db_path()),
+        "SQLite file of the context buffer; empty string keeps it in memory only",
+        read_only=True,
+    )
+    checkpoint: str = param(
+        "", "policy checkpoint path or shipped name; empty = shipped default (incontext)"
+    )
+    device: str = param("auto", "torch device: auto, cpu or cuda", choices=DEVICES, read_only=True)
+    max_points: int = param(
+        200000,
+        "larger clouds are randomly downsampled to this size (with a warning)",
+        lo=100,
+        hi=10_000_000,
+        unit="points",
+    )
+    seed: int = param(
+        0, "seed of the flow's initial noise (each plan adds the plan count)", lo=0, hi=2**31 - 1
+    )
+    plan_on_cloud: bool = param(True, "plan on every cloud; false: only when ~/plan is called")
+    reliability: str = param(
+        "best_effort",
+        "QoS reliability of the points subscription: best_effort (sensor data) or reliable",
+        choices=RELIABILITIES,
+        read_only=True,
+    )
+    plane_topup: int = param(
+        3,
+        "more flow batches (new seeds) sampled while the support plane leaves fewer than half "
+        "of a batch (num_grasps, or explore_factor times it while exploring); 0: none (faster "
+        "on a table, fewer grasps to rank)",
+        lo=0,
+        hi=16,
+    )
+    explore_factor: int = param(
+        4,
+        "while only failures are stored (exploring), the flow samples this many times "
+        "num_grasps, so that a small part (a mug's handle) is among them; 1: as many as asked "
+        "(faster)",
+        lo=1,
+        hi=16,
+    )
+    support_plane: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0, 0.0),
+        "a,b,c,d of a plane in the cloud frame the gripper must stay above "
+        "(a·x+b·y+c·z+d ≥ 0); a grasp crossing it is turned about its jaw axis until it "
+        "clears, or dropped; all zero = no plane",
+        length=4,
+    )
+
+    def replace(self, **changes: Any) -> PlannerConfig:
+        """A copy with ``changes`` applied, each checked (``check``); raises ValueError."""
+        for name, value in changes.items():
+            check(name, value)
+        return dataclasses.replace(self, **changes)
+
+
+DEFAULTS = PlannerConfig()
+FIELDS = {f.name: f for f in fields(PlannerConfig)}
+
+
+def check(name: str, value: Any) -> None:
+    """Raise ValueError unless ``value`` is allowed for parameter ``name`` (its range, choices
+    and length)."""
+    if name not in FIELDS:
+        raise ValueError(f"unknown planner parameter {name!r}")
+    meta = FIELDS[name].metadata
+    if meta["choices"] and value not in meta["choices"]:
+        raise ValueError(f"{name} must be one of {meta['choices']}, got {value!r}")
+    if meta["length"] is not None and len(value) != meta["length"]:
+        raise ValueError(f"{name} needs {meta['length']} numbers, got {len(value)}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        lo, hi = meta["lo"], meta["hi"]
+        if (
+            not math.isfinite(value)
+            or (lo is not None and value < lo)
+            or (hi is not None and value > hi)
+        ):
+            raise ValueError(f"{name} must lie in [{lo}, {hi}], got {value}")
+
+
+def _range(meta: dict, bar: str = " | ") -> str:
+    """What a value may be: its choices, its range or its length ('' for any)."""
+    if meta["choices"]:
+        return bar.join(meta["choices"])
+    if meta["lo"] is None:
+        return f"{meta['length']} numbers" if meta["length"] else ""
+    return f"{meta['lo']}..{meta['hi']}"
+
+
+def _yaml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple):
+        return "[" + ", ".join(str(v) for v in value) + "]"
+    if isinstance(value, str):
+        return f'"{value}"' if value == "" else value
+    return str(value)
+
+
+def yaml_text() -> str:
+    """``config/planner.yaml``: every parameter at its default, for any node name (``/**``).
+    ``context_db`` is left out, since its default is a per-user path."""
+    lines = [
+        "# Parameters of the planner node, generated from icgrasp_ros/planning/config.py",
+        "# (python -m icgrasp_ros.planning.config --write). Use:",
+        "#   ros2 run icgrasp_ros planner --ros-args --params-file config/planner.yaml",
+        "# context_db is not set here: its default is ~/.local/state/icgrasp_ros/context.sqlite",
+        "/**:",
+        "  ros__parameters:",
+    ]
+    for name, f in FIELDS.items():
+        if name == "context_db":
+            continue
+        allowed = _range(f.metadata)
+        lines.append(
+            f"    {name}: {_yaml_value(f.default)}" + (f"  # {allowed}" if allowed else "")
+        )
+    return "\n".join(lines) + "\n"
+
+
+def markdown_table() -> str:
+    """The parameter table of ``docs/configuration.md``."""
+    rows = ["| parameter | default | range | unit | description |", "|---|---|---|---|---|"]
+    for name, f in FIELDS.items():
+        meta = f.metadata
+        default = "(per-user path)" if name == "context_db" else _yaml_value(f.default)
+        note = " (read-only)" if meta["read_only"] else ""
+        rows.append(
+            f"| `{name}` | `{default}` | {_range(meta, TABLE_BAR)} | {meta['unit']} | "
+            f"{meta['description']}{note} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
+def table_in(text: str) -> str:
+    """The text between the parameter-table markers of a document."""
+    return text.split(TABLE_BEGIN, 1)[1].split(TABLE_END, 1)[0].strip("\n") + "\n"
+
+
+def write_files() -> None:
+    """Regenerate ``config/planner.yaml`` and the table in ``docs/configuration.md``."""
+    YAML_PATH.write_text(yaml_text())
+    doc = TABLE_PATH.read_text()
+    head, rest = doc.split(TABLE_BEGIN, 1)
+    tail = rest.split(TABLE_END, 1)[1]
+    TABLE_PATH.write_text(f"{head}{TABLE_BEGIN}\n{markdown_table()}{TABLE_END}{tail}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="the planner's parameters, from one source")
+    parser.add_argument(
+        "--write",
+        action="store_true",
+        help="regenerate config/planner.yaml and docs/configuration.md's table",
+    )
+    args = parser.parse_args(argv)
+    if args.write:
+        write_files()
+    else:
+        print(markdown_table(), end="")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

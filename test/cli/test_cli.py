@@ -1,0 +1,215 @@
+"""Every ``icgrasp`` subcommand answers ``--help`` and finishes a tiny run; those with ``--json``
+end on one JSON line with its provenance."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+DATASET = str(REPO / "data" / "grasps")
+COMMANDS = [
+    "dataset build",
+    "dataset stats",
+    "train",
+    "train-scorer",
+    "eval",
+    "demo",
+    "experiment self-improve",
+    "bench sim",
+    "bench layers",
+    "bench plan",
+    "bench transfer",
+    "bench view-pairs",
+    "bench context-loss",
+    "bench ros",
+]
+TINY_POLICY = dict(
+    channels=8,
+    num_points=128,
+    level_sizes=[32, 8],
+    k_points=8,
+    k_nodes=4,
+    k_query=8,
+    k_query_coarse=4,
+    query_layers=1,
+    heads=2,
+)
+
+
+def icgrasp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    run = subprocess.run(
+        [sys.executable, "-m", "icgrasp_ros.cli.main", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    return run
+
+
+def last_json(run: subprocess.CompletedProcess) -> dict:
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["provenance"]["command"].startswith("icgrasp")
+    return result
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help(command):
+    assert "usage: icgrasp" in icgrasp(*command.split(), "--help").stdout
+
+
+def test_dataset_build_and_stats(tmp_path):
+    icgrasp(
+        "dataset",
+        "build",
+        "--objects",
+        "proc/box_000",
+        "--out",
+        str(tmp_path),
+        "--max-grasps",
+        "8",
+        "--max-candidates",
+        "60",
+        "--workers",
+        "1",
+        "--no-progress",
+    )
+    assert list(tmp_path.glob("**/*.npz"))
+    assert last_json(icgrasp("dataset", "stats", "--out", str(tmp_path), "--json"))
+
+
+def test_train_tiny(tmp_path):
+    cfg = dict(
+        dataset=DATASET,
+        objects="proc/box_000",
+        val_objects="proc/box_000",
+        policy=TINY_POLICY,
+        steps=2,
+        scenes_per_batch=1,
+        grasps_per_scene=2,
+        checkpoint_every=2,
+        val_every=2,
+        val_scenes=1,
+        val_grasps=1,
+        threads=1,
+    )
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    icgrasp(
+        "train",
+        "--config",
+        str(tmp_path / "c.yaml"),
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+    )
+    assert (tmp_path / "run" / "last.pt").exists()
+
+
+def test_train_scorer_tiny(tmp_path):
+    icgrasp(
+        "train-scorer",
+        "--checkpoint",
+        "base",
+        "--objects",
+        "rand/0000-0003",
+        "--scenes",
+        "2",
+        "--grasps",
+        "4",
+        "--data",
+        str(tmp_path / "o.npz"),
+        "--out",
+        str(tmp_path / "s.pt"),
+        "--no-progress",
+    )
+    assert (tmp_path / "s.pt").exists()
+
+
+def test_eval_tiny():
+    result = last_json(
+        icgrasp(
+            "eval",
+            "--checkpoint",
+            "base",
+            "--objects",
+            "rand/0000",
+            "--scenes",
+            "1",
+            "--grasps",
+            "2",
+            "--clouds",
+            "full",
+            "--no-progress",
+            "--json",
+            "-",
+        )
+    )
+    assert result["sets"]
+
+
+def test_demo_tiny():
+    out = icgrasp("demo", "--episodes", "1", "--num-grasps", "4", "--execute-top-k", "1").stdout
+    assert "1 episodes, 1 grasps executed" in out
+
+
+def test_experiment_tiny():
+    result = last_json(
+        icgrasp(
+            "experiment",
+            "self-improve",
+            "--objects",
+            "rand/0800",
+            "--num-objects",
+            "1",
+            "--rounds",
+            "1",
+            "--num-grasps",
+            "4",
+            "--execute-top-k",
+            "1",
+            "--quiet",
+            "--json",
+        )
+    )
+    assert len(result["rounds"]) == 1
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["sim", "--objects", "rand/0000", "--grasps", "2"],
+        ["layers", "--edges", "64", "--channels", "4", "--repeats", "1"],
+        [
+            "plan",
+            "--checkpoint",
+            "base",
+            "--grasps",
+            "2",
+            "--points",
+            "128",
+            "--steps",
+            "2",
+            "--repeats",
+            "1",
+            "--context",
+            "0",
+        ],
+        ["transfer", "--objects", "rand/0800", "--scenes", "1", "--context", "2", "--no-progress"],
+        ["view-pairs", "--objects", "proc/mug_000", "--poses", "1", "--no-progress"],
+        ["context-loss", "--objects", "rand/0000-0001", "--batches", "1", "--threads", "1"],
+        ["ros", "--grasps", "4", "--points", "256", "--repeats", "2", "--duration", "1"],
+    ],
+    ids=lambda a: a[0],
+)
+def test_bench_tiny(args):
+    assert last_json(icgrasp("bench", *args, "--json"))

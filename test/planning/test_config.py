@@ -1,0 +1,65 @@
+"""The planner's settings have one source: the node's parameter file and the docs' parameter
+table are generated from ``PlannerConfig``, and every value is checked against its metadata."""
+
+import dataclasses
+
+import pytest
+import yaml
+
+from icgrasp_ros.planning import config
+from icgrasp_ros.planning.config import DEFAULTS, FIELDS, PlannerConfig, check
+from icgrasp_ros.planning.planner import GraspPlanner
+
+
+def test_parameter_file_is_generated_from_the_config():
+    assert config.YAML_PATH.read_text() == config.yaml_text()
+    params = yaml.safe_load(config.yaml_text())["/**"]["ros__parameters"]
+    for name, value in params.items():
+        expected = FIELDS[name].default
+        assert (tuple(value) if isinstance(value, list) else value) == expected, name
+    assert set(FIELDS) - set(params) == {"context_db"}  # a per-user path, left to the default
+
+
+def test_docs_table_is_generated_from_the_config():
+    table = config.table_in(config.TABLE_PATH.read_text())
+    assert table == config.markdown_table()
+    assert all(f"| `{name}` |" in table for name in FIELDS)
+
+
+def test_every_field_says_what_it_is():
+    for f in dataclasses.fields(PlannerConfig):
+        assert len(f.metadata["description"]) > 10, f.name
+
+
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("num_grasps", 0),
+        ("flow_steps", 201),
+        ("context_transfer", 1.5),
+        ("context_transfer", float("nan")),
+        ("context_selection", "random"),
+        ("device", "tpu"),
+        ("support_plane", (0.0, 1.0)),
+        ("nope", 1),
+    ],
+)
+def test_bad_values_are_refused(name, value):
+    with pytest.raises(ValueError):
+        check(name, value)
+
+
+def test_replace_checks_and_keeps_the_default_untouched():
+    assert DEFAULTS.replace(num_grasps=8).num_grasps == 8
+    with pytest.raises(ValueError):
+        DEFAULTS.replace(explore_factor=0)
+    assert DEFAULTS.num_grasps == 32
+
+
+def test_planner_defaults_come_from_the_config():
+    planner = GraspPlanner(policy=None, store=None)
+    assert planner.context_size == DEFAULTS.context_size
+    assert planner.selection == DEFAULTS.context_selection
+    assert planner.transfer_t == DEFAULTS.context_transfer
+    assert planner.topup == DEFAULTS.plane_topup
+    assert planner.explore_factor == DEFAULTS.explore_factor

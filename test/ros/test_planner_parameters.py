@@ -1,0 +1,75 @@
+"""The planner node declares its parameters from ``PlannerConfig`` and applies a batch of
+changes only when every change in it is valid."""
+
+from __future__ import annotations
+
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from ros_helpers import init_context, tiny_checkpoint
+
+from icgrasp_ros.planning.config import FIELDS
+from icgrasp_ros.ros.planner_node import PlannerNode
+
+
+@pytest.fixture(scope="module")
+def node(tmp_path_factory):
+    ctx = init_context()
+    path = tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt")
+    planner = PlannerNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("checkpoint", value=path),
+            Parameter("context_db", value=""),
+        ],
+    )
+    yield planner
+    planner.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def test_declared_parameters_are_the_config_fields(node):
+    builtin = {"use_sim_time", "start_type_description_service"}
+    declared = set(node._parameters) - builtin
+    assert declared == set(FIELDS)
+    for name in ("num_grasps", "explore_factor", "plane_topup"):
+        assert node.get_parameter(name).value == FIELDS[name].default
+    desc = node.describe_parameter("num_grasps")
+    assert desc.description == FIELDS["num_grasps"].metadata["description"]
+    assert desc.integer_range[0].from_value == 1 and desc.integer_range[0].to_value == 512
+    assert node.describe_parameter("context_db").read_only
+
+
+def test_a_batch_with_one_bad_change_changes_nothing(node):
+    before = (node.planner.context_size, node.planner.explore_factor)
+    result = node.set_parameters_atomically(
+        [
+            Parameter("context_size", value=3),
+            Parameter("explore_factor", value=2),
+            Parameter("context_selection", value="random"),
+        ]
+    )
+    assert not result.successful and "context_selection" in result.reason
+    assert (node.planner.context_size, node.planner.explore_factor) == before
+    assert node.get_parameter("context_size").value == before[0]
+
+
+def test_a_good_batch_reaches_the_planner(node):
+    result = node.set_parameters_atomically(
+        [
+            Parameter("context_size", value=3),
+            Parameter("context_transfer", value=0.5),
+            Parameter("context_selection", value="fifo"),
+        ]
+    )
+    assert result.successful
+    assert node.planner.context_size == 3
+    assert node.planner.transfer_t == 0.5
+    assert node.planner.selection == "fifo"
+
+
+def test_a_checkpoint_that_fails_to_load_leaves_the_policy(node):
+    policy = node.planner.policy
+    result = node.set_parameters_atomically([Parameter("checkpoint", value="/nope.pt")])
+    assert not result.successful
+    assert node.planner.policy is policy
