@@ -10,21 +10,11 @@ import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Header
+from tiny_policy import tiny_config
 
-from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.model.policy import GraspPolicy
 
-TINY = PolicyConfig(
-    channels=8,
-    num_points=128,
-    level_sizes=(32, 8),
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    query_layers=1,
-    heads=2,
-    flow_steps=4,
-)
+TINY = tiny_config(flow_steps=4)
 
 
 def init_context() -> rclpy.context.Context:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from tiny_policy import TINY as TINY_POLICY
 
 REPO = Path(__file__).resolve().parents[2]
 DATASET = str(REPO / "data" / "grasps")
@@ -30,17 +31,6 @@ COMMANDS = [
     "bench context-loss",
     "bench ros",
 ]
-TINY_POLICY = dict(
-    channels=8,
-    num_points=128,
-    level_sizes=[32, 8],
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    query_layers=1,
-    heads=2,
-)
 
 
 def icgrasp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -2,21 +2,12 @@
 
 import numpy as np
 import torch
+from tiny_policy import tiny_config
 
 from icgrasp_ros.evaluation.base import encode_or_skip, evaluate_base, make_scenes, score_auroc
-from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.model.policy import GraspPolicy
 
-TINY = PolicyConfig(
-    channels=8,
-    num_points=128,
-    level_sizes=(32, 8),
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    heads=2,
-    flow_steps=4,
-)
+TINY = tiny_config(flow_steps=4)
 
 
 def test_score_auroc_counts_pairs_within_each_plan_only():

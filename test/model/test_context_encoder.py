@@ -3,27 +3,16 @@
 import numpy as np
 import pytest
 import torch
+from tiny_policy import tiny_config
 
 from icgrasp_ros.geometry import make_pose, random_rotations, rotation_angle_between
 from icgrasp_ros.model.context_encoder import ContextEncoder
 from icgrasp_ros.model.flow_matching import FlowState, sample_prior
-from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.model.wigner import wigner_D
 from icgrasp_ros.sim.objects import load_object
 
-TINY = PolicyConfig(
-    channels=8,
-    num_points=128,
-    level_sizes=(32, 8),
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    query_layers=1,
-    heads=2,
-    flow_steps=10,
-    context=True,
-)
+TINY = tiny_config(flow_steps=10, context=True)
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny_policy import tiny_config
 
 from icgrasp_ros.evaluation.context import make_region_tasks, run_task, tables_markdown
 from icgrasp_ros.geometry import gripper, make_pose, random_rotations
-from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning.context_affinity import (
     HALF_TURN,
     affinity,
@@ -25,19 +26,7 @@ from icgrasp_ros.planning.ranking import sample_above_plane, spread_out
 from icgrasp_ros.sim.objects import load_object
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"
-TINY = PolicyConfig(
-    channels=8,
-    num_points=128,
-    level_sizes=(32, 8),
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    query_layers=1,
-    heads=2,
-    flow_steps=4,
-    context=True,
-)
+TINY = tiny_config(flow_steps=4, context=True)
 
 
 @pytest.fixture(scope="module")

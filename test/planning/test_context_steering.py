@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tiny_policy import TINY as TINY_POLICY
 
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
@@ -22,19 +23,7 @@ from icgrasp_ros.training.train import training_loss
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"
 OBJECT = "proc/mug_001"  # 39 of its 256 verified grasps hit the handle
-TINY = dict(
-    channels=8,
-    l_max=1,
-    num_points=256,
-    level_sizes=[64, 16],
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    query_layers=1,
-    heads=2,
-    context=True,
-)
+TINY = TINY_POLICY | dict(l_max=1, num_points=256, level_sizes=[64, 16], context=True)
 STEPS = 300
 CONTEXT = 4
 TOP = 4  # the grasps a robot runs (the sim's execute_top_k)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from tiny_policy import TINY
 
 from icgrasp_ros.geometry.gripper import tcp_positions
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
@@ -16,17 +17,6 @@ from icgrasp_ros.sim import dataset
 from icgrasp_ros.training.data import draw_batch, load_samples
 from icgrasp_ros.training.train import TrainConfig, train, training_loss
 
-TINY = dict(
-    channels=8,
-    num_points=128,
-    level_sizes=[32, 8],
-    k_points=8,
-    k_nodes=4,
-    k_query=8,
-    k_query_coarse=4,
-    query_layers=1,
-    heads=2,
-)
 OBJECT = "proc/cylinder_001"
 
 
