@@ -16,7 +16,15 @@
     max_points: 200000  # 100..10000000
     seed: 0  # 0..2147483647
     plan_on_cloud: true
-    reliability: best_effort  # best_effort | reliable
     plane_topup: 3  # 0..16
     explore_factor: 4  # 1..16
     support_plane: [0.0, 0.0, 0.0, 0.0]  # 4 numbers
+    planning_frame: ""
+    camera_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # 7 numbers
+    crop_box: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # 6 numbers
+    segmentation: none  # none | plane | plane_cluster
+    target_point: [.nan, .nan, .nan]  # 3 numbers
+    ee_frame: design  # design | franka_hand | robotiq_2f85 | custom
+    ee_offset: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # 7 numbers
+    max_width: 0.08  # 0.005..0.3
+    cloud_timeout: 5.0  # 0.1..3600.0

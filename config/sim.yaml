@@ -1,5 +1,5 @@
 # Parameters of the sim node (ros2 run icgrasp_ros sim --ros-args --params-file config/sim.yaml)
-icgrasp_sim:
+/**:
   ros__parameters:
     object: proc/mug_000    # catalogue name (proc/<family>_<i>, rand/<i>) or a mesh path
     objects: [""]           # objects ~/next_object cycles through (empty: just `object`)

@@ -17,11 +17,12 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from icgrasp_ros.geometry.end_effector import EE_FRAMES
+from icgrasp_ros.geometry.segmentation import SEGMENTATIONS
 from icgrasp_ros.planning.context_selection import SELECTIONS
 from icgrasp_ros.planning.context_store import default_db_path
 
 DEVICES = ("auto", "cpu", "cuda")
-RELIABILITIES = ("best_effort", "reliable")
 REPO = Path(__file__).resolve().parents[2]
 YAML_PATH = REPO / "config" / "planner.yaml"
 TABLE_PATH = REPO / "docs" / "configuration.md"
@@ -108,12 +109,6 @@ class PlannerConfig:
         0, "seed of the flow's initial noise (each plan adds the plan count)", lo=0, hi=2**31 - 1
     )
     plan_on_cloud: bool = param(True, "plan on every cloud; false: only when ~/plan is called")
-    reliability: str = param(
-        "best_effort",
-        "QoS reliability of the points subscription: best_effort (sensor data) or reliable",
-        choices=RELIABILITIES,
-        read_only=True,
-    )
     plane_topup: int = param(
         3,
         "more flow batches (new seeds) sampled while the support plane leaves fewer than half "
@@ -136,6 +131,68 @@ class PlannerConfig:
         "(a·x+b·y+c·z+d ≥ 0); a grasp crossing it is turned about its jaw axis until it "
         "clears, or dropped; all zero = no plane",
         length=4,
+    )
+
+    # -- the robot cell: frames, the scene cloud, the user's gripper ----------------------
+    planning_frame: str = param(
+        "",
+        "frame the clouds are planned in and the grasps published in; empty = each cloud's "
+        "own frame. Clouds and outcomes in other frames are transformed through tf where "
+        "tf2 is available, else with camera_pose",
+    )
+    camera_pose: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        "x, y, z, qx, qy, qz, qw: the pose of the clouds' frame in planning_frame, used "
+        "without tf2",
+        length=7,
+        unit="m",
+    )
+    crop_box: tuple[float, ...] = param(
+        (0.0,) * 6,
+        "xmin, xmax, ymin, ymax, zmin, zmax in planning_frame: only points inside are "
+        "planned on; all zero = off",
+        length=6,
+        unit="m",
+    )
+    segmentation: str = param(
+        "none",
+        "none: plan on the cloud as it comes; plane: remove the dominant support plane and "
+        "use it as the support plane of that plan; plane_cluster: also split the rest into "
+        "Euclidean clusters and plan on the one nearest target_point",
+        choices=SEGMENTATIONS,
+    )
+    target_point: tuple[float, ...] = param(
+        (float("nan"),) * 3,
+        "x, y, z in planning_frame: plane_cluster plans on the cluster nearest it; all NaN = "
+        "the largest cluster",
+        length=3,
+        unit="m",
+    )
+    ee_frame: str = param(
+        "design",
+        "the link the published poses are poses of (and outcomes are read in): design (the "
+        "planner's gripper frame), franka_hand, robotiq_2f85 or custom (ee_offset)",
+        choices=EE_FRAMES,
+    )
+    ee_offset: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        "x, y, z, qx, qy, qz, qw: the custom link's pose in the planner's gripper frame",
+        length=7,
+        unit="m",
+    )
+    max_width: float = param(
+        0.08,
+        "grasps wider than this opening (the gripper's stroke) are dropped",
+        lo=0.005,
+        hi=0.3,
+        unit="m",
+    )
+    cloud_timeout: float = param(
+        5.0,
+        "diagnostics warn when no cloud arrived for this long",
+        lo=0.1,
+        hi=3600.0,
+        unit="s",
     )
 
     def replace(self, **changes: Any) -> PlannerConfig:
@@ -182,7 +239,7 @@ def _yaml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, tuple):
-        return "[" + ", ".join(str(v) for v in value) + "]"
+        return "[" + ", ".join(".nan" if v != v else str(v) for v in value) + "]"
     if isinstance(value, str):
         return f'"{value}"' if value == "" else value
     return str(value)

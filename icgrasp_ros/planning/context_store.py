@@ -6,7 +6,9 @@ form a rolling buffer of ``capacity`` entries (oldest out first): the successes 
 candidates for the context, the failures inform its selection (``context_selection``). Every
 ``add`` is committed before it returns (synchronous=FULL), so an acknowledged entry survives a
 crash or kill -9. A database that cannot be read is moved aside (``<name>.corrupt-<time>``)
-with a warning and a fresh one is started.
+with a warning and a fresh one is started. A database that cannot be written any more (a full
+disk, an I/O error) is copied into memory, with one error logged, and the store goes on there
+(``path`` becomes None): nothing stored before is lost and the write that failed is retried.
 """
 
 from __future__ import annotations
@@ -99,21 +101,61 @@ class ContextStore:
             raise ValueError("context pose must be a finite 4x4 matrix")
         if cloud.ndim != 2 or cloud.shape[1] != 3 or not len(cloud):
             raise ValueError("context cloud must be a non-empty (N, 3) array")
-        with self.conn:
+        row = (
+            time.time(),
+            int(entry.success),
+            entry.frame_id,
+            pose.tobytes(),
+            float(entry.width),
+            cloud.tobytes(),
+        )
+
+        def insert() -> int:
             cur = self.conn.execute(
                 "INSERT INTO entries (created, success, frame_id, pose, width, cloud) "
                 "VALUES (?, ?, ?, ?, ?, ?)",
-                (
-                    time.time(),
-                    int(entry.success),
-                    entry.frame_id,
-                    pose.tobytes(),
-                    float(entry.width),
-                    cloud.tobytes(),
-                ),
+                row,
             )
             self._trim()
-        return int(cur.lastrowid)
+            return int(cur.lastrowid)
+
+        return self._write(insert)
+
+    def _write(self, change):
+        """``change()`` in one committed transaction; where the file fails to take it
+        (sqlite3.OperationalError: disk full, I/O error, locked too long) the store moves into
+        memory (``_to_memory``) and the change is made there."""
+        try:
+            with self.conn:
+                return change()
+        except sqlite3.OperationalError as err:
+            if self.path is None:
+                raise
+            self._to_memory(err)
+            with self.conn:
+                return change()
+
+    def _to_memory(self, err: sqlite3.OperationalError) -> None:
+        """Copy everything the file holds into an in-memory database and go on there."""
+        log.error(
+            "context database %s cannot be written (%s): keeping the context in memory from now "
+            "on (its %d entries copied; new ones are lost when the node stops)",
+            self.path,
+            err,
+            self._count_all(),
+        )
+        if self.conn.in_transaction:
+            self.conn.rollback()
+        memory = sqlite3.connect(":memory:")
+        self.conn.backup(memory)
+        self.conn.close()
+        self.conn, self.path = memory, None
+
+    def _count_all(self) -> int:
+        try:
+            return self.conn.execute("SELECT COUNT(*) FROM entries").fetchone()[0]
+        except sqlite3.Error:
+            return -1
 
     def _trim(self) -> None:
         for kind in (0, 1):
@@ -125,13 +167,11 @@ class ContextStore:
 
     def set_capacity(self, capacity: int) -> None:
         self.capacity = capacity
-        with self.conn:
-            self._trim()
+        self._write(self._trim)
 
     def clear(self) -> int:
         """Forget every entry, successes and failures (e.g. for a new object). Returns how many."""
-        with self.conn:
-            return self.conn.execute("DELETE FROM entries").rowcount
+        return self._write(lambda: self.conn.execute("DELETE FROM entries").rowcount)
 
     # -- reading ----------------------------------------------------------------------
     def entries(self, success: bool = True) -> list[ContextEntry]:

@@ -25,7 +25,9 @@ _NUMPY_TYPES = {
 def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
     """(N, 3) float64 points of a PointCloud2: a structured dtype from the fields' offsets and
     ``point_step``, honouring ``row_step`` padding and endianness. NaN points are kept (the
-    policy drops them). ValueError for clouds it cannot read, saying why."""
+    policy drops them). ValueError for clouds it cannot read, saying why; the header is checked
+    against the data before anything is allocated, so a header that declares more than the
+    message holds costs nothing."""
     fields = {f.name: f for f in msg.fields}
     missing = [n for n in "xyz" if n not in fields]
     if missing:
@@ -39,23 +41,25 @@ def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
     step = msg.point_step
     if any(o + np.dtype(f).itemsize > step for o, f in zip(offsets, formats)):
         raise ValueError(f"point_step {step} is smaller than the x/y/z fields need")
-    height, width = msg.height, msg.width
+    height, width, row_step = msg.height, msg.width, msg.row_step
     if height * width == 0:
         return np.zeros((0, 3))
-    if msg.row_step < width * step:
-        raise ValueError(f"row_step {msg.row_step} < width {width} x point_step {step}")
-    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    need = (height - 1) * msg.row_step + width * step
+    if row_step < width * step:
+        raise ValueError(f"row_step {row_step} < width {width} x point_step {step}")
+    data = np.frombuffer(msg.data, dtype=np.uint8)  # a view: no copy of the message
+    need = (height - 1) * row_step + width * step  # the last row may lack its padding
     if len(data) < need:
         raise ValueError(f"cloud data has {len(data)} bytes, its header says {need}")
-    if len(data) < height * msg.row_step:  # last row may lack its padding
-        data = np.concatenate([data, np.zeros(height * msg.row_step - len(data), np.uint8)])
-    rows = data[: height * msg.row_step].reshape(height, msg.row_step)[:, : width * step]
+    # each row's points, read in place (no padding is materialised): at most len(data) bytes
+    rows = np.lib.stride_tricks.as_strided(
+        data, shape=(height, width * step), strides=(row_step, 1), writeable=False
+    )
     dtype = np.dtype(
         {"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": step}
     )
     pts = np.ascontiguousarray(rows).view(dtype).reshape(-1)
-    return np.stack([pts[n].astype(np.float64) for n in "xyz"], axis=1)
+    with np.errstate(invalid="ignore"):  # signalling NaNs become NaN (dropped later), quietly
+        return np.stack([pts[n].astype(np.float64) for n in "xyz"], axis=1)
 
 
 def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:

@@ -1,35 +1,38 @@
 """ROS 2 planner node ``icgrasp_planner``: PointCloud2 in, ranked grasps out, outcomes in as
 context.
 
-A thin shell over ``icgrasp_ros.planning.planner.GraspPlanner``: it converts messages, declares and
-validates parameters, and logs why it rejects an input. No input can stop it.
+A thin shell over ``planning.planner.GraspPlanner`` and ``planning.scene``: it moves each
+cloud into the planning frame, crops and segments it, plans, maps the grasps onto the user's
+gripper link and publishes them, one message per plan; it declares and validates parameters,
+reports its health on /diagnostics once a second and logs why it rejects an input. No input
+can stop it.
 """
 
 from __future__ import annotations
 
+import sqlite3
+import time
 from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Float32MultiArray, Header
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from icgrasp_ros.geometry import gripper
+from icgrasp_ros.geometry import end_effector, gripper
 from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.planning import scene
 from icgrasp_ros.planning.config import FIELDS, check
 from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.planner import GraspPlanner
+from icgrasp_ros.ros import parameters
 from icgrasp_ros.ros.conversions import (
     cloud_to_xyz,
     floats,
@@ -37,112 +40,107 @@ from icgrasp_ros.ros.conversions import (
     pose_to_matrix,
     poses_to_array,
     quaternion_norm,
+    xyz_to_cloud,
 )
 from icgrasp_ros.ros.entry import spin_node
+from icgrasp_ros.ros.frames import FrameResolver
+from icgrasp_ros.ros.outcomes import OutcomeInputs, PlanHistory
+from icgrasp_ros.ros.plan_message import plan_to_cloud
 
 DEFAULT_CHECKPOINT = "incontext"
-# parameter -> GraspPlanner attribute, changed in place when the parameter is set
-PLANNER_ATTRIBUTES = {
-    "context_size": "context_size",
-    "context_selection": "selection",
-    "context_ranking": "rank_by_context",
-    "context_transfer": "transfer_t",
-    "plane_topup": "topup",
-    "explore_factor": "explore_factor",
-}
-
-
-def descriptor(name: str) -> ParameterDescriptor:
-    """The ROS descriptor of planner parameter ``name`` from its ``PlannerConfig`` field."""
-    meta = FIELDS[name].metadata
-    desc = ParameterDescriptor(description=meta["description"], read_only=meta["read_only"])
-    if meta["lo"] is not None and FIELDS[name].type == "int":
-        desc.integer_range = [IntegerRange(from_value=meta["lo"], to_value=meta["hi"], step=1)]
-    elif meta["lo"] is not None:
-        desc.floating_point_range = [
-            FloatingPointRange(from_value=meta["lo"], to_value=meta["hi"], step=0.0)
-        ]
-    return desc
-
-
-def ros_default(name: str):
-    """A field's default as a ROS parameter value (tuples become lists)."""
-    value = FIELDS[name].default
-    return list(value) if isinstance(value, tuple) else value
+WARN_EVERY = 5.0  # s between repeats of one kind of warning
 
 
 class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("icgrasp_planner", **kwargs)
-        for name in FIELDS:
-            self.declare_parameter(name, ros_default(name), descriptor(name))
-        self.rejected = 0
-        self.plans = 0
-        self.last_latency_ms = float("nan")
-        self.last_context_size = 0
-        self.outcomes = 0  # outcome messages handled (stored or rejected)
+        parameters.declare(self)
         for name in FIELDS:
             check(name, self._p(name))
+        self.rejected = 0
+        self.plans = 0
+        self.outcomes = 0  # outcome messages handled (stored or rejected)
+        self.last_latency_ms = float("nan")
+        self.last_context_size = 0
+        self.last_cloud_time = time.monotonic()
+        self.latest_cloud: tuple[Header, np.ndarray, np.ndarray | None] | None = None
+        self.model_error = ""
         self.planner = GraspPlanner(
-            self._load_policy(self._p("checkpoint")),
-            self._open_store(),
-            context_size=self._p("context_size"),
-            selection=self._p("context_selection"),
-            rank_by_context=self._p("context_ranking"),
-            transfer_t=self._p("context_transfer"),
-            topup=self._p("plane_topup"),
-            explore_factor=self._p("explore_factor"),
+            self._startup_policy(), self._open_store(), **self._planner_settings()
         )
         self._pending_policy: GraspPolicy | None = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
-        reliability = self._p("reliability")
-        # depth 1: a slow plan never builds a backlog, the next plan takes the latest cloud
-        qos = QoSProfile(
+        self.frames = FrameResolver(self)
+        self.history = PlanHistory()
+        # depth 1: a slow plan never builds a backlog, the next plan takes the latest cloud;
+        # reliability and the rest can be overridden (qos_overrides./points.subscription.*)
+        sensor = QoSProfile(
             depth=1,
             durability=qos_profile_sensor_data.durability,
-            reliability=ReliabilityPolicy.BEST_EFFORT
-            if reliability == "best_effort"
-            else ReliabilityPolicy.RELIABLE,
-        )
-        self.latest_cloud: PointCloud2 | None = None
-        self.create_subscription(PointCloud2, "points", self._on_cloud, qos)
-        self.create_subscription(
-            PoseStamped, "grasp_success", lambda m: self._on_outcome(m, True), 10
+            reliability=qos_profile_sensor_data.reliability,
         )
         self.create_subscription(
-            PoseStamped, "grasp_failure", lambda m: self._on_outcome(m, False), 10
+            PointCloud2,
+            "points",
+            self._on_cloud,
+            sensor,
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
         )
+        self.outcome_inputs = OutcomeInputs(self, self._on_outcome)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.pub_grasps = self.create_publisher(PoseArray, "grasps", 10)
         self.pub_widths = self.create_publisher(Float32MultiArray, "grasps/widths", 10)
         self.pub_scores = self.create_publisher(Float32MultiArray, "grasps/scores", 10)
         self.pub_markers = self.create_publisher(MarkerArray, "grasps/markers", 10)
+        self.pub_plan = self.create_publisher(PointCloud2, "grasps/plan", latched)
+        self.pub_planned_cloud = self.create_publisher(PointCloud2, "~/planned_cloud", latched)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/plan", self._srv_plan)
         self.create_service(Trigger, "~/clear_context", self._srv_clear)
-        ranking = (
-            "success scorer"
-            if self.planner.policy.success_scorer is not None
-            else "consensus and contact"
-        )
-        self.get_logger().info(
-            f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by "
-            f"{ranking}), "
-            f"context {self.planner.store.count()} entries in {self._p('context_db') or 'memory'}"
-        )
+        self._rejected_at_last_status = 0
+        self.create_timer(1.0, self._diagnostics)
+        self._log_ready()
 
     # -- parameters ------------------------------------------------------------------
     def _p(self, name: str):
         return self.get_parameter(name).value
 
+    def _planner_settings(self) -> dict:
+        return {attr: self._p(name) for name, attr in parameters.PLANNER_ATTRIBUTES.items()}
+
     def _load_policy(self, checkpoint: str) -> GraspPolicy:
-        policy = GraspPolicy.load(checkpoint or DEFAULT_CHECKPOINT)
-        # the policy runs on the CPU; cuda is accepted for configs shared with GPU hosts
-        return policy
+        """The policy, on the CPU (``device`` auto or cpu; cuda is refused where torch sees no
+        CUDA device)."""
+        if self._p("device") == "cuda":
+            import torch
+
+            if not torch.cuda.is_available():
+                raise ValueError("device cuda: torch sees no CUDA device (use auto or cpu)")
+        return GraspPolicy.load(checkpoint or DEFAULT_CHECKPOINT)
+
+    def _startup_policy(self) -> GraspPolicy | None:
+        """The configured policy, or None with ``model_error`` set: the node stays up and
+        reports ERROR on /diagnostics until a checkpoint that loads is set."""
+        try:
+            return self._load_policy(self._p("checkpoint"))
+        except (ValueError, OSError, RuntimeError) as err:
+            self.model_error = f"model failed to load: {err}"
+            self.get_logger().error(self.model_error)
+            return None
 
     def _open_store(self) -> ContextStore:
+        """The context store at ``context_db``; in memory, with an error logged, where the file
+        cannot be opened (a read-only path, a full disk)."""
         path = self._p("context_db")
-        return ContextStore(Path(path) if path else None, capacity=self._p("context_pool"))
+        try:
+            return ContextStore(Path(path) if path else None, capacity=self._p("context_pool"))
+        except (sqlite3.Error, OSError) as err:
+            self.get_logger().error(
+                f"context database {path} cannot be opened ({err}): keeping the context in "
+                "memory only"
+            )
+            return ContextStore(None, capacity=self._p("context_pool"))
 
     def _on_set(self, params) -> SetParametersResult:
         """Validate a whole batch of changes; nothing is applied unless all of them pass
@@ -150,10 +148,11 @@ class PlannerNode(Node):
         self._pending_policy = None
         try:
             for p in params:
-                check(p.name, p.value)
+                if p.name in FIELDS:
+                    check(p.name, tuple(p.value) if isinstance(p.value, list) else p.value)
                 if p.name == "checkpoint":
                     self._pending_policy = self._load_policy(p.value)
-        except (ValueError, OSError) as err:
+        except (ValueError, OSError, RuntimeError) as err:
             self._pending_policy = None
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
@@ -163,60 +162,74 @@ class PlannerNode(Node):
         for p in params:
             if p.name == "checkpoint" and self._pending_policy is not None:
                 self.planner.policy, self._pending_policy = self._pending_policy, None
+                self.model_error = ""
             elif p.name == "context_pool":
                 self.planner.store.set_capacity(p.value)
-            elif p.name in PLANNER_ATTRIBUTES:
+            elif p.name in parameters.PLANNER_ATTRIBUTES:
                 value = float(p.value) if p.name == "context_transfer" else p.value
-                setattr(self.planner, PLANNER_ATTRIBUTES[p.name], value)
+                setattr(self.planner, parameters.PLANNER_ATTRIBUTES[p.name], value)
 
     # -- clouds and plans ------------------------------------------------------------
     def _reject(self, what: str, why: str) -> None:
         self.rejected += 1
-        self.get_logger().warning(f"rejected {what}: {why}")
+        self.get_logger().warning(f"rejected {what}: {why}", throttle_duration_sec=WARN_EVERY)
+
+    def _planning_frame(self, header: Header) -> str:
+        return self._p("planning_frame") or header.frame_id
 
     def _on_cloud(self, msg: PointCloud2) -> None:
+        self.last_cloud_time = time.monotonic()
         try:
             points = cloud_to_xyz(msg)
+            self.frames.sensor_frames.add(msg.header.frame_id)
+            config = parameters.current(self)
+            pose = self.frames.pose(
+                config.planning_frame,
+                msg.header.frame_id,
+                end_effector.pose_from_xyz_quat(config.camera_pose),
+            )
         except ValueError as err:
             return self._reject("cloud", str(err))
-        finite = points[np.all(np.isfinite(points), axis=1)]
-        if len(finite) > self._p("max_points"):
-            self.get_logger().warning(
-                f"cloud of {len(finite)} points downsampled to {self._p('max_points')}"
+        cloud = scene.object_cloud(points, pose, config, seed=self.plans)
+        if cloud.downsampled_from:
+            self.get_logger().info(
+                f"clouds of {cloud.downsampled_from} points are downsampled to "
+                f"{config.max_points} (max_points)",
+                throttle_duration_sec=60.0,
             )
-            rng = np.random.default_rng(self.plans)
-            finite = finite[rng.choice(len(finite), self._p("max_points"), replace=False)]
-        if len(finite) == 0:
-            return self._reject("cloud", "no finite points")
-        self.planner.remember(_stamp_ns(msg.header), msg.header.frame_id, finite)
-        self.latest_cloud = (msg.header, finite)
+        header = Header(stamp=msg.header.stamp, frame_id=self._planning_frame(msg.header))
+        self.pub_planned_cloud.publish(xyz_to_cloud(cloud.points, header))
+        if not len(cloud.points):
+            return self._reject("cloud", cloud.reason or "no finite points")
+        self.planner.remember(_stamp_ns(header), header.frame_id, cloud.points)
+        self.latest_cloud = (header, cloud.points, cloud.plane)
         if self._p("plan_on_cloud"):
-            self._plan(msg.header, finite)
+            self._plan(header, cloud.points, cloud.plane)
 
-    def _plan(self, header, points: np.ndarray) -> str:
-        plane = np.array(self._p("support_plane"), float)
+    def _plan(self, header: Header, points: np.ndarray, plane: np.ndarray | None) -> str:
+        if self.planner.policy is None:
+            self._reject("cloud", self.model_error)
+            return f"rejected: {self.model_error}"
+        config = parameters.current(self)
         try:
             result = self.planner.plan(
-                points,
-                self._p("num_grasps"),
-                self._p("flow_steps"),
-                self._p("seed") + self.plans,
-                plane if np.any(plane) else None,
+                points, config.num_grasps, config.flow_steps, config.seed + self.plans, plane
             )
         except ValueError as err:
             self._reject("cloud", str(err))
             return f"rejected: {err}"
         self.plans += 1
-        self.last_latency_ms = result.latency_ms
-        self.last_context_size = result.context_size
-        self.pub_widths.publish(floats(result.widths))
-        self.pub_scores.publish(floats(result.scores))
-        self.pub_grasps.publish(poses_to_array(result.poses, header))
-        self.pub_markers.publish(
-            gripper_markers(result.poses, result.widths, result.scores, header)
-        )
-        self._diagnostics(result.latency_ms, result.context_size)
-        return f"planned {len(result.widths)} grasps in {result.latency_ms:.0f} ms"
+        self.last_latency_ms, self.last_context_size = result.latency_ms, result.context_size
+        keep = scene.within_stroke(result.widths, config)
+        poses, widths, scores = result.poses[keep], result.widths[keep], result.scores[keep]
+        ids = self.history.add(_stamp_ns(header), header.frame_id, poses, widths)
+        link = scene.for_link(poses, config)
+        self.pub_widths.publish(floats(widths))
+        self.pub_scores.publish(floats(scores))
+        self.pub_grasps.publish(poses_to_array(link, header))
+        self.pub_plan.publish(plan_to_cloud(link, widths, scores, ids, header))
+        self.pub_markers.publish(gripper_markers(poses, widths, scores, header))
+        return f"planned {len(widths)} grasps in {result.latency_ms:.0f} ms"
 
     def _srv_plan(self, request, response):
         if self.latest_cloud is None:
@@ -226,41 +239,83 @@ class PlannerNode(Node):
             response.success = response.message.startswith("planned")
         return response
 
-    def _diagnostics(self, latency_ms: float, context: int) -> None:
+    # -- health ----------------------------------------------------------------------
+    def _diagnostics(self) -> None:
+        """OK; WARN when no cloud came for ``cloud_timeout`` or inputs were rejected since the
+        last status; ERROR while the model is not loaded."""
+        silent = time.monotonic() - self.last_cloud_time
+        rejecting = self.rejected > self._rejected_at_last_status
+        self._rejected_at_last_status = self.rejected
+        level, message = DiagnosticStatus.OK, "planning"
+        if self.model_error:
+            level, message = DiagnosticStatus.ERROR, self.model_error
+        elif silent > self._p("cloud_timeout"):
+            level, message = DiagnosticStatus.WARN, f"no cloud for {silent:.0f} s"
+        elif rejecting:
+            level, message = DiagnosticStatus.WARN, "rejecting inputs (see the log)"
         status = DiagnosticStatus(
-            level=DiagnosticStatus.OK,
+            level=level,
             name="icgrasp_planner",
-            message="planning",
+            message=message,
             hardware_id=self.get_fully_qualified_name(),
         )
         status.values = [
-            KeyValue(key="latency_ms", value=f"{latency_ms:.1f}"),
-            KeyValue(key="context_size", value=str(context)),
+            KeyValue(key="latency_ms", value=f"{self.last_latency_ms:.1f}"),
+            KeyValue(key="context_size", value=str(self.last_context_size)),
             KeyValue(key="inputs_rejected", value=str(self.rejected)),
             KeyValue(key="plans", value=str(self.plans)),
+            KeyValue(key="seconds_since_cloud", value=f"{silent:.1f}"),
+            KeyValue(key="context_db", value=str(self.planner.store.path or "memory")),
         ]
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
 
+    def _log_ready(self) -> None:
+        policy = self.planner.policy
+        ranking = (
+            "none: no model"
+            if policy is None
+            else (
+                "success scorer" if policy.success_scorer is not None else "consensus and contact"
+            )
+        )
+        self.get_logger().info(
+            f"ready: checkpoint {self._p('checkpoint') or DEFAULT_CHECKPOINT} (ranked by "
+            f"{ranking}), context {self.planner.store.count()} entries in "
+            f"{self.planner.store.path or 'memory'}"
+        )
+
     # -- context ---------------------------------------------------------------------
-    def _on_outcome(self, msg: PoseStamped, success: bool) -> None:
+    def _on_outcome(self, kind: str, success: bool, found) -> None:
+        """Store one outcome; ``found()`` gives (cloud key, planning frame, gripper-frame pose,
+        width) or raises ValueError saying why the message cannot be used."""
         self.outcomes += 1
-        kind = "success" if success else "failure"
         try:
-            pose = pose_to_matrix(msg.pose)
-            if abs(quaternion_norm(msg.pose) - 1.0) > 1e-3:
-                self.get_logger().warning(
-                    f"{kind} pose quaternion has norm {quaternion_norm(msg.pose):.3f}: normalised"
-                )
-            key = _stamp_ns(msg.header)
-            width = _width_from_cloud(self.planner, key, pose)
-            entry = self.planner.outcome(key, msg.header.frame_id, pose, width, success)
+            key, frame, pose, width = found()
+            entry = self.planner.outcome(key, frame, pose, width, success)
         except ValueError as err:
             return self._reject(kind, str(err))
+        except sqlite3.Error as err:
+            return self._reject(kind, f"the context database failed ({err})")
         self.get_logger().info(
             f"{kind} stored (entry {entry.id}); context size {self.planner.store.count()}"
         )
+
+    def pose_outcome(self, msg: PoseStamped):
+        """An outcome as a PoseStamped of the user's link in any frame the node resolves."""
+        if abs(quaternion_norm(msg.pose) - 1.0) > 1e-3:
+            self.get_logger().warning(
+                f"outcome pose quaternion has norm {quaternion_norm(msg.pose):.3f}: normalised",
+                throttle_duration_sec=WARN_EVERY,
+            )
+        config = parameters.current(self)
+        key = _stamp_ns(msg.header)
+        frame = config.planning_frame or msg.header.frame_id
+        cam = end_effector.pose_from_xyz_quat(config.camera_pose)
+        to_plan = self.frames.pose(config.planning_frame, msg.header.frame_id, cam)
+        pose = to_plan @ scene.from_link(pose_to_matrix(msg.pose), config)
+        return key, frame, pose, _width_from_cloud(self.planner, key, pose)
 
     def _srv_clear(self, request, response):
         n = self.planner.store.clear()

@@ -3,6 +3,7 @@ table are generated from ``PlannerConfig``, and every value is checked against i
 
 import dataclasses
 
+import numpy as np
 import pytest
 import yaml
 
@@ -16,7 +17,10 @@ def test_parameter_file_is_generated_from_the_config():
     params = yaml.safe_load(config.yaml_text())["/**"]["ros__parameters"]
     for name, value in params.items():
         expected = FIELDS[name].default
-        assert (tuple(value) if isinstance(value, list) else value) == expected, name
+        if isinstance(expected, tuple):  # NaN entries (a point not given) compare equal
+            assert np.array_equal(value, expected, equal_nan=True), name
+        else:
+            assert value == expected, name
     assert set(FIELDS) - set(params) == {"context_db"}  # a per-user path, left to the default
 
 

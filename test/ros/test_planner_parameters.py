@@ -30,7 +30,7 @@ def node(tmp_path_factory):
 
 def test_declared_parameters_are_the_config_fields(node):
     builtin = {"use_sim_time", "start_type_description_service"}
-    declared = set(node._parameters) - builtin
+    declared = {n for n in node._parameters if not n.startswith("qos_overrides.")} - builtin
     assert declared == set(FIELDS)
     for name in ("num_grasps", "explore_factor", "plane_topup"):
         assert node.get_parameter(name).value == FIELDS[name].default
@@ -38,6 +38,8 @@ def test_declared_parameters_are_the_config_fields(node):
     assert desc.description == FIELDS["num_grasps"].metadata["description"]
     assert desc.integer_range[0].from_value == 1 and desc.integer_range[0].to_value == 512
     assert node.describe_parameter("context_db").read_only
+    # the points subscription's QoS is set the standard way, not by a parameter of our own
+    assert node.has_parameter("qos_overrides./points.subscription.reliability")
 
 
 def test_a_batch_with_one_bad_change_changes_nothing(node):
@@ -73,3 +75,32 @@ def test_a_checkpoint_that_fails_to_load_leaves_the_policy(node):
     result = node.set_parameters_atomically([Parameter("checkpoint", value="/nope.pt")])
     assert not result.successful
     assert node.planner.policy is policy
+
+
+def test_the_parameter_file_loads_into_a_node(tmp_path):
+    """config/planner.yaml (for any node name, NaN entries included) through rcl's parser."""
+    from icgrasp_ros.planning.config import YAML_PATH
+
+    ctx = rclpy.context.Context()
+    rclpy.init(
+        context=ctx,
+        args=[
+            "--ros-args",
+            "--params-file",
+            str(YAML_PATH),
+            "-p",
+            f"checkpoint:={tiny_checkpoint(tmp_path / 't.pt')}",
+            "-p",
+            "context_db:=''",
+            "-p",
+            "explore_factor:=3",
+        ],
+    )
+    try:
+        planner = PlannerNode(context=ctx)
+        assert planner.get_parameter("explore_factor").value == 3
+        assert planner.get_parameter("num_grasps").value == FIELDS["num_grasps"].default
+        assert all(v != v for v in planner.get_parameter("target_point").value)
+        planner.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -1,0 +1,67 @@
+"""One message per plan, in standard types: a PointCloud2 with one point per grasp.
+
+Fields (all float32 but ``id``, little-endian, 44 bytes a point, best grasp first):
+``x, y, z`` the pose's position, ``qx, qy, qz, qw`` its orientation (the user's gripper link
+in the header's frame), ``width`` the opening in metres, ``score`` the planner's score,
+``id`` (uint32) the grasp's id, which ``grasp_outcome`` names. The header is the plan's:
+the planning frame and the stamp of the cloud it was planned on. RViz shows it as points at
+the grasps; ``message_filters`` and late subscribers get poses, widths, scores and ids together.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Header
+
+from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
+
+FLOAT_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw", "width", "score")
+DTYPE = np.dtype([(name, "<f4") for name in FLOAT_FIELDS] + [("id", "<u4")])
+
+
+def plan_to_cloud(
+    poses: np.ndarray, widths: np.ndarray, scores: np.ndarray, ids: np.ndarray, header: Header
+) -> PointCloud2:
+    """The plan (poses (K, 4, 4), widths, scores, ids (K,)) as one PointCloud2."""
+    rows = np.zeros(len(poses), DTYPE)
+    if len(poses):
+        quats = matrix_to_quat_xyzw(poses[:, :3, :3])
+        for i, name in enumerate("xyz"):
+            rows[name] = poses[:, i, 3]
+        for i, name in enumerate(("qx", "qy", "qz", "qw")):
+            rows[name] = quats[:, i]
+        rows["width"], rows["score"], rows["id"] = widths, scores, ids
+    msg = PointCloud2(
+        header=header,
+        height=1,
+        width=len(rows),
+        is_bigendian=False,
+        point_step=DTYPE.itemsize,
+        row_step=DTYPE.itemsize * len(rows),
+        is_dense=True,
+    )
+    kinds = {"id": PointField.UINT32}
+    msg.fields = [
+        PointField(
+            name=name,
+            offset=DTYPE.fields[name][1],
+            datatype=kinds.get(name, PointField.FLOAT32),
+            count=1,
+        )
+        for name in DTYPE.names
+    ]
+    msg.data = rows.tobytes()
+    return msg
+
+
+def cloud_to_plan(msg: PointCloud2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Poses (K, 4, 4), widths, scores and ids (K,) of a message ``plan_to_cloud`` made."""
+    names = [f.name for f in msg.fields]
+    if names != list(DTYPE.names) or msg.point_step != DTYPE.itemsize:
+        raise ValueError(f"not a grasp plan message (fields {names})")
+    rows = np.frombuffer(bytes(msg.data), DTYPE, count=msg.width * msg.height)
+    quats = np.stack([rows[n] for n in ("qx", "qy", "qz", "qw")], axis=1).astype(float)
+    xyz = np.stack([rows[n] for n in "xyz"], axis=1).astype(float)
+    poses = make_pose(quat_xyzw_to_matrix(quats), xyz) if len(rows) else np.zeros((0, 4, 4))
+    return poses, rows["width"].astype(float), rows["score"].astype(float), rows["id"].copy()
