@@ -104,3 +104,21 @@ def test_the_parameter_file_loads_into_a_node(tmp_path):
         planner.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_the_sim_parameter_file_states_the_sim_nodes_defaults():
+    """config/sim.yaml is not generated: it must say what the sim node declares."""
+    import yaml
+
+    from icgrasp_ros.planning.config import REPO
+    from icgrasp_ros.ros.sim_node import SimNode
+
+    ctx = init_context()
+    try:
+        sim = SimNode(context=ctx)
+        stated = yaml.safe_load((REPO / "config" / "sim.yaml").read_text())["/**"]
+        for name, value in stated["ros__parameters"].items():
+            assert sim.get_parameter(name).value == value, name
+        sim.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
