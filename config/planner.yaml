@@ -18,6 +18,8 @@
     plan_on_cloud: true
     plane_topup: 3  # 0..16
     explore_factor: 4  # 1..16
+    learned_steering: true
+    steer_factor: 4  # 1..16
     support_plane: [0.0, 0.0, 0.0, 0.0]  # 4 numbers
     planning_frame: ""
     camera_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # 7 numbers

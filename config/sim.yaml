@@ -7,4 +7,5 @@
     execute_top_k: 4        # grasps executed per received PoseArray, best first
     camera_views: 1         # camera viewpoints merged into the cloud (1 = one depth camera)
     noise_std: 0.001        # depth noise of the camera (m)
+    republish_after: 0.0    # s without grasps before the cloud is published again (0: never)
     task_region: ""         # task mode: handle, head, ..., sphere:x,y,z,r or halfspace:nx,ny,nz,d (object frame); "" = plain

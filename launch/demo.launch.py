@@ -26,6 +26,7 @@ PACKAGE = "icgrasp_ros"
 # (sim.executor.TABLE_PLANE)
 SIM_FRAME = "world"
 TABLE_PLANE = [0.0, 0.0, 1.0, 0.0]
+REPUBLISH_AFTER = 5.0  # s
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -67,6 +68,8 @@ def generate_launch_description() -> LaunchDescription:
                     {
                         "use_sim_time": use_sim_time,
                         "object": ParameterValue(LaunchConfiguration("object"), value_type=str),
+                        # the planner may start after the sim's first cloud: send it again
+                        "republish_after": REPUBLISH_AFTER,
                     },
                 ],
                 output="screen",

@@ -411,7 +411,7 @@ def test_demo_launch_wires_the_sim_to_the_planner(view, share, setup_kwargs):
         "planning_frame": FRAME,
         "support_plane": list(TABLE_PLANE),
     }
-    assert sim.params == {"use_sim_time": False, "object": "proc/mug_000"}
+    assert sim.params == {"use_sim_time": False, "object": "proc/mug_000", "republish_after": 5.0}
     # one namespace, no remapping: the sim's points, grasps and outcome topics are the planner's
     assert planner.namespace == sim.namespace == "/"
     assert planner.remappings == sim.remappings == []

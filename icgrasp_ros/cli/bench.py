@@ -162,6 +162,32 @@ def _registration_bench_args(parser: argparse.ArgumentParser, seed: int) -> None
     parser.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
 
 
+def _cmd_bench_steering(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench.steering import bench_steering
+    from icgrasp_ros.sim.objects import resolve_objects
+
+    policy = load_policy(args.checkpoint, args.threads)
+    sets = {spec: resolve_objects(spec) for spec in args.objects.split(";")}
+    sizes = tuple(int(k) for k in args.context.split(","))
+    result = bench_steering(
+        policy,
+        sets,
+        args.scenes,
+        sizes,
+        args.seed,
+        args.dataset,
+        args.grasps,
+        not args.no_progress,
+    )
+    lines = [
+        f"{name} context {k}: hit {r['hit'][f'off_{k}']:.3f} without, "
+        f"{r['hit'][f'learned_{k}']:.3f} with learned steering ({r['tasks']} tasks)"
+        for name, r in result["sets"].items()
+        for k in sizes
+    ]
+    return report(result, args.json, "\n".join(lines))
+
+
 def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench.context_loss import context_loss
     from icgrasp_ros.sim.objects import resolve_objects
@@ -318,6 +344,17 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     )
     _registration_bench_args(bv, seed=7)
     bv.set_defaults(func=_cmd_bench_view_pairs)
+    bst = bench_sub.add_parser(
+        "steering",
+        help="region hit rate with registration off, with and without the learned steering",
+    )
+    bst.add_argument("--objects", default="id;ood", help="object sets separated by ';'")
+    bst.add_argument("--scenes", type=int, default=30, help="region tasks per set")
+    bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
+    bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")
+    bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
+    _registration_bench_args(bst, seed=0)
+    bst.set_defaults(func=_cmd_bench_steering)
     bc = bench_sub.add_parser(
         "context-loss",
         help="flow loss with the context against the context masked, "

@@ -47,6 +47,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return train.run(args)
 
 
+def _cmd_train_steering(args: argparse.Namespace) -> int:
+    from icgrasp_ros.training.steering import run
+
+    result = run(args)
+    if args.json:
+        emit_json(result, args.json)
+    return 0
+
+
 def _cmd_train_scorer(args: argparse.Namespace) -> int:
     from icgrasp_ros.training.scorer import run
 
@@ -249,6 +258,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     scorer_arguments(ts)
     ts.set_defaults(func=_cmd_train_scorer)
+    tst = sub.add_parser(
+        "train-steering",
+        help="train the learned context steering on a checkpoint's frozen features",
+    )
+    from icgrasp_ros.training.steering import add_arguments as steering_arguments
+
+    steering_arguments(tst)
+    tst.set_defaults(func=_cmd_train_steering)
 
     from icgrasp_ros.planning.config import DEFAULTS
 

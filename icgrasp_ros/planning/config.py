@@ -125,6 +125,20 @@ class PlannerConfig:
         lo=1,
         hi=16,
     )
+    learned_steering: bool = param(
+        True,
+        "with context_transfer 0, steer by the learned context steering "
+        "(checkpoints/steering.pt, used only if it was trained on the policy's ϕ): the flow "
+        "samples steer_factor times num_grasps and the grasps the learned comparison with the "
+        "context ranks best are kept",
+    )
+    steer_factor: int = param(
+        4,
+        "with learned steering, how many times num_grasps the flow samples to keep num_grasps "
+        "of; 1: no selection (faster)",
+        lo=1,
+        hi=16,
+    )
     support_plane: tuple[float, ...] = param(
         (0.0, 0.0, 0.0, 0.0),
         "a,b,c,d of a plane in the cloud frame the gripper must stay above "

@@ -10,7 +10,10 @@ it are turned about their jaw axis or dropped, and more flow batches are sampled
 are left; where every carried grasp goes through the plane, the flow starts on them at
 ``FALLBACK_T``. While only failures are stored (exploring) the flow samples ``explore_factor``
 times as many grasps, the ranking moves away from the failures and the best grasps are spread
-apart (``ranking.spread_out``). Defaults: ``config.PlannerConfig``. Poses are (N, 4, 4)
+apart (``ranking.spread_out``). With a learned ``steering`` scorer, a context and no transfer
+(``transfer_t`` 0), the flow samples ``steer_factor`` times as many grasps and the ones the scorer
+ranks best are kept before the clearance and ranking (``learned_steering``); with transfer on,
+the scorer is not used. Defaults: ``config.PlannerConfig``. Poses are (N, 4, 4)
 gripper-base poses in the cloud's frame, widths (N,) in metres.
 """
 
@@ -27,6 +30,7 @@ import torch
 from icgrasp_ros.geometry import gripper
 from icgrasp_ros.geometry.point_cloud import downsample, validate_cloud
 from icgrasp_ros.model.context_encoder import ContextQueries
+from icgrasp_ros.model.context_scorer import ContextScorer
 from icgrasp_ros.model.policy import EncodedCloud
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_affinity import (
@@ -40,6 +44,12 @@ from icgrasp_ros.planning.context_cache import ContextCache
 from icgrasp_ros.planning.context_selection import select
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.context_transfer import transfer_grasps
+from icgrasp_ros.planning.learned_steering import (
+    SteeringCache,
+    keep_best,
+    shipped_steering,
+    steering_logits,
+)
 from icgrasp_ros.planning.ranking import (
     held_in_place,
     rank_against_cloud,
@@ -81,7 +91,9 @@ class GraspPlanner:
     flow starts at that time on the paths to the chosen successes carried onto the cloud
     (``context_transfer``; 0: from pure noise); ``topup``: the most flow batches added while a
     support plane leaves too few (``sample_above_plane``); ``explore_factor``: how many times
-    the asked number of grasps the flow samples while the planner explores (module docstring)."""
+    the asked number of grasps the flow samples while the planner explores (module docstring);
+    ``learned_steering``: start with the shipped ``steering`` scorer if it fits the policy, and
+    ``steer_factor``: how many times the asked number the flow samples for it to choose from."""
 
     def __init__(
         self,
@@ -94,8 +106,13 @@ class GraspPlanner:
         transfer_t: float = DEFAULTS.context_transfer,
         topup: int = DEFAULTS.plane_topup,
         explore_factor: int = DEFAULTS.explore_factor,
+        steer_factor: int = DEFAULTS.steer_factor,
+        learned_steering: bool = DEFAULTS.learned_steering,
     ):
         self.policy = policy
+        self.steer_factor = steer_factor
+        self.steering = shipped_steering(policy) if learned_steering else None
+        self.steering_cache = SteeringCache()
         self.transfer_t = transfer_t
         self.topup = topup
         self.explore_factor = explore_factor
@@ -133,7 +150,9 @@ class GraspPlanner:
         through the support plane (if given) about their jaw axis or drop those no turn clears
         (``sample_above_plane``, which samples more while too few are left), rank by the success
         scorer, or consensus and contact (with a context: and affinity to it), and return the best
-        ``num_grasps`` (of ``explore_factor`` times as many sampled while exploring)."""
+        ``num_grasps`` (of ``explore_factor`` times as many sampled while exploring; with
+        learned steering, of the ``num_grasps`` the scorer ranks best of ``steer_factor`` times
+        as many)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()
@@ -141,7 +160,9 @@ class GraspPlanner:
         encoded = self.policy.encode_cloud(pts, seed)  # once, for the flow and the affinity
         start_grasps, start_t = self._start(pts, chosen, seed, support_plane)
         exploring = self._exploring(chosen)
+        steering = self._active_steering(chosen)
         sampled = num_grasps * (self.explore_factor if exploring else 1)
+        sampled *= self.steer_factor if steering is not None else 1
         sample = lambda s: self.policy.plan(
             pts,
             sampled,
@@ -155,6 +176,12 @@ class GraspPlanner:
         poses, widths, dropped = sample_above_plane(
             pts, sample, sampled, seed, support_plane, self.topup
         )
+        if steering is not None:
+            context_features = self.steering_cache.get(self.policy, chosen)
+            logits = steering_logits(
+                self.policy, steering, encoded, poses, widths, context_features
+            )
+            poses, widths = keep_best(poses, widths, logits, num_grasps)
         held_poses, held_widths = self._held(start_grasps, chosen, support_plane)
         poses, widths = np.concatenate([held_poses, poses]), np.concatenate([held_widths, widths])
         held = np.arange(len(poses)) < len(held_poses)
@@ -175,6 +202,27 @@ class GraspPlanner:
         return PlanResult(
             poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped
         )
+
+    @property
+    def steering(self) -> ContextScorer | None:
+        """The learned context scorer (``model.context_scorer.ContextScorer``) or None; setting
+        one trained on other ϕ weights than the policy's raises ValueError."""
+        return self._steering
+
+    @steering.setter
+    def steering(self, scorer: ContextScorer | None) -> None:
+        if scorer is not None:
+            scorer.check(self.policy)
+        self._steering, self._steering_policy = scorer, self.policy
+
+    def _active_steering(self, chosen: list[ContextEntry]) -> ContextScorer | None:
+        """The scorer if it steers this plan (a context, no transfer), else None; re-checked
+        against a replaced policy (ValueError if it does not fit)."""
+        if self._steering is None or not chosen or self.transfer_t > 0:
+            return None
+        if self.policy is not self._steering_policy:
+            self.steering = self._steering
+        return self._steering
 
     def _start(
         self,

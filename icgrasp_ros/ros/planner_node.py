@@ -31,6 +31,7 @@ from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning import scene
 from icgrasp_ros.planning.config import FIELDS, check
 from icgrasp_ros.planning.context_store import ContextStore
+from icgrasp_ros.planning.learned_steering import shipped_steering
 from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.ros import parameters
 from icgrasp_ros.ros.conversions import (
@@ -66,7 +67,10 @@ class PlannerNode(Node):
         self.latest_cloud: tuple[Header, np.ndarray, np.ndarray | None] | None = None
         self.model_error = ""
         self.planner = GraspPlanner(
-            self._startup_policy(), self._open_store(), **self._planner_settings()
+            self._startup_policy(),
+            self._open_store(),
+            learned_steering=self._p("learned_steering"),
+            **self._planner_settings(),
         )
         self._pending_policy: GraspPolicy | None = None
         self.add_on_set_parameters_callback(self._on_set)
@@ -163,11 +167,19 @@ class PlannerNode(Node):
             if p.name == "checkpoint" and self._pending_policy is not None:
                 self.planner.policy, self._pending_policy = self._pending_policy, None
                 self.model_error = ""
+                self._refresh_steering()
+            elif p.name == "learned_steering":
+                self._refresh_steering(p.value)
             elif p.name == "context_pool":
                 self.planner.store.set_capacity(p.value)
             elif p.name in parameters.PLANNER_ATTRIBUTES:
                 value = float(p.value) if p.name == "context_transfer" else p.value
                 setattr(self.planner, parameters.PLANNER_ATTRIBUTES[p.name], value)
+
+    def _refresh_steering(self, on: bool | None = None) -> None:
+        """The shipped learned steering for the current policy (None where it does not fit)."""
+        on = self._p("learned_steering") if on is None else on
+        self.planner.steering = shipped_steering(self.planner.policy) if on else None
 
     # -- clouds and plans ------------------------------------------------------------
     def _reject(self, what: str, why: str) -> None:

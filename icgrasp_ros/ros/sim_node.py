@@ -13,6 +13,7 @@ published on ``grasp_success``. Episodes keep lift success and task success apar
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -110,6 +111,14 @@ class SimNode(Node):
                 "only if it holds and hits it; empty: plain mode"
             ),
         )
+        self.declare_parameter(
+            "republish_after",
+            0.0,
+            ParameterDescriptor(
+                description="publish the episode's cloud again when no grasps came this many "
+                "seconds after it (a planner that subscribed late missed it); 0: never (s)"
+            ),
+        )
         self.pub_points = self.create_publisher(PointCloud2, "points", 10)
         self.pub_success = self.create_publisher(PoseStamped, "grasp_success", 10)
         self.pub_failure = self.create_publisher(PoseStamped, "grasp_failure", 10)
@@ -126,6 +135,8 @@ class SimNode(Node):
         self.region: np.ndarray | None = None
         self.batches = 0  # PoseArrays executed (each its best execute_top_k grasps)
         self.add_on_set_parameters_callback(self._on_set)
+        self.published_at = time.monotonic()
+        self.create_timer(0.5, self._republish)
         self.reset(self.get_parameter("object").value)
 
     # -- episodes --------------------------------------------------------------------
@@ -190,6 +201,16 @@ class SimNode(Node):
     def publish_cloud(self) -> None:
         header = Header(frame_id=FRAME, stamp=self.get_clock().now().to_msg())
         self.pub_points.publish(xyz_to_cloud(self.cloud, header))
+        self.published_at = time.monotonic()
+        self._batches_at_publish = self.batches
+
+    def _republish(self) -> None:
+        """The episode's cloud again while no grasps answered it for ``republish_after``."""
+        after = self.get_parameter("republish_after").value
+        waiting = self.batches == self._batches_at_publish
+        if after > 0 and waiting and time.monotonic() - self.published_at > after:
+            self.get_logger().info("no grasps for the cloud: publishing it again")
+            self.publish_cloud()
 
     def _srv_reset(self, request, response):
         response.message = self.reset()

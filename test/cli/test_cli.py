@@ -23,12 +23,14 @@ COMMANDS = [
     "eval",
     "demo",
     "experiment self-improve",
+    "train-steering",
     "bench sim",
     "bench layers",
     "bench plan",
     "bench transfer",
     "bench view-pairs",
     "bench context-loss",
+    "bench steering",
     "bench ros",
 ]
 
@@ -125,6 +127,34 @@ def test_train_scorer_tiny(tmp_path):
     assert (tmp_path / "s.pt").exists()
 
 
+def test_train_steering_tiny(tmp_path, monkeypatch):
+    cfg = yaml.safe_load((REPO / "config" / "train_steering.yaml").read_text())
+    cfg |= dict(
+        max_objects=2,
+        held_out_objects=2,
+        grasps=32,
+        regions=4,
+        steps=2,
+        episodes=2,
+        queries=16,
+        max_context=2,
+    )
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(cfg))
+    monkeypatch.setenv("ICGRASP_STEERING_CACHE", str(tmp_path / "cache"))
+    result = last_json(
+        icgrasp(
+            "train-steering",
+            "--config",
+            str(tmp_path / "s.yaml"),
+            "--out",
+            str(tmp_path / "steer.pt"),
+            "--no-progress",
+            "--json",
+        )
+    )
+    assert (tmp_path / "steer.pt").exists() and result["out"].endswith("steer.pt")
+
+
 def test_eval_tiny():
     result = last_json(
         icgrasp(
@@ -197,6 +227,18 @@ def test_experiment_tiny():
         ["transfer", "--objects", "rand/0800", "--scenes", "1", "--context", "2", "--no-progress"],
         ["view-pairs", "--objects", "proc/mug_000", "--poses", "1", "--no-progress"],
         ["context-loss", "--objects", "rand/0000-0001", "--batches", "1", "--threads", "1"],
+        [
+            "steering",
+            "--objects",
+            "rand/0800",
+            "--scenes",
+            "1",
+            "--context",
+            "0,2",
+            "--grasps",
+            "4",
+            "--no-progress",
+        ],
         ["ros", "--grasps", "4", "--points", "256", "--repeats", "2", "--duration", "1"],
     ],
     ids=lambda a: a[0],

@@ -95,7 +95,8 @@ def test_planner_transfers_a_stored_success_onto_the_object_in_a_new_pose(
         gripper.tcp_positions(planner.plan(moved(b, Q), 16, 10, 0).poses) - expected, axis=1
     )
     assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.9))) < 0.02
-    assert np.median(dist(GraspPlanner(shipped, store, transfer_t=0.0))) > 0.02
+    unsteered = GraspPlanner(shipped, store, transfer_t=0.0, learned_steering=False)
+    assert np.median(dist(unsteered)) > 0.02
 
 
 def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_earlier(

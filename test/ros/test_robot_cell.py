@@ -221,3 +221,21 @@ def _latched(c: Cell, topic: str, kind):
     assert spin_until(c.ex, lambda: bool(got), timeout=10), topic
     c.probe.destroy_subscription(sub)
     return got[-1]
+
+
+def test_the_sim_sends_its_cloud_again_to_a_planner_that_came_late(context):
+    from icgrasp_ros.ros.sim_node import SimNode
+
+    sim = SimNode(context=context, parameter_overrides=[Parameter("republish_after", value=0.3)])
+    probe = rclpy.create_node("late_planner", context=context)
+    clouds: list = []
+    probe.create_subscription(PointCloud2, "points", clouds.append, 10)
+    ex = SingleThreadedExecutor(context=context)
+    for n in (sim, probe):
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: len(clouds) >= 1, timeout=10)
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        sim.destroy_node()

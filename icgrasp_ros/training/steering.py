@@ -1,0 +1,216 @@
+"""Training the learned context steering (``model.context_scorer``) on a frozen policy's ϕ.
+
+An episode (the in-context setting of paper §III-B, with ϕ frozen): a training object of the
+bank (``steering_bank``), one of its random target regions with at least MIN_HITS hitting
+grasps, K ~ U{1..max_context} of those grasps as context, both jaw twins, on cloud B (or the
+single view V, with probability VIEW_FRACTION), and ``queries`` other grasps on cloud A
+(A and B swapped at random, each query in a random twin), labelled hit or not. The loss is the
+binary cross-entropy of the scorer's logits; Adam on a cosine schedule, every draw seeded.
+The report has the mean loss of the last steps and the held-out AUROC (queries: the other
+grasps on A; context: K grasps of the region on B) for K = 2 and 8 on each held-out set.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
+from icgrasp_ros.training.steering_bank import Bank, build_bank
+
+MIN_HITS = 4
+VIEW_FRACTION = 0.3
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "train_steering.yaml"
+EVAL_MIN_HITS = 10  # held-out regions with fewer hitting grasps are not scored
+EVAL_REGIONS = 4  # per held-out object and context size
+
+
+def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Share of (positive, negative) pairs ordered right, ties half; NaN without both."""
+    pos, neg = scores[labels], scores[~labels]
+    if not len(pos) or not len(neg):
+        return float("nan")
+    diff = pos[:, None] - neg[None]
+    return float(((diff > 0).sum() + 0.5 * (diff == 0).sum()) / diff.size)
+
+
+def draw_episodes(bank: Bank, count: int, queries: int, max_context: int, rng) -> tuple:
+    """``count`` episodes (module docstring): query features (E, Q, D), context features
+    (E, 2 * max_context, D) with their mask (E, 2 * max_context) and labels (E, Q)."""
+    O, _, G, D = bank.fA.shape
+    nh = bank.hits.sum(-1)
+    valid = np.argwhere((nh >= MIN_HITS) & (nh <= G - 8))
+    EQ, EC, CM, Y = [], [], [], []
+    for o, r in valid[rng.integers(len(valid), size=count)]:
+        pos = np.flatnonzero(bank.hits[o, r])
+        k = int(min(rng.integers(1, max_context + 1), len(pos) - 2))
+        ctx = rng.choice(pos, k, replace=False)
+        rest = np.setdiff1d(np.arange(G), ctx)
+        q = rng.choice(rest, queries, replace=len(rest) < queries)
+        fq, fc = (bank.fB, bank.fA) if rng.random() < 0.5 else (bank.fA, bank.fB)
+        if bank.has_view[o] and rng.random() < VIEW_FRACTION:
+            fc = bank.fV
+        EQ.append(fq[o][rng.integers(0, 2, queries), q])
+        c = np.zeros((2 * max_context, D), np.float16)
+        c[: 2 * k] = fc[o][:, ctx].reshape(-1, D)
+        EC.append(c)
+        CM.append(np.arange(2 * max_context) < 2 * k)
+        Y.append(bank.hits[o, r, q])
+    as_t = lambda xs, dt: torch.as_tensor(np.stack(xs), dtype=dt)
+    return (
+        as_t(EQ, torch.float32),
+        as_t(EC, torch.float32),
+        as_t(CM, torch.bool),
+        as_t(Y, torch.float32),
+    )
+
+
+def fit(bank: Bank, fingerprint: str, cfg: dict, seed: int, steps: int, progress=None) -> tuple:
+    """A scorer trained on ``bank`` for ``steps`` steps (settings ``cfg``); returns it and the
+    loss per step."""
+    rng = np.random.default_rng(seed)
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        scorer = ContextScorer(bank.fA.shape[-1], cfg["hidden"], cfg["embed"], fingerprint)
+    scorer.standardise_on(torch.as_tensor(bank.fA[:, 0].reshape(-1, bank.fA.shape[-1])).float())
+    opt = torch.optim.Adam(scorer.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps, eta_min=0.05 * cfg["lr"])
+    losses = []
+    for step in range(steps):
+        q, c, m, y = draw_episodes(bank, cfg["episodes"], cfg["queries"], cfg["max_context"], rng)
+        logit = scorer.logits(scorer.embed(q), scorer.embed(c), m)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(logit, y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+        if progress is not None and (step + 1) % 100 == 0:
+            progress(f"step {step + 1}/{steps}  loss {np.mean(losses[-100:]):.4f}")
+    return scorer.eval(), losses
+
+
+def held_out_auroc(scorer: ContextScorer, bank: Bank, seed: int) -> dict:
+    """Mean per-task AUROC on ``bank`` for K = 2 and 8 (module docstring), and the task count."""
+    rng = np.random.default_rng(seed)
+    G = bank.fA.shape[2]
+    out = {}
+    for k in (2, 8):
+        vals = []
+        for o in range(len(bank.names)):
+            nh = bank.hits[o].sum(-1)
+            ok = np.flatnonzero((nh >= EVAL_MIN_HITS) & (nh < G))
+            for r in rng.choice(ok, min(EVAL_REGIONS, len(ok)), replace=False):
+                lab = bank.hits[o, r]
+                ctx = rng.choice(np.flatnonzero(lab), k, replace=False)
+                keep = np.setdiff1d(np.arange(G), ctx)
+                s = scorer.scores(bank.fA[o, 0, keep], bank.fB[o][:, ctx].transpose(1, 0, 2))
+                vals.append(auroc(s, lab[keep]))
+        out[f"K{k}"] = round(float(np.nanmean(vals)), 4) if vals else None
+        out["tasks"] = len(vals)
+    return out
+
+
+def train_steering(
+    policy,
+    dataset: str | Path,
+    objects: dict,
+    steps: int,
+    seed: int,
+    out_path: str | Path,
+    progress: bool = True,
+    cfg: dict | None = None,
+) -> dict:
+    """Train a scorer on ``policy``'s frozen ϕ, save it to ``out_path`` and report on it.
+    ``objects``: ``train`` (names) and ``held_out`` ({set name: names}); ``cfg``: the scorer
+    and episode settings of ``config/train_steering.yaml`` (its defaults if None)."""
+    cfg = {**load_config(DEFAULT_CONFIG), **(cfg or {})}
+    say = print if progress else None
+    t0 = time.perf_counter()
+    build = lambda names, s: build_bank(
+        policy, dataset, names, s, cfg["grasps"], cfg["regions"], progress
+    )
+    bank = build(objects["train"], seed)
+    fingerprint = phi_fingerprint(policy)
+    scorer, losses = fit(bank, fingerprint, cfg, seed, steps, say)
+    report = {
+        "steps": steps,
+        "seed": seed,
+        "train_objects": len(bank.names),
+        "train_loss": round(float(np.mean(losses[-100:])), 4),
+        "fingerprint": fingerprint,
+    }
+    for i, (name, names) in enumerate(objects["held_out"].items()):
+        held = build(names, seed + 1 + i)
+        report[name] = {"objects": len(held.names), **held_out_auroc(scorer, held, seed + 100)}
+    report["seconds"] = round(time.perf_counter() - t0, 1)
+    scorer.save(out_path, report)
+    return report
+
+
+def load_config(path: str | Path) -> dict:
+    return yaml.safe_load(Path(path).read_text())
+
+
+def resolve_sets(cfg: dict) -> dict:
+    """Training and held-out object names of a config (``objects`` minus ``exclude``, at most
+    ``max_objects`` of each set, a seeded choice among those with dataset files)."""
+    from icgrasp_ros.sim.dataset import file_for
+    from icgrasp_ros.sim.objects import resolve_objects
+
+    rng = np.random.default_rng(cfg["seed"])
+    exists = lambda names: [n for n in names if file_for(Path(cfg["dataset"]), n).exists()]
+    pick = lambda names, n: sorted(rng.choice(names, min(n, len(names)), replace=False).tolist())
+    excluded = set(resolve_objects(cfg["exclude"])) if cfg.get("exclude") else set()
+    train = exists([n for n in resolve_objects(cfg["objects"]) if n not in excluded])
+    held = {spec: exists(resolve_objects(spec)) for spec in cfg["held_out"]}
+    return {
+        "train": pick(train, cfg["max_objects"]),
+        "held_out": {k: pick(v, cfg["held_out_objects"]) for k, v in held.items()},
+    }
+
+
+def run(args) -> dict:
+    """``icgrasp train-steering``: train on a checkpoint's ϕ, write the scorer and the report."""
+    from icgrasp_ros.model.policy import GraspPolicy
+
+    torch.set_num_threads(args.threads)
+    cfg = load_config(args.config)
+    for key in ("steps", "seed"):
+        if getattr(args, key) is not None:
+            cfg[key] = getattr(args, key)
+    policy = GraspPolicy.load(args.checkpoint)
+    report = train_steering(
+        policy,
+        cfg["dataset"],
+        resolve_sets(cfg),
+        cfg["steps"],
+        cfg["seed"],
+        args.out,
+        not args.no_progress,
+        cfg,
+    )
+    return {"checkpoint": str(args.checkpoint), "out": str(args.out), **report}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--config", default=str(DEFAULT_CONFIG), help="settings (YAML)")
+    p.add_argument(
+        "--checkpoint", default="incontext", help="policy whose frozen ϕ the scorer reads"
+    )
+    p.add_argument("--out", required=True, help="scorer file to write (.pt)")
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: config)")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: config)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--json",
+        nargs="?",
+        const="-",
+        default=None,
+        help="print the report as one JSON line last (and write it to the file)",
+    )

@@ -1,0 +1,138 @@
+"""The feature bank the context scorer trains on: frozen ϕ features of verified grasps.
+
+Per object: up to ``grasps`` verified dataset grasps, their ϕ features at t = 1 in each grasp's
+own frame (``GraspPolicy.grasp_queries``) as stored and half-turned, on three clouds of the
+object (A, B: independent full-surface samplings; V: one simulated camera view, or none), and
+the hit labels (``regions.grasp_hits``, on cloud A) of ``regions`` random target regions
+(``regions.sample_region``). The bank depends only on the ϕ weights, the object names and the
+settings, so it is cached (never in the repository) under a key of all of them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from icgrasp_ros.model.context_encoder import raw_descriptors
+from icgrasp_ros.model.context_scorer import phi_fingerprint
+from icgrasp_ros.planning.context_affinity import HALF_TURN
+from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
+from icgrasp_ros.sim.dataset import file_for, load_object_grasps
+from icgrasp_ros.sim.executor import GraspExecutor, Scene
+from icgrasp_ros.sim.objects import load_object
+from icgrasp_ros.sim.regions import HIT_MAJORITY, enclosed_points, sample_region
+
+SURFACE_POINTS = 2048
+MIN_VIEW_POINTS = 128
+CACHE_DIR = Path(os.environ.get("ICGRASP_STEERING_CACHE", "/tmp/icgrasp_steering"))
+
+
+@dataclass
+class Bank:
+    """O objects of G grasps: features (O, 2, G, D) per cloud (float16; twin 0 as stored,
+    twin 1 half-turned), whether a view exists (O,), hits (O, R, G)."""
+
+    names: list[str]
+    fA: np.ndarray
+    fB: np.ndarray
+    fV: np.ndarray
+    has_view: np.ndarray
+    hits: np.ndarray
+
+
+def hit_matrix(enclosed: list[np.ndarray], regions: np.ndarray) -> np.ndarray:
+    """(R, G) hits (the ``grasp_hits`` definition) of G grasps, given the surface points each
+    encloses, for R region masks (R, P)."""
+    E = np.zeros((len(enclosed), regions.shape[1]), np.float32)
+    for g, e in enumerate(enclosed):
+        E[g, e] = 1.0
+    n = E.sum(1)
+    frac = (regions.astype(np.float32) @ E.T) / np.maximum(n, 1)
+    return (frac > HIT_MAJORITY) & (n > 0)[None]
+
+
+def cloud_features(
+    policy, cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int
+) -> np.ndarray:
+    """(2, G, D) float16 ϕ features of grasps (G, 4, 4) in the frame of ``cloud``, as given and
+    half-turned, each in its own grasp frame."""
+    encoded = policy.encode_cloud(cloud, seed)
+    both = np.concatenate([poses, poses @ HALF_TURN])
+    q = policy.grasp_queries(encoded, both, np.concatenate([widths, widths]))
+    return raw_descriptors(q).astype(np.float16).reshape(2, len(widths), -1)
+
+
+def _view(obj, rng: np.random.Generator) -> np.ndarray | None:
+    ex = GraspExecutor(Scene(obj, np.eye(4), table=False))
+    for _ in range(3):
+        v = capture_cloud(ex, 1, rng, DepthCamera(noise_std=0.001))
+        if len(v) >= MIN_VIEW_POINTS:
+            return v
+    return None
+
+
+def object_entry(policy, dataset: Path, name: str, grasps: int, regions: int, rng) -> dict | None:
+    """One object's bank rows (module docstring), None without enough dataset grasps."""
+    path = file_for(dataset, name)
+    if not path.exists():
+        return None
+    og = load_object_grasps(path)
+    if og.error or len(og.grasps) < grasps // 2:
+        return None
+    idx = rng.choice(len(og.grasps), grasps, replace=len(og.grasps) < grasps)
+    poses, widths = og.grasps.poses[idx], og.grasps.widths[idx]
+    obj = load_object(name)
+    A, _ = obj.sample_surface(SURFACE_POINTS, rng)
+    B, _ = obj.sample_surface(SURFACE_POINTS, rng)
+    view = _view(obj, rng)
+    seeds = rng.integers(1 << 30, size=3)
+    fA = cloud_features(policy, A, poses, widths, int(seeds[0]))
+    fV = np.zeros_like(fA) if view is None else cloud_features(policy, view, poses, widths, 2)
+    enclosed = [np.flatnonzero(enclosed_points(A, T, float(w))) for T, w in zip(poses, widths)]
+    masks = np.stack([sample_region(A, rng) for _ in range(regions)])
+    return {
+        "fA": fA,
+        "fB": cloud_features(policy, B, poses, widths, int(seeds[1])),
+        "fV": fV,
+        "has_view": view is not None,
+        "hits": hit_matrix(enclosed, masks),
+    }
+
+
+def build_bank(
+    policy,
+    dataset: str | Path,
+    names: list[str],
+    seed: int,
+    grasps: int = 128,
+    regions: int = 32,
+    progress: bool = True,
+) -> Bank:
+    """The bank of ``names`` (those with dataset grasps), cached under CACHE_DIR."""
+    from tqdm import tqdm
+
+    key = json.dumps([phi_fingerprint(policy), names, seed, grasps, regions, SURFACE_POINTS])
+    path = CACHE_DIR / f"bank_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return Bank(list(z["names"]), *(z[k] for k in ("fA", "fB", "fV", "has_view", "hits")))
+    rng = np.random.default_rng(seed)
+    rows, kept = [], []
+    with torch.inference_mode():
+        for name in tqdm(names, desc="steering bank", unit="obj", disable=not progress):
+            row = object_entry(policy, Path(dataset), name, grasps, regions, rng)
+            if row is not None:
+                rows.append(row)
+                kept.append(name)
+    stack = {k: np.stack([r[k] for r in rows]) for k in ("fA", "fB", "fV", "has_view", "hits")}
+    CACHE_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, names=np.array(kept), **stack)
+    tmp.replace(path)
+    return Bank(kept, *(stack[k] for k in ("fA", "fB", "fV", "has_view", "hits")))
