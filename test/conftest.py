@@ -1,4 +1,5 @@
-"""Shared fixtures for the core tests (no ROS here)."""
+"""Shared fixtures: objects for the core tests, and for the ROS tests one rclpy context and one
+tiny checkpoint per module (rclpy is imported only by the tests that use them)."""
 
 import numpy as np
 import pytest
@@ -27,3 +28,22 @@ def views():
     obj = load_object("rand/0810")
     rng = np.random.default_rng(0)
     return obj.sample_surface(2048, rng)[0], obj.sample_surface(2048, rng)[0]
+
+
+@pytest.fixture(scope="module")
+def context():
+    """A fresh rclpy context on a random ROS_DOMAIN_ID for the module's nodes."""
+    import rclpy
+    from ros_helpers import init_context
+
+    ctx = init_context()
+    yield ctx
+    rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """The path of a saved tiny policy (``ros_helpers.TINY``)."""
+    from ros_helpers import tiny_checkpoint
+
+    return tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt")

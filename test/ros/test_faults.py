@@ -17,7 +17,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from ros_helpers import box_cloud, header, init_context, spin_until, tiny_checkpoint
+from ros_helpers import box_cloud, header, spin_until
 from sensor_msgs.msg import PointCloud2, PointField
 
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
@@ -28,18 +28,6 @@ U32 = 2**32 - 1
 FIELD_SIZES = {1: 1, 2: 1, 3: 2, 4: 2, 5: 4, 6: 4, 7: 4, 8: 8}  # PointField datatypes
 MAX_DATA = 1 << 16  # bytes of data a fuzzed cloud carries at most (its header may claim more)
 STORE_LOG = "icgrasp_ros.planning.context_store"
-
-
-@pytest.fixture(scope="module")
-def context():
-    ctx = init_context()
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt")
 
 
 class Nodes:

@@ -12,7 +12,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from ros_helpers import header, init_context, spin_until
+from ros_helpers import header, spin_until
 from scenes import R, T, make_scene, to_table
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float32MultiArray
@@ -27,13 +27,6 @@ from icgrasp_ros.ros.planner_node import PlannerNode
 CAMERA_IN_BASE = pose_inverse(make_pose(R, T))
 B_CENTRE = np.array([-0.15, 0.05, 0.03])  # object B (the box) in base_link
 TABLE = np.array([0.0, 0.0, 1.0, 0.0])  # base_link: z = 0, up
-
-
-@pytest.fixture(scope="module")
-def context():
-    ctx = init_context()
-    yield ctx
-    rclpy.shutdown(context=ctx)
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from ros_helpers import box_cloud, header, init_context, spin_until, tiny_checkpoint
+from ros_helpers import box_cloud, header, spin_until
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Float32MultiArray
 from std_srvs.srv import Trigger
@@ -18,18 +18,6 @@ from visualization_msgs.msg import MarkerArray
 from icgrasp_ros.ros.conversions import cloud_to_xyz, matrix_to_pose, xyz_to_cloud
 from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import SimNode
-
-
-@pytest.fixture(scope="module")
-def context():
-    ctx = init_context()
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
-@pytest.fixture(scope="module")
-def checkpoint(tmp_path_factory):
-    return tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt")
 
 
 class Probe:
