@@ -38,7 +38,8 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument(
                 "planning_frame",
                 default_value="",
-                description="the planner's planning_frame parameter",
+                description="the planner's planning_frame parameter; it overrides "
+                "params_file, and empty means each cloud's own frame",
             ),
             DeclareLaunchArgument(
                 "points",

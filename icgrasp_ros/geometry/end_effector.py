@@ -26,7 +26,6 @@ from icgrasp_ros.geometry.transforms import make_pose, pose_inverse, quat_xyzw_t
 
 EE_FRAMES = ("design", "franka_hand", "robotiq_2f85", "custom")
 ROBOTIQ_2F85_TCP_Z = 0.130324  # m from robotiq_arg2f_base_link to the fingertip centre
-STROKE = {"design": 0.08, "franka_hand": 0.08, "robotiq_2f85": 0.085}  # m, widest opening
 _QUARTER_TURN_Z = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 

@@ -141,7 +141,7 @@ class PlannerConfig:
     )
     support_plane: tuple[float, ...] = param(
         (0.0, 0.0, 0.0, 0.0),
-        "a,b,c,d of a plane in the cloud frame the gripper must stay above "
+        "a,b,c,d of a plane in planning_frame the gripper must stay above "
         "(a·x+b·y+c·z+d ≥ 0); a grasp crossing it is turned about its jaw axis until it "
         "clears, or dropped; all zero = no plane",
         length=4,
@@ -218,18 +218,20 @@ class PlannerConfig:
 
 DEFAULTS = PlannerConfig()
 FIELDS = {f.name: f for f in fields(PlannerConfig)}
+POSES = ("camera_pose", "ee_offset")  # x, y, z, qx, qy, qz, qw
 
 
 def check(name: str, value: Any) -> None:
-    """Raise ValueError unless ``value`` is allowed for parameter ``name`` (its range, choices
-    and length)."""
+    """Raise ValueError unless ``value`` is allowed for parameter ``name``: its range, choices and
+    length, finite numbers in a tuple (``target_point`` may be all NaN), an ordered
+    ``crop_box`` and a non-zero quaternion in a pose."""
     if name not in FIELDS:
         raise ValueError(f"unknown planner parameter {name!r}")
     meta = FIELDS[name].metadata
     if meta["choices"] and value not in meta["choices"]:
         raise ValueError(f"{name} must be one of {meta['choices']}, got {value!r}")
-    if meta["length"] is not None and len(value) != meta["length"]:
-        raise ValueError(f"{name} needs {meta['length']} numbers, got {len(value)}")
+    if meta["length"] is not None:
+        _check_tuple(name, tuple(value), meta["length"])
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         lo, hi = meta["lo"], meta["hi"]
         if (
@@ -238,6 +240,24 @@ def check(name: str, value: Any) -> None:
             or (hi is not None and value > hi)
         ):
             raise ValueError(f"{name} must lie in [{lo}, {hi}], got {value}")
+
+
+def _check_tuple(name: str, value: tuple, length: int) -> None:
+    if len(value) != length:
+        raise ValueError(f"{name} needs {length} numbers, got {len(value)}")
+    finite = [math.isfinite(v) for v in value]
+    if name == "target_point" and not any(finite):
+        return
+    if not all(finite):
+        raise ValueError(f"{name} needs finite numbers (target_point: all NaN for none)")
+    if (
+        name == "crop_box"
+        and any(value)
+        and any(lo > hi for lo, hi in zip(value[::2], value[1::2]))
+    ):
+        raise ValueError(f"crop_box needs min <= max on each axis, got {list(value)}")
+    if name in POSES and not any(value[3:]):
+        raise ValueError(f"{name}'s quaternion (the last four numbers) is zero")
 
 
 def _range(meta: dict, bar: str = " | ") -> str:

@@ -8,6 +8,7 @@ the ``camera_pose`` parameter); any other frame cannot be resolved.
 from __future__ import annotations
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.time import Time
 
@@ -29,13 +30,14 @@ class FrameResolver:
             self.buffer = tf2_ros.Buffer()
             self.listener = tf2_ros.TransformListener(self.buffer, node)
 
-    def pose(self, target: str, source: str, camera_pose: np.ndarray) -> np.ndarray:
+    def pose(self, target: str, source: str, camera_pose: np.ndarray, stamp=None) -> np.ndarray:
         """(4, 4): the pose of frame ``source`` in frame ``target`` (empty target: ``source``
-        itself). Raises ValueError, saying why, when it cannot be resolved."""
+        itself) at ``stamp`` (a builtin_interfaces Time; None or zero: the latest). Raises
+        ValueError, saying why, when it cannot be resolved."""
         if not target or target == source:
             return np.eye(4)
         if self.buffer is not None:
-            return self._lookup(target, source)
+            return self._lookup(target, source, stamp)
         if source in self.sensor_frames:
             return camera_pose
         raise ValueError(
@@ -44,9 +46,12 @@ class FrameResolver:
             "known, through camera_pose"
         )
 
-    def _lookup(self, target: str, source: str) -> np.ndarray:
+    def _lookup(self, target: str, source: str, stamp) -> np.ndarray:
+        when = (
+            Time.from_msg(stamp) if stamp is not None and (stamp.sec or stamp.nanosec) else Time()
+        )
         try:
-            t = self.buffer.lookup_transform(target, source, Time()).transform
+            t = self.buffer.lookup_transform(target, source, when, Duration(seconds=0.1)).transform
         except Exception as err:  # tf2's lookup, connectivity and extrapolation errors
             raise ValueError(f"no transform from {source!r} to {target!r}: {err}") from err
         q = np.array([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w])

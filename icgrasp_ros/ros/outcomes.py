@@ -36,8 +36,10 @@ class PlanHistory:
         """Record one plan's grasps; returns their ids (K,) as uint32."""
         ids = np.arange(self.next_id, self.next_id + len(poses), dtype=np.uint64)
         self.next_id += len(poses)
+        if not len(ids):  # nothing to name: an empty plan keeps no slot
+            return ids.astype(np.uint32)
         plan = {int(i): (key, frame, P.copy(), float(w)) for i, P, w in zip(ids, poses, widths)}
-        self._plans[int(ids[0]) if len(ids) else self.next_id] = plan
+        self._plans[int(ids[0])] = plan
         while len(self._plans) > self.plans:
             self._plans.popitem(last=False)
         return (ids % 2**32).astype(np.uint32)

@@ -199,10 +199,11 @@ class PlannerNode(Node):
                 config.planning_frame,
                 msg.header.frame_id,
                 end_effector.pose_from_xyz_quat(config.camera_pose),
+                msg.header.stamp,
             )
+            cloud = scene.object_cloud(points, pose, config, seed=self.plans)
         except ValueError as err:
             return self._reject("cloud", str(err))
-        cloud = scene.object_cloud(points, pose, config, seed=self.plans)
         if cloud.downsampled_from:
             self.get_logger().info(
                 f"clouds of {cloud.downsampled_from} points are downsampled to "
@@ -227,15 +228,15 @@ class PlannerNode(Node):
             result = self.planner.plan(
                 points, config.num_grasps, config.flow_steps, config.seed + self.plans, plane
             )
+            keep = scene.within_stroke(result.widths, config)
+            poses, widths, scores = result.poses[keep], result.widths[keep], result.scores[keep]
+            link = scene.for_link(poses, config)
         except ValueError as err:
             self._reject("cloud", str(err))
             return f"rejected: {err}"
         self.plans += 1
         self.last_latency_ms, self.last_context_size = result.latency_ms, result.context_size
-        keep = scene.within_stroke(result.widths, config)
-        poses, widths, scores = result.poses[keep], result.widths[keep], result.scores[keep]
         ids = self.history.add(_stamp_ns(header), header.frame_id, poses, widths)
-        link = scene.for_link(poses, config)
         self.pub_widths.publish(floats(widths))
         self.pub_scores.publish(floats(scores))
         self.pub_grasps.publish(poses_to_array(link, header))
@@ -325,7 +326,9 @@ class PlannerNode(Node):
         key = _stamp_ns(msg.header)
         frame = config.planning_frame or msg.header.frame_id
         cam = end_effector.pose_from_xyz_quat(config.camera_pose)
-        to_plan = self.frames.pose(config.planning_frame, msg.header.frame_id, cam)
+        to_plan = self.frames.pose(
+            config.planning_frame, msg.header.frame_id, cam, msg.header.stamp
+        )
         pose = to_plan @ scene.from_link(pose_to_matrix(msg.pose), config)
         return key, frame, pose, _width_from_cloud(self.planner, key, pose)
 

@@ -135,7 +135,7 @@ class SimNode(Node):
         self.region: np.ndarray | None = None
         self.batches = 0  # PoseArrays executed (each its best execute_top_k grasps)
         self.add_on_set_parameters_callback(self._on_set)
-        self.published_at = time.monotonic()
+        self.published_at, self._batches_at_publish = time.monotonic(), 0
         self.create_timer(0.5, self._republish)
         self.reset(self.get_parameter("object").value)
 
@@ -207,8 +207,9 @@ class SimNode(Node):
     def _republish(self) -> None:
         """The episode's cloud again while no grasps answered it for ``republish_after``."""
         after = self.get_parameter("republish_after").value
-        waiting = self.batches == self._batches_at_publish
-        if after > 0 and waiting and time.monotonic() - self.published_at > after:
+        if after <= 0 or self.episode is None or self.batches != self._batches_at_publish:
+            return
+        if time.monotonic() - self.published_at > after:
             self.get_logger().info("no grasps for the cloud: publishing it again")
             self.publish_cloud()
 

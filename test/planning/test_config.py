@@ -45,6 +45,11 @@ def test_every_field_says_what_it_is():
         ("context_selection", "random"),
         ("device", "tpu"),
         ("support_plane", (0.0, 1.0)),
+        ("support_plane", (float("nan"), 0.0, 1.0, 0.0)),
+        ("crop_box", (1.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        ("target_point", (0.0, float("nan"), float("nan"))),
+        ("camera_pose", (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        ("ee_offset", (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
         ("nope", 1),
     ],
 )
@@ -67,3 +72,9 @@ def test_planner_defaults_come_from_the_config():
     assert planner.transfer_t == DEFAULTS.context_transfer
     assert planner.topup == DEFAULTS.plane_topup
     assert planner.explore_factor == DEFAULTS.explore_factor
+
+
+def test_a_point_not_given_and_an_open_box_are_allowed():
+    check("target_point", (float("nan"),) * 3)
+    check("crop_box", (0.0,) * 6)
+    check("crop_box", (-0.5, 0.5, -0.5, 0.5, 0.0, 0.4))

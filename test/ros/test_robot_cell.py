@@ -19,6 +19,7 @@ from std_msgs.msg import Float32MultiArray
 
 from icgrasp_ros.geometry import end_effector, gripper, make_pose, pose_inverse
 from icgrasp_ros.planning.refinement import above_plane
+from icgrasp_ros.ros import frames
 from icgrasp_ros.ros.conversions import cloud_to_xyz, matrix_to_pose, pose_to_matrix, xyz_to_cloud
 from icgrasp_ros.ros.plan_message import cloud_to_plan
 from icgrasp_ros.ros.planner_node import PlannerNode
@@ -88,7 +89,9 @@ class Cell:
 
 
 @pytest.fixture
-def cell(context):
+def cell(context, monkeypatch):
+    # camera_pose, not /tf, places the camera here, also where tf2 imports
+    monkeypatch.setattr(frames, "tf2_ros", None)
     made = []
 
     def make(**params) -> Cell:
@@ -227,7 +230,7 @@ def test_the_sim_sends_its_cloud_again_to_a_planner_that_came_late(context):
     for n in (sim, probe):
         ex.add_node(n)
     try:
-        assert spin_until(ex, lambda: len(clouds) >= 1, timeout=10)
+        assert spin_until(ex, lambda: len(clouds) >= 2, timeout=10)  # the first, then again
     finally:
         ex.shutdown()
         probe.destroy_node()
