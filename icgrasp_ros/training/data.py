@@ -3,7 +3,7 @@ verified grasps from the dataset, centred and scaled like ``GraspPolicy.prepare`
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,7 @@ from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import GraspExecutor, Scene
 from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.sim.regions import HIT_MAJORITY, enclosed_points, sample_region
+from icgrasp_ros.training.table_views import TableView, table_views
 
 SURFACE_POINTS = 2048
 VIEWS_PER_OBJECT = 4
@@ -33,6 +34,8 @@ class ObjectSamples:
     enclosed: list[np.ndarray]  # per grasp, indices of the surface points between its fingers
     # fixed target regions (surface masks); None: random ones
     regions: list[np.ndarray] | None = None
+    # views on the table (``table_views``), each with the grasps allowed in its pose
+    table: list[TableView] = field(default_factory=list)
 
     def hits(self, region: np.ndarray) -> np.ndarray:
         """The hit definition (regions.grasp_hits) on the cached enclosed points, vectorised."""
@@ -42,12 +45,14 @@ class ObjectSamples:
 
 
 def load_samples(
-    dataset_dir: Path, names: list[str], seed: int, progress: bool = True
+    dataset_dir: Path, names: list[str], seed: int, progress: bool = True, table: int = 0
 ) -> list[ObjectSamples]:
     """Objects of ``names`` with at least MIN_GRASPS verified grasps, with their clouds.
 
     Partial views come from the simulated camera around the floating object (any direction,
-    as the object may rest in any pose in front of a real camera)."""
+    as the object may rest in any pose in front of a real camera); with ``table`` > 0 also that
+    many views of it resting on a table (``table_views``, on their own seeded generator, so
+    the other clouds do not change)."""
     rng = np.random.default_rng(seed)
     out = []
     for name in tqdm(names, desc="clouds", unit="obj", disable=not progress):
@@ -67,11 +72,13 @@ def load_samples(
         enclosed = [
             np.flatnonzero(enclosed_points(surface, T, w)) for T, w in zip(poses, og.grasps.widths)
         ]
-        out.append(
-            ObjectSamples(
-                name, surface, views, poses[:, :3, 3], poses[:, :3, :3], og.grasps.widths, enclosed
-            )
+        sample = ObjectSamples(
+            name, surface, views, poses[:, :3, 3], poses[:, :3, :3], og.grasps.widths, enclosed
         )
+        if table:
+            table_rng = np.random.default_rng([seed, len(out), 7])
+            sample.table = table_views(obj, poses, og.grasps.widths, table, table_rng)
+        out.append(sample)
     return out
 
 
@@ -95,11 +102,22 @@ def _cloud(
         if s.views and rng.random() < partial_fraction
         else s.surface
     )
-    return (
-        cloud[rng.choice(len(cloud), num_points, replace=False)]
-        if len(cloud) > num_points
-        else cloud
-    )
+    return _subset(cloud, num_points, rng)
+
+
+def _table_view(s: ObjectSamples, fraction: float, rng: np.random.Generator) -> TableView | None:
+    """One of the object's table views, for ``fraction`` of the scenes (None: a view that allows
+    no grasp, or none drawn)."""
+    if not fraction or not s.table or rng.random() >= fraction:
+        return None
+    view = s.table[rng.integers(len(s.table))]
+    return view if view.allowed.any() else None
+
+
+def _subset(cloud: np.ndarray, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    if len(cloud) <= num_points:
+        return cloud
+    return cloud[rng.choice(len(cloud), num_points, replace=False)]
 
 
 def _as_state(R: list, p: list, w: list) -> FlowState:
@@ -116,19 +134,26 @@ def draw_batch(
     partial_fraction: float,
     rng: np.random.Generator,
     max_context: int = 0,
+    table_fraction: float = 0.0,
 ) -> Batch:
     """Clouds (centred, scaled) and target grasps, grouped by scene. With ``max_context`` > 0
     (paper §III-B): a random target region per scene (``regions.sample_region``), targets
     drawn from the grasps that hit it, and 0..max_context other hitting grasps as context,
-    seen in another cloud of the same object (another view or point sampling)."""
+    seen in another cloud of the same object (another view or point sampling). Without a
+    context, ``table_fraction`` of the scenes show the object on the table (one of its
+    ``table`` views), their targets drawn from the grasps that stay above the table there."""
     clouds, R, p, w = [], [], [], []
     ctx_clouds, cR, cp, cw, mask = [], [], [], [], []
     for i in rng.choice(len(samples), num_scenes):
         s = samples[i]
-        cloud = _cloud(s, num_points, partial_fraction, rng)
+        view = None if max_context else _table_view(s, table_fraction, rng)
+        if view is None:
+            cloud = _cloud(s, num_points, partial_fraction, rng)
+        else:
+            cloud = _subset(view.cloud, num_points, rng)
         c = cloud.mean(0)
         clouds.append((cloud - c) / pos_scale)
-        pool = np.arange(len(s.widths))
+        pool = np.arange(len(s.widths)) if view is None else np.flatnonzero(view.allowed)
         if max_context:
             pool, ctx = _region_pool(s, rng, max_context)
             other = _cloud(s, num_points, partial_fraction, rng)

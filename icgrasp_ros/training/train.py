@@ -49,6 +49,10 @@ class TrainConfig:
     weight_decay: float = 1e-5
     grad_clip: float = 1.0
     partial_fraction: float = 0.5
+    # views per object resting on the table (training.table_views), and the share of the
+    # scenes without context that show one
+    table_views: int = 0
+    table_fraction: float = 0.0
     # > 0: region-steering batches with up to this many context grasps
     max_context: int = 0
     # learning-rate factor of the context encoder (it starts from scratch)
@@ -199,7 +203,11 @@ def train(
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
     samples = load_samples(
-        Path(cfg.dataset), resolve_objects(cfg.objects), cfg.seed, progress and rank == 0
+        Path(cfg.dataset),
+        resolve_objects(cfg.objects),
+        cfg.seed,
+        progress and rank == 0,
+        cfg.table_views,
     )
     if not samples:
         raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")
@@ -222,6 +230,7 @@ def train(
             cfg.partial_fraction,
             rng,
             cfg.max_context,
+            cfg.table_fraction,
         )
         loss = model(batch, gen)
         opt.zero_grad(set_to_none=True)

@@ -1,0 +1,62 @@
+"""Training scenes on a table: what the camera sees of a resting object, and no target grasp
+through the table."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from icgrasp_ros.geometry import transform_points
+from icgrasp_ros.planning.refinement import above_plane
+from icgrasp_ros.sim.executor import TABLE_PLANE
+from icgrasp_ros.training.data import draw_batch, load_samples
+
+DATASET = "data/grasps"
+OBJECT = "proc/mug_000"
+POS_SCALE = 0.1
+
+
+@pytest.fixture(scope="module")
+def samples():
+    return load_samples(DATASET, [OBJECT], seed=0, progress=False, table=4)
+
+
+def test_views_are_the_resting_object_seen_from_above(samples):
+    (s,) = samples
+    assert s.table
+    for view in s.table:
+        world = transform_points(view.pose, view.cloud)
+        assert world[:, 2].min() > -0.005  # the object's points, the table cropped
+        eye_side = world[:, 2].max() - world[:, 2].min()
+        assert eye_side > 0.01 and len(view.cloud) >= 64
+        assert 0 < view.allowed.sum() < len(view.allowed)  # the table rules some grasps out
+
+
+def test_no_target_grasp_goes_through_the_table(samples):
+    s = samples[0]
+    one = [replace(s, table=[v]) for v in s.table]  # one view each: its cloud is known
+    poses = np.tile(np.eye(4), (len(s.widths), 1, 1))
+    poses[:, :3, :3], poses[:, :3, 3] = s.rotations, s.positions
+    rng = np.random.default_rng(0)
+    for sample in one:
+        view = sample.table[0]
+        through = ~above_plane(view.pose @ poses, s.widths, np.asarray(TABLE_PLANE))
+        assert through.any()  # the test means something only where the table rules grasps out
+        batch = draw_batch([sample], 4, 16, 10**6, POS_SCALE, 0.5, rng, table_fraction=1.0)
+        centre = view.cloud.mean(0)
+        for cloud in batch.clouds:  # every scene is the table view, whole
+            np.testing.assert_allclose(cloud * POS_SCALE + centre, view.cloud, atol=1e-6)
+        targets = batch.x1.p.numpy() * POS_SCALE + centre
+        index = [np.argmin(np.linalg.norm(s.positions - q, axis=1)) for q in targets]
+        np.testing.assert_allclose(s.positions[index], targets, atol=1e-5)
+        assert not through[index].any()
+
+
+def test_without_table_scenes_the_batches_are_unchanged():
+    plain = load_samples(DATASET, [OBJECT], seed=0, progress=False)
+    with_table = load_samples(DATASET, [OBJECT], seed=0, progress=False, table=2)
+    a = draw_batch(plain, 3, 4, 256, POS_SCALE, 0.5, np.random.default_rng(1))
+    b = draw_batch(with_table, 3, 4, 256, POS_SCALE, 0.5, np.random.default_rng(1))
+    for x, y in zip(a.clouds, b.clouds):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(a.x1.p.numpy(), b.x1.p.numpy())
