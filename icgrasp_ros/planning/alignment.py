@@ -21,7 +21,8 @@ from icgrasp_ros.geometry.point_cloud import downsample
 
 @dataclass(frozen=True)
 class RegistrationSettings:
-    """Tuning of ``register`` (lengths in metres, angles in radians)."""
+    """Tuning of ``register`` (lengths in metres, angles in radians but ``symmetry_turn``, in
+    degrees)."""
 
     voxel: float = 0.004  # m, the target's distance field
     margin: float = 0.03  # m of field around the target's bounding box
