@@ -20,6 +20,7 @@ from icgrasp_ros.model.context_encoder import raw_descriptors
 from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
 from icgrasp_ros.model.policy import CHECKPOINT_DIR, EncodedCloud
 from icgrasp_ros.planning.context_affinity import HALF_TURN, planned_descriptors
+from icgrasp_ros.planning.context_cache import EntryCache
 from icgrasp_ros.planning.context_store import ContextEntry
 
 SHIPPED = CHECKPOINT_DIR / "steering.pt"
@@ -50,29 +51,15 @@ def entry_features(policy, entries: list[ContextEntry]) -> np.ndarray:
     return d.reshape(2, len(entries), -1).transpose(1, 0, 2)
 
 
-class SteeringCache:
-    """Context features (``entry_features``) per stored entry id, for one policy."""
+class SteeringCache(EntryCache):
+    """Context features (``entry_features``) per stored entry id, for one policy: ``get`` gives
+    (B, 2, D) features of the entries in their order."""
 
     def __init__(self):
-        self.policy = None
-        self.features: dict[int, np.ndarray] = {}
-
-    def get(self, policy, entries: list[ContextEntry]) -> np.ndarray:
-        """(B, 2, D) features of ``entries`` in their order; encodes only the ones not cached
-        for ``policy`` and forgets entries no longer asked for."""
-        if policy is not self.policy:
-            self.policy, self.features = policy, {}
-        missing = [e for e in entries if e.id is None or e.id not in self.features]
-        if missing:
-            f = entry_features(policy, missing)
-            self.features.update({e.id: f[i] for i, e in enumerate(missing) if e.id is not None})
-            fresh = {id(e): f[i] for i, e in enumerate(missing)}
-        else:
-            fresh = {}
-        wanted = {e.id for e in entries}
-        self.features = {k: v for k, v in self.features.items() if k in wanted}
-        got = [fresh.get(id(e), self.features.get(e.id)) for e in entries]
-        return np.stack(got) if got else np.zeros((0, 2, 0), np.float32)
+        super().__init__(
+            lambda policy, entries: list(entry_features(policy, entries)),
+            lambda policy, items: np.stack(items) if items else np.zeros((0, 2, 0), np.float32),
+        )
 
 
 def steering_logits(
