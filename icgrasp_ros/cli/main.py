@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 
@@ -47,13 +48,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return train.run(args)
 
 
-def _cmd_train_steering(args: argparse.Namespace) -> int:
-    from icgrasp_ros.training.steering import run
+def _emitting(module: str):
+    """A command that runs ``module.run(args)`` and emits its result as JSON with ``--json``."""
 
-    result = run(args)
-    if args.json:
-        emit_json(result, args.json)
-    return 0
+    def command(args: argparse.Namespace) -> int:
+        result = importlib.import_module(module).run(args)
+        if args.json:
+            emit_json(result, args.json)
+        return 0
+
+    return command
 
 
 def _cmd_train_scorer(args: argparse.Namespace) -> int:
@@ -146,15 +150,6 @@ def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
             [(max(sizes), args.transfer_t)] if args.transfer_t > 0 else []
         )
         plot_examples(policy, tasks[:3], columns, args.grasps, args.examples)
-
-
-def _cmd_experiment(args: argparse.Namespace) -> int:
-    from icgrasp_ros.ros.experiment import run
-
-    result = run(args)
-    if args.json:
-        emit_json(result, args.json)
-    return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -265,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     from icgrasp_ros.training.steering import add_arguments as steering_arguments
 
     steering_arguments(tst)
-    tst.set_defaults(func=_cmd_train_steering)
+    tst.set_defaults(func=_emitting("icgrasp_ros.training.steering"))
 
     from icgrasp_ros.planning.config import DEFAULTS
 
@@ -361,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     from icgrasp_ros.ros.experiment import add_arguments as experiment_arguments
 
     experiment_arguments(si)
-    si.set_defaults(func=_cmd_experiment)
+    si.set_defaults(func=_emitting("icgrasp_ros.ros.experiment"))
 
     add_bench_parser(sub)
     return parser
