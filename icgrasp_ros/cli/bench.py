@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from icgrasp_ros.cli.bench_quality import add_quality_parsers
 from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, load_policy, report
 
 
@@ -355,6 +356,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
     _registration_bench_args(bst, seed=0)
     bst.set_defaults(func=_cmd_bench_steering)
+    add_quality_parsers(bench_sub)
     bc = bench_sub.add_parser(
         "context-loss",
         help="flow loss with the context against the context masked, "

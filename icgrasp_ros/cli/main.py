@@ -9,7 +9,8 @@ from pathlib import Path
 
 from icgrasp_ros.allocator import keep_freed_memory
 from icgrasp_ros.cli.bench import add_bench_parser
-from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json, load_policy
+from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json
+from icgrasp_ros.cli.evaluate import run_eval
 
 
 def _cmd_dataset_build(args: argparse.Namespace) -> int:
@@ -74,82 +75,6 @@ def _cmd_train_scorer(args: argparse.Namespace) -> int:
     )
     emit_json(result, args.json)
     return 0
-
-
-def _cmd_eval(args: argparse.Namespace) -> int:
-    from icgrasp_ros.sim.objects import resolve_objects
-
-    policy = load_policy(args.checkpoint, args.threads)
-    result = {"checkpoint": args.checkpoint, "seed": args.seed, "sets": {}}
-    if policy.context_encoder is None:
-        from icgrasp_ros.evaluation.base import evaluate_base
-        from icgrasp_ros.sim.executor import Protocol
-
-        kinds = tuple(args.clouds.split(","))
-        result["hold_time"] = args.hold_time
-        for spec in args.objects.split(";"):
-            result["sets"][spec] = evaluate_base(
-                policy,
-                resolve_objects(spec),
-                args.scenes,
-                args.grasps,
-                args.seed,
-                kinds,
-                args.dataset,
-                progress=not args.no_progress,
-                protocol=Protocol(hold_time=args.hold_time),
-            )
-            for kind, r in result["sets"][spec]["clouds"].items():
-                print(
-                    f"{spec:>8s} {kind:>7s}: "
-                    + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
-                    file=sys.stderr,
-                )
-    elif args.hold_time:
-        raise SystemExit(
-            "--hold-time applies to a checkpoint without a context encoder (the base evaluation)"
-        )
-    else:
-        _eval_context(policy, args, result)
-    emit_json(result, args.json)
-    return 0
-
-
-def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
-    """Tables I and II (``context_evaluation``), the curves and, if asked, the Fig. 1-like view."""
-    from icgrasp_ros.evaluation.context import evaluate_context, make_region_tasks, tables_markdown
-    from icgrasp_ros.evaluation.figures import plot_curves, plot_examples
-    from icgrasp_ros.model.policy import GraspPolicy
-    from icgrasp_ros.sim.objects import resolve_objects
-
-    sizes = tuple(int(b) for b in args.context_sizes.split(","))
-    baseline = GraspPolicy.load(args.baseline) if args.baseline else None
-    for spec in args.objects.split(";"):
-        result["sets"][spec] = evaluate_context(
-            policy,
-            baseline,
-            resolve_objects(spec),
-            sizes,
-            args.scenes,
-            args.grasps,
-            args.seed,
-            args.dataset,
-            not args.no_progress,
-            transfer_t=args.transfer_t,
-        )
-    result["transfer_t"] = args.transfer_t
-    print(tables_markdown(result), file=sys.stderr)
-    if args.plot:
-        plot_curves(result, args.plot)
-    if args.examples:
-        spec = args.objects.split(";")[0]
-        tasks = make_region_tasks(
-            resolve_objects(spec), args.scenes, args.seed, args.dataset, max(sizes)
-        )
-        columns = [(0, 0.0), (max(sizes), 0.0)] + (
-            [(max(sizes), args.transfer_t)] if args.transfer_t > 0 else []
-        )
-        plot_examples(policy, tasks[:3], columns, args.grasps, args.examples)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -312,7 +237,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--clouds",
         default="full,partial",
-        help="cloud kinds: full (surface samples), partial (one camera view)",
+        help="cloud kinds, comma-separated: full (surface samples), partial (one camera view "
+        "of the floating object), table (at rest on the table, one robot-camera view, the "
+        "planner's published grasps; for any checkpoint)",
     )
     ev.add_argument(
         "--dataset",
@@ -332,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--json", default=None, help="write the JSON result to this file too")
     ev.add_argument("--no-progress", action="store_true")
-    ev.set_defaults(func=_cmd_eval)
+    ev.set_defaults(func=run_eval)
 
     de = sub.add_parser(
         "demo", help="closed loop: planner + MuJoCo sim nodes in one process, a table per episode"

@@ -33,9 +33,10 @@ class EvalScene:
     pose: np.ndarray  # 4x4 object-to-world
     seed: int
     protocol: Protocol | None = None  # the executor's; None = the documented default
+    table: bool = False  # resting on the sim's table (z = 0) instead of floating
 
     def executor(self) -> GraspExecutor:
-        return GraspExecutor(Scene(self.obj, self.pose, table=False), self.protocol)
+        return GraspExecutor(Scene(self.obj, self.pose, table=self.table), self.protocol)
 
     def cloud(self, kind: str, executor: GraspExecutor, num_points: int = 2048) -> np.ndarray:
         """World-frame cloud: ``full`` surface samples or a ``partial`` single camera view."""
@@ -65,14 +66,7 @@ def make_scenes(
 ) -> list[EvalScene]:
     """``num_scenes`` scenes cycling over the loadable objects, each in a seeded random pose,
     executed with ``protocol`` (None: the executor's default)."""
-    objs = []
-    for name in names:
-        try:
-            objs.append(load_object(name))
-        except BrokenMeshError:
-            continue
-    if not objs:
-        raise ValueError("no loadable objects in the selection")
+    objs = load_objects(names)
     scenes = []
     for k in range(num_scenes):
         s = zlib.crc32(f"{seed}:{k}".encode())
@@ -82,6 +76,19 @@ def make_scenes(
             EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s, protocol)
         )
     return scenes
+
+
+def load_objects(names: list[str]) -> list[GraspObject]:
+    """The loadable objects of ``names`` (broken meshes left out); ValueError if none is."""
+    objs = []
+    for name in names:
+        try:
+            objs.append(load_object(name))
+        except BrokenMeshError:
+            continue
+    if not objs:
+        raise ValueError("no loadable objects in the selection")
+    return objs
 
 
 def coverage(

@@ -1,12 +1,20 @@
 """Geometry shared by every layer: rigid transforms on SO(3) and SE(3), the gripper model and
-the user's gripper links, point clouds, scene segmentation and what a single depth view saw.
+the user's gripper links, point clouds, scene segmentation, the support surface under an object
+and what a single depth view saw.
 
 Units are metres and radians, frames right-handed; 4x4 homogeneous poses; quaternions are
 (x, y, z, w) as in ROS messages. The gripper frame: +z approach, fingers closing along ±x, the
 fingertip centre at ``gripper.TCP_Z`` on +z (docs/how_it_works.md, "Conventions").
 """
 
-from icgrasp_ros.geometry import end_effector, gripper, point_cloud, segmentation, visibility
+from icgrasp_ros.geometry import (
+    end_effector,
+    gripper,
+    point_cloud,
+    segmentation,
+    support,
+    visibility,
+)
 from icgrasp_ros.geometry.transforms import (
     geodesic_interpolate,
     geodesic_interpolate_torch,
@@ -31,6 +39,7 @@ from icgrasp_ros.geometry.transforms import (
 __all__ = [
     "end_effector",
     "segmentation",
+    "support",
     "geodesic_interpolate",
     "geodesic_interpolate_torch",
     "gripper",

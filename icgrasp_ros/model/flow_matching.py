@@ -9,6 +9,7 @@ linear p_t and w_t. The network predicts the remaining displacement to x1,
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -71,6 +72,9 @@ def flow_loss(
     return (err / (1 - t).clamp_min(WEIGHT_CLIP)).mean()
 
 
+SAMPLERS = ("euler", "heun")
+
+
 def euler_step(x: FlowState, pred: tuple, t: float, dt: float) -> FlowState:
     """Move a fraction dt / (1 − t) of the predicted remaining displacement (the velocity of
     the straight path); on the last step (t + dt ≥ 1) that is the jump to the predicted x1."""
@@ -78,3 +82,21 @@ def euler_step(x: FlowState, pred: tuple, t: float, dt: float) -> FlowState:
     omega, v, dw = pred
     R = so3_exp_torch(frac * omega) @ x.R
     return FlowState(R, x.p + frac * v, (x.w + frac * dw).clamp(0.0, gripper.MAX_WIDTH))
+
+
+def heun_step(
+    x: FlowState, pred: tuple, t: float, dt: float, predict: Callable[[FlowState, float], tuple]
+) -> FlowState:
+    """Heun's second-order step: the Euler step's velocity (predicted displacement over 1 − t)
+    averaged with the velocity ``predict(x', t + dt)`` at the point it reaches, applied from x
+    (rotations as world-frame rotation vectors, as in ``euler_step``); the last step (t + dt ≥ 1)
+    is the Euler jump to the predicted x1."""
+    if t + dt >= 1.0 - 1e-6:
+        return euler_step(x, pred, t, dt)
+    ahead = euler_step(x, pred, t, dt)
+    second = predict(ahead, t + dt)
+    a, b = 1.0 / (1.0 - t), 1.0 / (1.0 - t - dt)
+    mean = tuple(0.5 * (a * u + b * v) for u, v in zip(pred, second))
+    omega, v, dw = mean
+    R = so3_exp_torch(dt * omega) @ x.R
+    return FlowState(R, x.p + dt * v, (x.w + dt * dw).clamp(0.0, gripper.MAX_WIDTH))

@@ -20,8 +20,10 @@ from icgrasp_ros.geometry.point_cloud import validate_cloud
 from icgrasp_ros.model.context_encoder import ContextEncoder, ContextQueries, to_gripper_frame
 from icgrasp_ros.model.flow_head import FlowHead
 from icgrasp_ros.model.flow_matching import (
+    SAMPLERS,
     FlowState,
     euler_step,
+    heun_step,
     interpolate,
     nearest_symmetric,
     sample_prior,
@@ -59,6 +61,8 @@ class PolicyConfig:
     flow_steps: int = 20
     context: bool = False  # with the context encoder (paper §III-A)
     success_scorer: bool = False  # with a fitted success scorer for the ranking (success_scorer)
+    # m: trained with the table under the object in its input (geometry.support); 0: not
+    support_margin: float = 0.0
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
@@ -243,15 +247,21 @@ class GraspPolicy(nn.Module):
         steps: int,
         context: ContextQueries | None = None,
         t0: float = 0.0,
+        sampler: str = "euler",
     ) -> FlowState:
-        """Euler integration in ``steps`` equal steps from x0 at ``t0`` (grasps grouped by scene)
-        to t = 1."""
+        """Integration in ``steps`` equal steps from x0 at ``t0`` (grasps grouped by scene) to
+        t = 1 by ``sampler``: ``euler`` (one network evaluation a step) or ``heun`` (two, the
+        last step one; ``flow_matching.heun_step``)."""
+        if sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+        predict = lambda x, t: self.displacement(scene, x, torch.full((len(x.w),), t), context)
         x, dt = x0, (1.0 - t0) / steps
         for k in range(steps):
             t = t0 + k * dt
-            x = euler_step(
-                x, self.displacement(scene, x, torch.full((len(x.w),), t), context), t, dt
-            )
+            if sampler == "heun":
+                x = heun_step(x, predict(x, t), t, dt, predict)
+            else:
+                x = euler_step(x, predict(x, t), t, dt)
         return x
 
     @torch.inference_mode()
@@ -266,6 +276,7 @@ class GraspPolicy(nn.Module):
         encoded: EncodedCloud | None = None,
         start: tuple[np.ndarray, np.ndarray] | None = None,
         start_t: float | None = None,
+        sampler: str = "euler",
     ) -> tuple[np.ndarray, np.ndarray]:
         """Grasps for one cloud: poses (num_grasps, 4, 4) of the gripper base in the cloud's
         frame and widths (num_grasps,) in metres. ``noise`` overrides the seeded prior sample
@@ -275,8 +286,8 @@ class GraspPolicy(nn.Module):
         ``start`` (poses (K, 4, 4) in the cloud's frame, widths (K,); context_transfer) starts
         the flow at ``start_t`` (required with ``start``) on the paths from the noise to those
         grasps, cyclically (the flow-matching path at that time, docs/how_it_works.md), so the
-        grasps end up near them. Raises ValueError for ``num_grasps < 1`` or a ``start``
-        without ``start_t``."""
+        grasps end up near them. ``sampler``: ``sample``'s. Raises ValueError for
+        ``num_grasps < 1`` or a ``start`` without ``start_t``."""
         if num_grasps < 1:
             raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
         if start is not None and start_t is None:
@@ -296,7 +307,7 @@ class GraspPolicy(nn.Module):
                 self._start_state(start, cloud.centroid, num_grasps, x0),
                 torch.full((num_grasps,), t0),
             )
-        x1 = self.sample(cloud.scene, x0, steps, context, t0)
+        x1 = self.sample(cloud.scene, x0, steps, context, t0, sampler)
         return self.to_poses(x1, cloud.centroid)
 
     def _start_state(

@@ -19,6 +19,7 @@ from typing import Any
 
 from icgrasp_ros.geometry.end_effector import EE_FRAMES
 from icgrasp_ros.geometry.segmentation import SEGMENTATIONS
+from icgrasp_ros.model.flow_matching import SAMPLERS
 from icgrasp_ros.planning.context_selection import SELECTIONS
 from icgrasp_ros.planning.context_store import default_db_path
 
@@ -59,7 +60,13 @@ class PlannerConfig:
     """Settings of one planner (node parameters of the same names)."""
 
     num_grasps: int = param(32, "grasps planned per cloud", lo=1, hi=512)
-    flow_steps: int = param(20, "Euler steps of the flow (more: slower, finer)", lo=1, hi=200)
+    flow_steps: int = param(20, "steps of the flow's sampler (more: slower, finer)", lo=1, hi=200)
+    flow_sampler: str = param(
+        "euler",
+        "the flow's integrator: euler (one network evaluation a step) or heun (second order, "
+        "two a step: as fine in fewer steps)",
+        choices=SAMPLERS,
+    )
     context_size: int = param(
         16, "stored successes chosen as context for each plan (0: no context)", lo=0, hi=64
     )

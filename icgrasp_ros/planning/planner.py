@@ -29,6 +29,7 @@ import torch
 
 from icgrasp_ros.geometry import gripper
 from icgrasp_ros.geometry.point_cloud import downsample, validate_cloud
+from icgrasp_ros.geometry.support import with_support
 from icgrasp_ros.model.context_encoder import ContextQueries
 from icgrasp_ros.model.context_scorer import ContextScorer
 from icgrasp_ros.model.policy import EncodedCloud
@@ -93,7 +94,9 @@ class GraspPlanner:
     support plane leaves too few (``sample_above_plane``); ``explore_factor``: how many times
     the asked number of grasps the flow samples while the planner explores (module docstring);
     ``learned_steering``: start with the shipped ``steering`` scorer if it fits the policy, and
-    ``steer_factor``: how many times the asked number the flow samples for it to choose from."""
+    ``steer_factor``: how many times the asked number the flow samples for it to choose from;
+    ``sampler``: the flow's integrator (``flow_matching.SAMPLERS``); ``turn``: turn grasps
+    through the support plane off it (False: drop them, the stage's ablation)."""
 
     def __init__(
         self,
@@ -108,8 +111,12 @@ class GraspPlanner:
         explore_factor: int = DEFAULTS.explore_factor,
         steer_factor: int = DEFAULTS.steer_factor,
         learned_steering: bool = DEFAULTS.learned_steering,
+        sampler: str = DEFAULTS.flow_sampler,
+        turn: bool = True,
     ):
         self.policy = policy
+        self.sampler = sampler
+        self.turn = turn
         self.steer_factor = steer_factor
         self.steering = shipped_steering(policy) if learned_steering else None
         self.steering_cache = SteeringCache()
@@ -157,14 +164,16 @@ class GraspPlanner:
         pts = validate_cloud(points)
         chosen, context = self.context()
         steer = context if self.policy.context_encoder is not None else None
-        encoded = self.policy.encode_cloud(pts, seed)  # once, for the flow and the affinity
+        # the policy sees the table under the object if it was trained so
+        seen = with_support(pts, support_plane, self.policy.config.support_margin, seed)
+        encoded = self.policy.encode_cloud(seen, seed)  # once, for the flow and the affinity
         start_grasps, start_t = self._start(pts, chosen, seed, support_plane)
         exploring = self._exploring(chosen)
         steering = self._active_steering(chosen)
         sampled = num_grasps * (self.explore_factor if exploring else 1)
         sampled *= self.steer_factor if steering is not None else 1
         sample = lambda s: self.policy.plan(
-            pts,
+            seen,
             sampled,
             seed=s,
             steps=steps,
@@ -172,9 +181,10 @@ class GraspPlanner:
             encoded=encoded,
             start=start_grasps,
             start_t=start_t,
+            sampler=self.sampler,
         )
         poses, widths, dropped = sample_above_plane(
-            pts, sample, sampled, seed, support_plane, self.topup
+            pts, sample, sampled, seed, support_plane, self.topup, self.turn
         )
         if steering is not None:
             context_features = self.steering_cache.get(self.policy, chosen)

@@ -29,6 +29,7 @@ from icgrasp_ros.model.policy import EncodedCloud
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.refinement import (
     Refined,
+    above_plane,
     clearance_cues,
     refine_against_cloud,
     turn_above_plane,
@@ -71,11 +72,12 @@ def sample_above_plane(
     seed: int,
     plane: np.ndarray | None,
     topup: int = DEFAULTS.plane_topup,
+    turn: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Grasps from ``sample(seed)`` (poses, widths), with a ``plane`` turned off it about their jaw
-    axis and those no turn clears dropped; while fewer than half of ``num_grasps`` are left, up to
-    ``topup`` more batches (new seeds) are sampled and added. Returns poses, widths and how many
-    were dropped."""
+    axis and those no turn clears dropped (``turn`` False: every grasp through it dropped, the
+    ablation of the turn); while fewer than half of ``num_grasps`` are left, up to ``topup`` more
+    batches (new seeds) are sampled and added. Returns poses, widths and how many were dropped."""
     poses, widths = sample(seed)
     if plane is None:
         return poses, widths, 0
@@ -85,8 +87,10 @@ def sample_above_plane(
             if sum(map(len, kept_w)) >= num_grasps / 2:
                 break
             poses, widths = sample(seed + TOPUP_SEED_STRIDE * batch)
-        turned, keep = turn_above_plane(
-            points, poses, widths, plane, np.random.default_rng(seed + batch)
+        turned, keep = (
+            turn_above_plane(points, poses, widths, plane, np.random.default_rng(seed + batch))
+            if turn
+            else (poses, above_plane(poses, widths, plane))
         )
         kept_p.append(turned[keep])
         kept_w.append(widths[keep])

@@ -16,6 +16,7 @@ PLANNER_ATTRIBUTES = {
     "plane_topup": "topup",
     "explore_factor": "explore_factor",
     "steer_factor": "steer_factor",
+    "flow_sampler": "sampler",
 }
 
 

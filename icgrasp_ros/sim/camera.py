@@ -81,12 +81,34 @@ def viewpoints(
     center: np.ndarray,
     distance: float = 0.5,
     min_elevation_deg: float = 20.0,
+    max_elevation_deg: float = 75.0,
 ) -> np.ndarray:
-    """``n`` camera positions around ``center`` on the upper hemisphere (table scenes)."""
+    """``n`` camera positions around ``center`` on the upper hemisphere (table scenes),
+    ``distance`` (m) away, elevations in degrees above the horizontal."""
     az = rng.uniform(0, 2 * np.pi, n)
-    el = np.radians(rng.uniform(min_elevation_deg, 75.0, n))
+    el = np.radians(rng.uniform(min_elevation_deg, max_elevation_deg, n))
     offs = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], axis=1)
     return center + distance * offs
+
+
+@dataclass(frozen=True)
+class RobotView:
+    """Where a robot's depth camera looks at an object on the table from, and what it loses:
+    ``distance`` (m) from the object, elevation (deg) above the table, any azimuth, depth noise
+    ``noise_std`` (m) along each ray and a share ``missing`` of returns dropped."""
+
+    distance: tuple[float, float] = (0.4, 0.9)
+    elevation_deg: tuple[float, float] = (20.0, 75.0)
+    noise_std: float = 0.002
+    missing: float = 0.05
+
+    def capture(self, executor: GraspExecutor, rng: np.random.Generator) -> np.ndarray:
+        """The object's points (N, 3, world frame) seen from one random robot viewpoint."""
+        centre = executor.scene.pose[:3, 3]
+        distance = rng.uniform(*self.distance)
+        eye = viewpoints(1, rng, centre, distance, *self.elevation_deg)[0]
+        seen = DepthCamera(noise_std=self.noise_std).capture(executor, eye, centre, rng)
+        return seen[rng.random(len(seen)) >= self.missing]
 
 
 def capture_cloud(

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from icgrasp_ros.geometry.support import with_support
 from icgrasp_ros.model.flow_matching import FlowState
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
@@ -135,13 +136,15 @@ def draw_batch(
     rng: np.random.Generator,
     max_context: int = 0,
     table_fraction: float = 0.0,
+    support_margin: float = 0.0,
 ) -> Batch:
     """Clouds (centred, scaled) and target grasps, grouped by scene. With ``max_context`` > 0
     (paper §III-B): a random target region per scene (``regions.sample_region``), targets
     drawn from the grasps that hit it, and 0..max_context other hitting grasps as context,
     seen in another cloud of the same object (another view or point sampling). Without a
     context, ``table_fraction`` of the scenes show the object on the table (one of its
-    ``table`` views), their targets drawn from the grasps that stay above the table there."""
+    ``table`` views), their targets drawn from the grasps that stay above the table there, and
+    with ``support_margin`` > 0 the table under it in the cloud (``geometry.support``)."""
     clouds, R, p, w = [], [], [], []
     ctx_clouds, cR, cp, cw, mask = [], [], [], [], []
     for i in rng.choice(len(samples), num_scenes):
@@ -150,7 +153,10 @@ def draw_batch(
         if view is None:
             cloud = _cloud(s, num_points, partial_fraction, rng)
         else:
-            cloud = _subset(view.cloud, num_points, rng)
+            seen = view.cloud
+            if support_margin > 0:
+                seen = with_support(seen, view.plane, support_margin, int(rng.integers(2**31)))
+            cloud = _subset(seen, num_points, rng)
         c = cloud.mean(0)
         clouds.append((cloud - c) / pos_scale)
         pool = np.arange(len(s.widths)) if view is None else np.flatnonzero(view.allowed)

@@ -21,6 +21,7 @@ import yaml
 from tqdm import tqdm
 
 from icgrasp_ros.evaluation.base import make_scenes, success_rate
+from icgrasp_ros.evaluation.table import make_table_scenes, raw_success
 from icgrasp_ros.model.flow_matching import (
     T_MAX,
     displacement,
@@ -62,6 +63,8 @@ class TrainConfig:
     val_every: int = 1000
     val_scenes: int = 16
     val_grasps: int = 8
+    # > 0: also validate raw success on this many scenes on the table (evaluation.table)
+    val_table_scenes: int = 0
     threads: int = 2
     seed: int = 0
 
@@ -137,6 +140,7 @@ def plot_losses(log_path: Path, out_png: Path) -> None:
     steps = [r["step"] for r in rows if "loss" in r]
     loss = [r["loss"] for r in rows if "loss" in r]
     val = [(r["step"], r["val_success"]) for r in rows if "val_success" in r]
+    table = [(r["step"], r["val_table_raw"]) for r in rows if "val_table_raw" in r]
     fig, ax = plt.subplots(figsize=(7, 4))
     k = max(1, len(loss) // 100)
     smooth = np.convolve(loss, np.ones(k) / k, mode="valid") if loss else []
@@ -146,9 +150,12 @@ def plot_losses(log_path: Path, out_png: Path) -> None:
     ax.set_ylabel("loss")
     if val:
         ax2 = ax.twinx()
-        ax2.plot(*zip(*val), "o-", color="tab:green", label="val success")
+        ax2.plot(*zip(*val), "o-", color="tab:green", label="raw, full clouds")
+        if table:
+            ax2.plot(*zip(*table), "s-", color="tab:red", label="raw, one view on the table")
         ax2.set_ylim(0, 1)
         ax2.set_ylabel("validation success")
+        ax2.legend(loc="upper right")
     ax.set_title(log_path.parent.name)
     fig.tight_layout()
     fig.savefig(out_png, dpi=100)
@@ -211,7 +218,9 @@ def train(
     )
     if not samples:
         raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")
-    val_scenes = make_scenes(resolve_objects(cfg.val_objects), cfg.val_scenes, cfg.seed + 7)
+    val_names = resolve_objects(cfg.val_objects)
+    val_scenes = make_scenes(val_names, cfg.val_scenes, cfg.seed + 7)
+    val_table = make_table_scenes(val_names, cfg.val_table_scenes, cfg.seed + 7)
     pc = policy.config
     bar = tqdm(
         total=cfg.steps, initial=step, desc="train", unit="step", disable=not progress or rank
@@ -231,6 +240,7 @@ def train(
             rng,
             cfg.max_context,
             cfg.table_fraction,
+            pc.support_margin,
         )
         loss = model(batch, gen)
         opt.zero_grad(set_to_none=True)
@@ -251,6 +261,11 @@ def train(
         if step % cfg.val_every == 0 or step == cfg.steps:
             row["val_success"] = validate(policy, val_scenes, cfg.val_grasps, cfg.seed)
             tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
+            if val_table:
+                policy.eval()
+                row["val_table_raw"] = raw_success(policy, val_table, cfg.val_grasps, cfg.seed)
+                policy.train()
+                tqdm.write(f"step {step}: raw success on the table {row['val_table_raw']:.3f}")
         with log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
         if step % cfg.checkpoint_every == 0 or step == end:
@@ -311,6 +326,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="stop (with a checkpoint) at this step; --resume continues the same schedule",
     )
+    parser.add_argument(
+        "--threads", type=int, default=None, help="override the config's torch CPU threads"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -318,6 +336,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig.from_file(args.config)
     if args.steps is not None:
         cfg.steps = args.steps
+    if args.threads is not None:
+        cfg.threads = args.threads
     path = train(
         cfg,
         Path(args.out),

@@ -31,6 +31,8 @@ COMMANDS = [
     "bench view-pairs",
     "bench context-loss",
     "bench steering",
+    "bench sampler",
+    "bench stages",
     "bench ros",
 ]
 
@@ -168,13 +170,14 @@ def test_eval_tiny():
             "--grasps",
             "2",
             "--clouds",
-            "full",
+            "full,table",
             "--no-progress",
             "--json",
             "-",
         )
     )
-    assert result["sets"]
+    assert result["sets"] and set(result["sets"]["rand/0000"]["clouds"]) == {"full"}
+    assert 0.0 <= result["table"]["rand/0000"]["first_success"] <= 1.0
 
 
 def test_demo_tiny():
@@ -237,6 +240,32 @@ def test_experiment_tiny():
             "0,2",
             "--grasps",
             "4",
+            "--no-progress",
+        ],
+        [
+            "sampler",
+            "--objects",
+            "proc/box_005",
+            "--scenes",
+            "1",
+            "--grasps",
+            "4",
+            "--settings",
+            "euler:4,heun:2",
+            "--threads",
+            "1",
+            "--no-progress",
+        ],
+        [
+            "stages",
+            "--objects",
+            "proc/box_005",
+            "--scenes",
+            "1",
+            "--grasps",
+            "4",
+            "--threads",
+            "1",
             "--no-progress",
         ],
         ["ros", "--grasps", "4", "--points", "256", "--repeats", "2", "--duration", "1"],

@@ -158,3 +158,18 @@ def test_ranking_puts_the_grasp_with_more_surface_between_the_pads_first(bigger)
         cloud, poses, np.full(2, 0.04), seed=0, affinity_of=lambda P, W: np.zeros(len(P))
     )
     assert scores[0] == scores[1]
+
+
+def test_without_the_turn_grasps_through_the_plane_are_dropped_not_turned():
+    from icgrasp_ros.planning.ranking import sample_above_plane
+
+    tcp = np.array([0.0, 0.0, 0.04])
+    from_above = grasp_at(tcp, np.diag([1.0, -1.0, -1.0]))  # approach -z, palm up
+    poses, widths = np.stack([grasp_at(tcp, FROM_BELOW), from_above]), np.array([0.04, 0.04])
+    sample = lambda seed: (poses, widths)
+    cloud = contact_cloud(tcp)
+    turned, _, dropped = sample_above_plane(cloud, sample, 2, 0, TABLE, topup=0)
+    assert len(turned) == 2 and dropped == 0  # the grasp from below turned
+    kept, _, dropped = sample_above_plane(cloud, sample, 2, 0, TABLE, topup=0, turn=False)
+    assert dropped == 1 and len(kept) == 1
+    np.testing.assert_allclose(kept[0], from_above)

@@ -60,3 +60,25 @@ def test_without_table_scenes_the_batches_are_unchanged():
     for x, y in zip(a.clouds, b.clouds):
         np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(a.x1.p.numpy(), b.x1.p.numpy())
+
+
+def test_view_plane_is_the_table_top_in_the_object_frame(samples):
+    for view in samples[0].table:
+        on_table = transform_points(view.pose, view.cloud)
+        below = view.cloud @ view.plane[:3] + view.plane[3]
+        np.testing.assert_allclose(below, on_table[:, 2], atol=1e-9)
+
+
+def test_with_a_support_margin_table_scenes_show_the_table(samples):
+    rng = np.random.default_rng(0)
+    view = samples[0].table[0]
+    one = [replace(samples[0], table=[view])]
+    for margin, share in ((0.0, 0.0), (0.03, 1 / 3)):
+        batch = draw_batch(
+            one, 2, 4, 10**6, POS_SCALE, 0.5, rng, table_fraction=1.0, support_margin=margin
+        )
+        for cloud in batch.clouds:
+            seen = cloud * POS_SCALE  # centred: the plane's offset moves with the centre
+            height = seen @ view.plane[:3] + view.plane[3] - view.cloud.mean(0) @ view.plane[:3]
+            flat = np.abs(height - height.min()) < 1e-9
+            assert abs(flat.mean() - share) < 0.02

@@ -55,7 +55,7 @@ def test_tiny_model_overfits_one_object(one_object):
     assert np.median(d) < 0.02  # median fingertip distance to a verified grasp: 2 cm
 
 
-def _config(path, one_object, steps):
+def _config(path, one_object, steps, **changes):
     cfg = dict(
         dataset=str(one_object),
         objects=OBJECT,
@@ -70,7 +70,7 @@ def _config(path, one_object, steps):
         val_grasps=2,
         threads=1,
     )
-    path.write_text(yaml.safe_dump(cfg))
+    path.write_text(yaml.safe_dump(cfg | changes))
     return path
 
 
@@ -88,6 +88,26 @@ def test_train_resume_continues_the_same_run(one_object, tmp_path):
     rows = [json.loads(l) for l in (part / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows] == list(range(1, 7)) and "val_success" in rows[-1]
     assert (part / "loss.png").stat().st_size > 1000
+
+
+def test_table_scenes_train_resume_exactly_and_validate_on_the_table(one_object, tmp_path):
+    changes = dict(
+        policy=TINY | {"support_margin": 0.03},
+        table_views=2,
+        table_fraction=1.0,
+        val_table_scenes=1,
+    )
+    cfg_path = _config(tmp_path / "c.yaml", one_object, 6, **changes)
+    full, part = tmp_path / "full", tmp_path / "part"
+    train(TrainConfig.from_file(cfg_path), full, progress=False)
+    train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)
+    train(TrainConfig.from_file(cfg_path), part, resume=True, progress=False)
+    logs = [
+        [json.loads(l) for l in (d / "log.jsonl").read_text().splitlines()] for d in (full, part)
+    ]
+    assert [r["loss"] for r in logs[0]] == [r["loss"] for r in logs[1]]
+    assert all(0.0 <= r["val_table_raw"] <= 1.0 for r in logs[1] if "val_success" in r)
+    assert "val_table_raw" in logs[1][-1]
 
 
 def test_two_process_ddp_training(one_object, tmp_path):

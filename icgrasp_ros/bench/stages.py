@@ -1,0 +1,74 @@
+"""What each hand-made stage of the planner adds where users are (``icgrasp bench stages``).
+
+The table evaluation (``evaluation.table``: objects at rest, one robot-camera view) with the
+whole planner and with one stage taken out at a time, on the same seeded scenes: the top-up
+batches (``plane_topup`` 0), the turn of grasps through the table (dropped instead), the
+learned success scorer (ranking by consensus and contact instead), and the flow alone (its
+first sample above the table, no clearance, no ranking).
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+from icgrasp_ros.evaluation.table import evaluate_table
+
+# name -> (GraspPlanner options, with the success scorer)
+VARIANTS = {
+    "planner (all stages)": ({}, True),
+    "without top-up": ({"topup": 0}, True),
+    "without table turn": ({"turn": False}, True),
+    "without success scorer": ({}, False),
+}
+FLOW_ONLY = "flow only (first sample above the table)"
+
+
+@contextmanager
+def _scorer(policy, keep: bool):
+    """The policy with its success scorer, or without it for the block."""
+    scorer = policy.success_scorer
+    if not keep:
+        policy.success_scorer = None
+    try:
+        yield policy
+    finally:
+        policy.success_scorer = scorer
+
+
+def bench_stages(
+    policy, names: list[str], num_scenes: int, num_grasps: int, seed: int, progress: bool = True
+) -> dict:
+    """One row per variant (module docstring): first-grasp, best-4 and published success and
+    grasps published per scene; the flow-only row has the first grasp only."""
+    rows = {}
+    for name, (options, scorer) in VARIANTS.items():
+        with _scorer(policy, scorer):
+            r = evaluate_table(
+                policy,
+                names,
+                num_scenes,
+                num_grasps,
+                seed,
+                progress=progress,
+                planner_options=options,
+            )
+        rows[name] = {
+            k: r[k]
+            for k in ("first_success", "top4_success", "published_success", "published_per_scene")
+        }
+        if not options and scorer:
+            rows[FLOW_ONLY] = {"first_success": r["raw_first_success"]}
+    return {"scenes": num_scenes, "grasps_per_scene": num_grasps, "rows": rows}
+
+
+def markdown(result: dict) -> str:
+    """The rows as a Markdown table."""
+    cell = lambda v: "" if v is None else f"{v:.3f}" if isinstance(v, float) else str(v)
+    keys = ("first_success", "top4_success", "published_success", "published_per_scene")
+    lines = [
+        "| planner | first grasp | best 4 | all published | published per scene |",
+        "|---|---|---|---|---|",
+    ]
+    for name, r in result["rows"].items():
+        lines.append(f"| {name} | " + " | ".join(cell(r.get(k)) for k in keys) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,147 @@
+"""Evaluation where a robot's user is: an object at rest on the table, one camera view.
+
+Each scene settles an object from the catalogue in a seeded random stable pose on the sim's
+table (top at z = 0) and looks at it once from where a robot's camera would be
+(``sim.camera.RobotView``); the cloud holds the object's points only (the table cropped, as the
+planner's ``segmentation: plane`` leaves it). Every grasp is executed on the table, so a grasp
+through it fails. Three things are measured on the same scenes: the flow's raw samples (no
+post-processing), what the planner publishes with the table as its support plane (the first
+grasp, the best ``top_k``, all of them), and the antipodal sampler with the mesh, its candidates
+above the table, as a reference.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from icgrasp_ros.geometry import random_rotations
+from icgrasp_ros.geometry.support import with_support
+from icgrasp_ros.planning.config import DEFAULTS
+from icgrasp_ros.planning.context_store import ContextStore
+from icgrasp_ros.planning.planner import GraspPlanner
+from icgrasp_ros.planning.refinement import above_plane
+from icgrasp_ros.sim.antipodal import sample_antipodal
+from icgrasp_ros.sim.camera import RobotView
+from icgrasp_ros.sim.executor import TABLE_PLANE, GraspExecutor, settle_on_table
+
+from .base import EvalScene, encode_or_skip, load_objects
+
+PLANE = np.asarray(TABLE_PLANE)
+TABLE = "table"  # the cloud kind of these scenes (``icgrasp eval --clouds table``)
+
+
+def make_table_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]:
+    """``num_scenes`` scenes cycling over the loadable objects in a seeded order (so that a few
+    scenes already span the catalogue's families), each settled on the table from a seeded
+    random orientation (at the table centre)."""
+    if num_scenes <= 0:
+        return []
+    objs = load_objects(names)
+    order = np.random.default_rng(zlib.crc32(f"{seed}:table".encode())).permutation(len(objs))
+    scenes = []
+    for k in range(num_scenes):
+        s = zlib.crc32(f"{seed}:table:{k}".encode())
+        obj = objs[order[k % len(objs)]]
+        pose = settle_on_table(obj, random_rotations(1, np.random.default_rng(s))[0])
+        scenes.append(EvalScene(obj, pose, s, table=True))
+    return scenes
+
+
+def table_cloud(scene: EvalScene, executor: GraspExecutor) -> np.ndarray:
+    """The scene's one robot-camera view (N, 3, world frame), seeded by the scene."""
+    return RobotView().capture(executor, np.random.default_rng(scene.seed + 1))
+
+
+def policy_cloud(policy, cloud: np.ndarray, seed: int) -> np.ndarray:
+    """The cloud as the policy takes it on the table: with the table under the object if the
+    policy was trained so (``support_margin``), as the planner gives it."""
+    return with_support(cloud, PLANE, policy.config.support_margin, seed)
+
+
+def raw_success(policy, scenes: list[EvalScene], num_grasps: int, seed: int) -> float:
+    """Success of the flow's raw samples on the table ``scenes`` (training validation)."""
+    ok = []
+    for scene in scenes:
+        ex = scene.executor()
+        cloud = policy_cloud(policy, table_cloud(scene, ex), scene.seed)
+        ok += _executed(ex, *policy.plan(cloud, num_grasps, seed=seed + scene.seed))
+    return float(np.mean(ok)) if ok else 0.0
+
+
+def antipodal_on_table(scene: EvalScene, num_grasps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``num_grasps`` mesh-based antipodal candidates that stay above the table."""
+    rng = np.random.default_rng(scene.seed + 2)
+    cand = sample_antipodal(scene.obj, max(4 * num_grasps, 128), rng)
+    poses = scene.pose @ cand.poses
+    keep = np.flatnonzero(above_plane(poses, cand.widths, PLANE))
+    idx = rng.permutation(keep)[:num_grasps]
+    return poses[idx], cand.widths[idx]
+
+
+def evaluate_table(
+    policy,
+    names: list[str],
+    num_scenes: int,
+    num_grasps: int,
+    seed: int,
+    top_k: int = 4,
+    progress: bool = True,
+    planner_options: dict | None = None,
+) -> dict:
+    """Raw, planner and antipodal success on ``num_scenes`` table scenes (module docstring);
+    ``raw_first_success``: the first raw sample that stays above the table, what the flow gives
+    with no stage but the table check.
+    ``planner_options``: keyword arguments of ``GraspPlanner`` (e.g. ``topup=0`` to ablate a
+    stage); the flow runs ``DEFAULTS.flow_steps`` steps. A plan that publishes nothing counts as
+    a failed first grasp (``empty`` counts them); a view the policy cannot use skips the scene
+    with a warning (``skipped``)."""
+    from tqdm import tqdm
+
+    planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
+    acc = {k: [] for k in ("raw", "raw_first", "first", "top", "published", "antipodal")}
+    empty = skipped = 0
+    for scene in tqdm(
+        make_table_scenes(names, num_scenes, seed),
+        desc="table",
+        unit="scene",
+        disable=not progress,
+    ):
+        ex = scene.executor()
+        cloud = table_cloud(scene, ex)
+        seen = policy_cloud(policy, cloud, scene.seed)
+        encoded = encode_or_skip(policy, seen, scene, TABLE, tqdm.write)
+        if encoded is None:
+            skipped += 1
+            continue
+        raw = policy.plan(seen, num_grasps, seed=scene.seed, encoded=encoded)
+        raw_ok = _executed(ex, *raw)
+        acc["raw"] += raw_ok
+        clear = np.flatnonzero(above_plane(*raw, PLANE))
+        acc["raw_first"].append(bool(len(clear)) and raw_ok[clear[0]])
+        plan = planner.plan(cloud, num_grasps, DEFAULTS.flow_steps, scene.seed, PLANE)
+        ok = _executed(ex, plan.poses, plan.widths)
+        empty += not ok
+        acc["first"].append(ok[0] if ok else False)
+        acc["top"].append(float(np.mean(ok[:top_k])) if ok else 0.0)
+        acc["published"] += ok
+        acc["antipodal"] += _executed(ex, *antipodal_on_table(scene, num_grasps))
+    mean = lambda xs: float(np.mean(xs)) if len(xs) else None
+    return {
+        "scenes": num_scenes,
+        "grasps_per_scene": num_grasps,
+        "raw_success": mean(acc["raw"]),
+        "raw_first_success": mean(acc["raw_first"]),
+        "first_success": mean(acc["first"]),
+        f"top{top_k}_success": mean(acc["top"]),
+        "published_success": mean(acc["published"]),
+        "published_per_scene": len(acc["published"]) / max(1, len(acc["first"])),
+        "antipodal_success": mean(acc["antipodal"]),
+        "empty": empty,
+        "skipped": skipped,
+    }
+
+
+def _executed(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> list[bool]:
+    return [r.success for r in ex.execute_many(poses, widths)]

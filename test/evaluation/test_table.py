@@ -1,0 +1,69 @@
+"""The table evaluation: objects at rest, one robot-camera view, the table in the way."""
+
+import numpy as np
+import pytest
+import torch
+from tiny_policy import tiny_config
+
+from icgrasp_ros.evaluation.table import (
+    PLANE,
+    antipodal_on_table,
+    evaluate_table,
+    make_table_scenes,
+    policy_cloud,
+    table_cloud,
+)
+from icgrasp_ros.geometry import transform_points
+from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.planning.refinement import above_plane
+
+OBJECTS = ["proc/box_000", "proc/mug_000", "proc/bottle_000"]
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return make_table_scenes(OBJECTS, 3, seed=0)
+
+
+def test_scenes_rest_on_the_table_and_span_the_selection(scenes):
+    assert sorted(s.obj.name for s in scenes) == sorted(OBJECTS)
+    for s in scenes:
+        assert s.table and s.executor().scene.table
+        lowest = transform_points(s.pose, np.vstack(s.obj.parts))[:, 2].min()
+        assert abs(lowest) < 0.005  # resting on the top, not floating or sunk
+    again = make_table_scenes(OBJECTS, 3, seed=0)
+    assert all(np.array_equal(a.pose, b.pose) for a, b in zip(scenes, again))
+    assert not np.array_equal(scenes[0].pose, make_table_scenes(OBJECTS, 1, seed=1)[0].pose)
+
+
+def test_the_view_sees_the_object_from_above_without_the_table(scenes):
+    s = scenes[1]
+    cloud = table_cloud(s, s.executor())
+    assert len(cloud) >= 64 and cloud[:, 2].min() > -0.005
+    assert np.array_equal(cloud, table_cloud(s, s.executor()))  # seeded by the scene
+
+
+def test_the_policy_sees_the_table_only_if_trained_so(scenes):
+    s = scenes[0]
+    cloud = table_cloud(s, s.executor())
+    plain = GraspPolicy(tiny_config()).eval()
+    assert policy_cloud(plain, cloud, 0) is cloud
+    table = GraspPolicy(tiny_config(support_margin=0.03)).eval()
+    seen = policy_cloud(table, cloud, 0)
+    assert len(seen) > len(cloud) and np.allclose(seen[len(cloud) :, 2], 0.0)
+
+
+def test_antipodal_reference_stays_above_the_table(scenes):
+    poses, widths = antipodal_on_table(scenes[0], 8)
+    assert 0 < len(poses) <= 8 and above_plane(poses, widths, PLANE).all()
+
+
+def test_evaluate_table_reports_raw_first_and_published():
+    torch.manual_seed(0)
+    policy = GraspPolicy(tiny_config(flow_steps=4)).eval()
+    out = evaluate_table(policy, ["proc/box_005"], 2, 8, seed=0, progress=False)
+    assert out["scenes"] == 2 and out["grasps_per_scene"] == 8 and out["skipped"] == 0
+    for key in ("raw_success", "first_success", "top4_success", "published_success"):
+        assert 0.0 <= out[key] <= 1.0
+    assert out["antipodal_success"] > 0.5  # the executor lifts this box off the table
+    assert 0 < out["published_per_scene"] <= 8
