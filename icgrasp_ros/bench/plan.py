@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.planner import GraspPlanner
@@ -36,7 +37,7 @@ def bench_plan(
     policy,
     num_grasps: tuple[int, ...] = (8, 32, 128),
     points: tuple[int, ...] = (512, 1024, 4096),
-    steps: int = 20,
+    steps: int = DEFAULTS.flow_steps,
     repeats: int = 10,
     obj: str = "proc/mug_000",
     seed: int = 0,

@@ -267,7 +267,9 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     )
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
-    bp.add_argument("--steps", type=int, default=20, help="flow steps")
+    bp.add_argument(
+        "--steps", type=int, default=DEFAULTS.flow_steps, help="flow steps (the planner's)"
+    )
     bp.add_argument(
         "--context",
         default="0,40",

@@ -72,6 +72,7 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
             args.grasps,
             args.seed,
             progress=not args.no_progress,
+            steps=args.flow_steps,
         )
         result["table"][spec] = r
         print(

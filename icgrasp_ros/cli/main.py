@@ -247,6 +247,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="dataset folder: coverage reference, and the verified grasps the context is drawn "
         "from",
     )
+    ev.add_argument(
+        "--flow-steps",
+        type=int,
+        default=DEFAULTS.flow_steps,
+        help="flow steps of the planner in the table evaluation (default: the planner's)",
+    )
     ev.add_argument("--threads", type=int, default=2, help="torch threads")
     ev.add_argument(
         "--hold-time",

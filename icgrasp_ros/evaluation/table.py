@@ -89,14 +89,15 @@ def evaluate_table(
     top_k: int = 4,
     progress: bool = True,
     planner_options: dict | None = None,
+    steps: int = DEFAULTS.flow_steps,
 ) -> dict:
     """Raw, planner and antipodal success on ``num_scenes`` table scenes (module docstring);
     ``raw_first_success``: the first raw sample that stays above the table, what the flow gives
     with no stage but the table check.
     ``planner_options``: keyword arguments of ``GraspPlanner`` (e.g. ``topup=0`` to ablate a
-    stage); the flow runs ``DEFAULTS.flow_steps`` steps. A plan that publishes nothing counts as
-    a failed first grasp (``empty`` counts them); a view the policy cannot use skips the scene
-    with a warning (``skipped``)."""
+    stage); ``steps``: the planner's flow steps (the raw samples take the policy's own). A plan
+    that publishes nothing counts as a failed first grasp (``empty`` counts them); a view the
+    policy cannot use skips the scene with a warning (``skipped``)."""
     from tqdm import tqdm
 
     planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
@@ -120,7 +121,7 @@ def evaluate_table(
         acc["raw"] += raw_ok
         clear = np.flatnonzero(above_plane(*raw, PLANE))
         acc["raw_first"].append(bool(len(clear)) and raw_ok[clear[0]])
-        plan = planner.plan(cloud, num_grasps, DEFAULTS.flow_steps, scene.seed, PLANE)
+        plan = planner.plan(cloud, num_grasps, steps, scene.seed, PLANE)
         ok = _executed(ex, plan.poses, plan.widths)
         empty += not ok
         acc["first"].append(ok[0] if ok else False)
