@@ -1,7 +1,8 @@
 """Fitting the success scorer (``success_scorer``) on outcomes the executor reports.
 
 ``collect_outcomes`` plans on scenes as the base evaluation does (an object in a random
-pose, a full-surface cloud and a single camera view), clears every grasp against its cloud
+pose, a full-surface cloud and a single camera view) and, if asked, as the table evaluation
+does (at rest on the table, one robot-camera view), clears every grasp against its cloud
 as the planner does, executes it, and stores the scorer features and the outcome of each
 clear grasp. The file is written every ``SAVE_EVERY`` scenes and resumed from where it
 stopped; it records which policy weights, settings and executor protocol made it, and refuses
@@ -20,8 +21,9 @@ import numpy as np
 import torch
 
 from icgrasp_ros.evaluation.base import CLOUD_KINDS, encode_or_skip, make_scenes, score_auroc
+from icgrasp_ros.evaluation.table import PLANE, TABLE, make_table_scenes, policy_cloud, table_cloud
 from icgrasp_ros.model.success_scorer import SuccessScorer, feature_dim, fit_scorer, grasp_features
-from icgrasp_ros.planning.ranking import clear_against_cloud
+from icgrasp_ros.planning.ranking import clear_against_cloud, sample_above_plane
 from icgrasp_ros.sim.executor import Protocol
 
 SAVE_EVERY = 25  # scenes between writes of the outcome file
@@ -92,10 +94,14 @@ def collect_outcomes(
     path: str | Path,
     num_grasps: int = 32,
     progress: bool = True,
+    kinds: tuple[str, ...] = CLOUD_KINDS,
 ) -> dict:
     """Features and outcomes of the clear grasps of ``num_scenes`` scenes (objects drawn from
-    ``names`` in a seeded order, both cloud kinds), resumed from ``path`` and saved there.
-    Returns the arrays: ``features`` (M, D), ``success`` (M,), ``plan`` (M,) (scene * 2 + kind)."""
+    ``names`` in a seeded order) for each cloud kind of ``kinds``: ``full`` and ``partial`` of
+    a floating object, ``table`` an object at rest seen once by a robot camera
+    (``evaluation.table``: the grasps turned off the table, topped up and cleared above it, as
+    the planner does); resumed from ``path`` and saved there. Returns the arrays: ``features``
+    (M, D), ``success`` (M,), ``plan`` (M,) (scene * len(kinds) + kind)."""
     from tqdm import tqdm
 
     path = Path(path)
@@ -106,9 +112,11 @@ def collect_outcomes(
         "seed": seed,
         "grasps": num_grasps,
         "executor": asdict(Protocol()),
+        "kinds": list(kinds),
     }
     data = _load_outcomes(path, settings, feature_dim(policy.config.channels, policy.config.l_max))
     scenes = make_scenes(order, num_scenes, seed)
+    table = make_table_scenes(order, num_scenes if TABLE in kinds else 0, seed)
     bar = tqdm(
         total=num_scenes,
         initial=min(data["scenes_done"], num_scenes),
@@ -117,7 +125,10 @@ def collect_outcomes(
         disable=not progress,
     )
     for index in range(data["scenes_done"], num_scenes):
-        _collect_scene(policy, scenes[index], index, num_grasps, data, bar)
+        for kind_index, kind in enumerate(kinds):
+            scene = table[index] if kind == TABLE else scenes[index]
+            plan = index * len(kinds) + kind_index
+            _collect_scene(policy, scene, kind, plan, num_grasps, data, bar)
         data["scenes_done"] = index + 1
         bar.update()
         if data["scenes_done"] % SAVE_EVERY == 0 or data["scenes_done"] == num_scenes:
@@ -126,27 +137,26 @@ def collect_outcomes(
     return {k: np.concatenate(data[k]) for k in ("features", "success", "plan")}
 
 
-def _collect_scene(policy, scene, index: int, num_grasps: int, data: dict, bar) -> None:
+def _collect_scene(policy, scene, kind: str, plan: int, num_grasps: int, data: dict, bar) -> None:
     ex = scene.executor()
-    for kind_index, kind in enumerate(CLOUD_KINDS):
-        cloud = scene.cloud(kind, ex)
-        encoded = encode_or_skip(policy, cloud, scene, kind, bar.write)
-        if encoded is None:
-            continue
-        poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed, encoded=encoded)
-        refined, cues = clear_against_cloud(cloud, poses, widths, scene.seed)
-        clear = refined.clear
-        if not clear.any():
-            continue
-        feats = grasp_features(
-            policy, encoded, refined.poses[clear], refined.widths[clear], cues[clear]
-        )
-        ok = np.array(
-            [r.success for r in ex.execute_many(refined.poses[clear], refined.widths[clear])], bool
-        )
-        data["features"].append(feats.astype(np.float32))
-        data["success"].append(ok)
-        data["plan"].append(np.full(len(ok), 2 * index + kind_index))
+    plane = PLANE if kind == TABLE else None
+    cloud = table_cloud(scene, ex) if kind == TABLE else scene.cloud(kind, ex)
+    seen = policy_cloud(policy, cloud, scene.seed) if kind == TABLE else cloud
+    encoded = encode_or_skip(policy, seen, scene, kind, bar.write)
+    if encoded is None:
+        return
+    sample = lambda s: policy.plan(seen, num_grasps, seed=s, encoded=encoded)
+    poses, widths, _ = sample_above_plane(cloud, sample, num_grasps, scene.seed, plane)
+    refined, cues = clear_against_cloud(cloud, poses, widths, scene.seed, plane)
+    clear = refined.clear
+    if not clear.any():
+        return
+    kept_poses, kept_widths = refined.poses[clear], refined.widths[clear]
+    feats = grasp_features(policy, encoded, kept_poses, kept_widths, cues[clear])
+    ok = np.array([r.success for r in ex.execute_many(kept_poses, kept_widths)], bool)
+    data["features"].append(feats.astype(np.float32))
+    data["success"].append(ok)
+    data["plan"].append(np.full(len(ok), plan))
 
 
 def fit_outcomes(outcomes: dict, l2: float) -> tuple[SuccessScorer, dict]:
@@ -183,6 +193,7 @@ def run(args) -> dict:
         args.data,
         args.grasps,
         progress=not args.no_progress,
+        kinds=tuple(args.kinds.split(",")),
     )
     scorer, report = fit_outcomes(outcomes, args.l2)
     policy.attach_scorer(scorer)
@@ -192,6 +203,7 @@ def run(args) -> dict:
         "objects": args.objects,
         "scenes": args.scenes,
         "seed": args.seed,
+        "kinds": args.kinds,
     }
     policy.save(args.out, meta)
     return {"checkpoint": args.checkpoint, "out": str(args.out), **meta["success_scorer"]}
@@ -213,6 +225,12 @@ def add_arguments(p) -> None:
         "--scenes", type=int, default=600, help="scenes (each: a full cloud and a camera view)"
     )
     p.add_argument("--grasps", type=int, default=32, help="grasps planned per cloud")
+    p.add_argument(
+        "--kinds",
+        default=",".join(CLOUD_KINDS),
+        help="cloud kinds to collect on: full, partial (floating), table (at rest, one robot "
+        "camera view)",
+    )
     p.add_argument("--seed", type=int, default=7, help="object order and scene poses")
     p.add_argument(
         "--data",

@@ -145,3 +145,16 @@ def test_procedural_index_ranges_select_those_instances_of_every_family():
     names = resolve_objects("proc:10-11")
     assert len(names) == 2 * len(resolve_objects("proc:1"))
     assert all(n.endswith(("_010", "_011")) for n in names)
+
+
+def test_table_outcomes_are_collected_beside_floating_ones_and_recorded(tmp_path):
+    policy = GraspPolicy.load("base")
+    names = ["proc/box_005", "proc/bottle_000"]
+    kinds = ("partial", "table")
+    path = tmp_path / "t.npz"
+    out = collect_outcomes(policy, names, 2, 0, path, num_grasps=16, progress=False, kinds=kinds)
+    table_plans = out["plan"] % len(kinds) == 1
+    assert table_plans.any() and (~table_plans).any()  # both kinds collected, told apart
+    assert len(out["success"]) == len(out["features"]) > 0
+    with pytest.raises(ValueError, match="other settings"):  # the kinds are part of the file
+        collect_outcomes(policy, names, 2, 0, path, num_grasps=16, progress=False)
