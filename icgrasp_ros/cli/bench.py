@@ -263,7 +263,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bl.set_defaults(func=_cmd_bench_layers)
     bp = bench_sub.add_parser("plan", help="planning latency p50/p95, cloud in to grasps out")
     bp.add_argument(
-        "--checkpoint", default="incontext", help="shipped name (incontext, base) or path"
+        "--checkpoint", default="incontext", help="shipped name (incontext, base, table) or path"
     )
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")

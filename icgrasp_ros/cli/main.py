@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the paper's Tables I and II by context size",
     )
     ev.add_argument(
-        "--checkpoint", default="incontext", help="shipped name (incontext, base) or path"
+        "--checkpoint", default="incontext", help="shipped name (incontext, base, table) or path"
     )
     ev.add_argument(
         "--objects",

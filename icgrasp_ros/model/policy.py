@@ -346,8 +346,8 @@ class GraspPolicy(nn.Module):
 
     @classmethod
     def load(cls, path: str | Path) -> "GraspPolicy":
-        """Load a checkpoint by path or shipped name (``incontext``, ``base``); ValueError if it is
-        not one."""
+        """Load a checkpoint by path or shipped name (``incontext``, ``base``, ``table``);
+        ValueError if it is not one."""
         path = resolve_checkpoint(path)
         try:
             blob = torch.load(path, map_location="cpu", weights_only=True)
@@ -372,7 +372,7 @@ class GraspPolicy(nn.Module):
 
 
 def resolve_checkpoint(name: str | Path) -> Path:
-    """A shipped checkpoint name (``incontext``, ``base``) or a path."""
+    """A shipped checkpoint name (``incontext``, ``base``, ``table``) or a path."""
     p = Path(name)
     if p.suffix == "" and (CHECKPOINT_DIR / f"{name}.pt").exists():
         return CHECKPOINT_DIR / f"{name}.pt"

@@ -102,7 +102,9 @@ class PlannerConfig:
         read_only=True,
     )
     checkpoint: str = param(
-        "", "policy checkpoint path or shipped name; empty = shipped default (incontext)"
+        "",
+        "policy checkpoint path or shipped name (incontext, base, table: for one camera over a "
+        "table with segmentation plane); empty = shipped default (incontext)",
     )
     device: str = param("auto", "torch device: auto, cpu or cuda", choices=DEVICES, read_only=True)
     max_points: int = param(

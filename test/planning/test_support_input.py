@@ -30,3 +30,10 @@ def test_a_policy_trained_with_the_table_gets_it_under_the_object():
 def test_a_policy_trained_without_it_or_a_plan_without_a_plane_gets_the_cloud():
     assert [len(p) for p in _encoded_points(0.0, PLANE)] == [300]
     assert [len(p) for p in _encoded_points(0.03, None)] == [300]
+
+
+def test_only_the_shipped_table_checkpoint_takes_the_table():
+    assert GraspPolicy.load("table").config.support_margin > 0
+    assert GraspPolicy.load("table").success_scorer is not None
+    for name in ("base", "incontext"):
+        assert GraspPolicy.load(name).config.support_margin == 0
