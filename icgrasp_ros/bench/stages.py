@@ -12,6 +12,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 from icgrasp_ros.evaluation.table import evaluate_table
+from icgrasp_ros.planning.config import DEFAULTS
 
 # name -> (GraspPlanner options, with the success scorer)
 VARIANTS = {
@@ -36,10 +37,17 @@ def _scorer(policy, keep: bool):
 
 
 def bench_stages(
-    policy, names: list[str], num_scenes: int, num_grasps: int, seed: int, progress: bool = True
+    policy,
+    names: list[str],
+    num_scenes: int,
+    num_grasps: int,
+    seed: int,
+    progress: bool = True,
+    steps: int = DEFAULTS.flow_steps,
 ) -> dict:
     """One row per variant (module docstring): first-grasp, best-4 and published success and
-    grasps published per scene; the flow-only row has the first grasp only."""
+    grasps published per scene; the flow-only row has the first grasp only. ``steps``: the
+    planner's flow steps."""
     rows = {}
     for name, (options, scorer) in VARIANTS.items():
         with _scorer(policy, scorer):
@@ -51,6 +59,7 @@ def bench_stages(
                 seed,
                 progress=progress,
                 planner_options=options,
+                steps=steps,
             )
         rows[name] = {
             k: r[k]

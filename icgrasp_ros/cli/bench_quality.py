@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from icgrasp_ros.cli.common import JSON_HELP, load_policy, report
+from icgrasp_ros.planning.config import DEFAULTS
 
 
 def _cmd_bench_sampler(args: argparse.Namespace) -> int:
@@ -41,6 +42,7 @@ def _cmd_bench_stages(args: argparse.Namespace) -> int:
             args.grasps,
             args.seed,
             not args.no_progress,
+            args.flow_steps,
         )
     text = "\n\n".join(f"{spec}:\n{markdown(r)}" for spec, r in result["sets"].items())
     return report(result, args.json, text)
@@ -73,6 +75,12 @@ def add_quality_parsers(bench_sub: argparse._SubParsersAction) -> None:
     bsg.add_argument("--scenes", type=int, default=100, help="table scenes per set")
     bsg.add_argument("--checkpoint", default="base", help="shipped name or path")
     bsg.add_argument("--grasps", type=int, default=32, help="grasps planned per scene")
+    bsg.add_argument(
+        "--flow-steps",
+        type=int,
+        default=DEFAULTS.flow_steps,
+        help="the planner's flow steps (default: its own)",
+    )
     bsg.add_argument("--threads", type=int, default=2, help="torch threads")
     bsg.add_argument("--seed", type=int, default=0)
     bsg.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
