@@ -9,7 +9,7 @@ import torch
 
 from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.planning.config import DEFAULTS
-from icgrasp_ros.planning.context_store import ContextStore
+from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.sim.objects import load_object
@@ -33,6 +33,14 @@ def bench_context(policy, obj, size: int, seed: int):
     return policy.encode_context(clouds, poses, widths), (clouds, poses, widths)
 
 
+def _planner(policy, entries, size: int, transfer_t: float) -> GraspPlanner:
+    """A planner whose store holds the ``size`` context ``entries`` (clouds, poses, widths)."""
+    store = ContextStore(None, capacity=max(size, 1))
+    for cloud, pose, width in zip(*entries) if entries else ():
+        store.add(ContextEntry(cloud.astype(np.float32), pose, float(width), "world", True))
+    return GraspPlanner(policy, store, context_size=size, transfer_t=transfer_t)
+
+
 def bench_plan(
     policy,
     num_grasps: tuple[int, ...] = (8, 32, 128),
@@ -50,17 +58,23 @@ def bench_plan(
     flow seed. Context sizes > 0 need a policy with a context encoder (others are skipped);
     with ``transfer_t`` > 0 the time includes the context transfer onto the cloud, as the
     planner runs it. ``ranked`` times the planner's whole ``plan`` instead (flow, clearance,
-    ranking), at context 0 only; with a success scorer, plans with it and without it (the
-    scorer detached) are compared (``p50_ms_without_scorer``). For each cloud and grasp count
+    ranking; with a context, its store holding the entries, ``transfer_t`` its
+    ``context_transfer``, so 0 times the learned steering where it applies); with a success
+    scorer, plans with it and without it (the scorer detached) are compared
+    (``p50_ms_without_scorer``). For each cloud and grasp count
     the compared plans alternate repeat by repeat, so their ratio sees the same machine (this
     machine's speed moves by tens of percent between runs minutes apart)."""
     o = load_object(obj)
-    planner = GraspPlanner(policy, ContextStore(None), context_size=0) if ranked else None
     contexts = {}
     for size in context_sizes:
         context = bench_context(policy, o, size, seed)
-        if not size or (context is not None and not ranked):
+        if not size or context is not None:
             contexts[size] = context or (None, None)
+    planners = {
+        size: _planner(policy, entries, size, transfer_t)
+        for size, (_, entries) in contexts.items()
+        if ranked
+    }
     scorers = [policy.success_scorer] + (
         [None] if ranked and policy.success_scorer is not None else []
     )
@@ -70,8 +84,8 @@ def bench_plan(
         for n in num_grasps:
 
             def plan(size: int, s: int, n: int = n) -> None:
-                if planner is not None:
-                    planner.plan(cloud, n, steps, s)
+                if planners:
+                    planners[size].plan(cloud, n, steps, s)
                     return
                 queries, entries = contexts[size]
                 start = transfer_grasps(cloud, *entries, s) if entries and transfer_t else None

@@ -274,3 +274,11 @@ def test_experiment_tiny():
 )
 def test_bench_tiny(args):
     assert last_json(icgrasp("bench", *args, "--json"))
+
+
+def test_bench_plan_times_the_whole_planner_with_a_context():
+    args = ["--checkpoint", "incontext", "--ranked", "--grasps", "2", "--points", "128"]
+    args += ["--steps", "2", "--repeats", "1", "--context", "0,2", "--transfer-t", "0"]
+    result = last_json(icgrasp("bench", "plan", *args, "--json"))
+    assert [c["context"] for c in result["configs"]] == [0, 2]
+    assert all(c["ranked"] and c["p50_ms"] > 0 for c in result["configs"])
