@@ -33,11 +33,17 @@ def bench_context(policy, obj, size: int, seed: int):
     return policy.encode_context(clouds, poses, widths), (clouds, poses, widths)
 
 
+def successes_store(clouds, poses, widths, capacity: int) -> ContextStore:
+    """An in-memory store holding the successes (world-frame clouds, 4x4 poses, widths in m)."""
+    store = ContextStore(None, capacity=capacity)
+    for cloud, pose, width in zip(clouds, poses, widths):
+        store.add(ContextEntry(cloud.astype(np.float32), pose, float(width), "world", True))
+    return store
+
+
 def _planner(policy, entries, size: int, transfer_t: float) -> GraspPlanner:
     """A planner whose store holds the ``size`` context ``entries`` (clouds, poses, widths)."""
-    store = ContextStore(None, capacity=max(size, 1))
-    for cloud, pose, width in zip(*entries) if entries else ():
-        store.add(ContextEntry(cloud.astype(np.float32), pose, float(width), "world", True))
+    store = successes_store(*(entries or ((), (), ())), capacity=max(size, 1))
     return GraspPlanner(policy, store, context_size=size, transfer_t=transfer_t)
 
 

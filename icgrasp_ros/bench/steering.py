@@ -14,15 +14,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from icgrasp_ros.bench.plan import successes_store
 from icgrasp_ros.evaluation.context import RegionTask, make_region_tasks
-from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.planner import GraspPlanner
 
 
 def _planner(policy, task: RegionTask, size: int, steer: bool) -> GraspPlanner:
-    store = ContextStore(None, capacity=64)
-    for cloud, pose, width in zip(*task.context(size)):
-        store.add(ContextEntry(cloud.astype(np.float32), pose, float(width), "world", True))
+    store = successes_store(*task.context(size), capacity=64)
     return GraspPlanner(policy, store, transfer_t=0.0, learned_steering=steer)
 
 
