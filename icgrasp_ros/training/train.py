@@ -111,16 +111,23 @@ class Objective(torch.nn.Module):
         return training_loss(self.policy, batch, gen)
 
 
-def validate(policy: GraspPolicy, scenes, num_grasps: int, seed: int) -> float:
-    """Success rate in the executor of grasps planned on full clouds of ``scenes``."""
+def validate(
+    policy: GraspPolicy, scenes, table_scenes, num_grasps: int, seed: int
+) -> dict[str, float]:
+    """Success rate in the executor of grasps planned on full clouds of floating ``scenes``
+    (``val_success``) and, if any, raw success on ``table_scenes`` (``val_table_raw``,
+    ``evaluation.table``)."""
     policy.eval()
     results = []
     for s in scenes:
         ex = s.executor()
         poses, widths = policy.plan(s.cloud("full", ex), num_grasps, seed=seed + s.seed)
         results += ex.execute_many(poses, widths)
+    out = {"val_success": success_rate(results)}
+    if table_scenes:
+        out["val_table_raw"] = raw_success(policy, table_scenes, num_grasps, seed)
     policy.train()
-    return success_rate(results)
+    return out
 
 
 def lr_at(step: int, cfg: TrainConfig) -> float:
@@ -259,12 +266,9 @@ def train(
             "elapsed_s": time.time() - start,
         }
         if step % cfg.val_every == 0 or step == cfg.steps:
-            row["val_success"] = validate(policy, val_scenes, cfg.val_grasps, cfg.seed)
+            row |= validate(policy, val_scenes, val_table, cfg.val_grasps, cfg.seed)
             tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
-            if val_table:
-                policy.eval()
-                row["val_table_raw"] = raw_success(policy, val_table, cfg.val_grasps, cfg.seed)
-                policy.train()
+            if "val_table_raw" in row:
                 tqdm.write(f"step {step}: raw success on the table {row['val_table_raw']:.3f}")
         with log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
