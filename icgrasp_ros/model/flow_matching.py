@@ -78,7 +78,11 @@ SAMPLERS = ("euler", "heun")
 def euler_step(x: FlowState, pred: tuple, t: float, dt: float) -> FlowState:
     """Move a fraction dt / (1 − t) of the predicted remaining displacement (the velocity of
     the straight path); on the last step (t + dt ≥ 1) that is the jump to the predicted x1."""
-    frac = min(dt / max(1.0 - t, 1e-6), 1.0)
+    return _moved(x, pred, min(dt / max(1.0 - t, 1e-6), 1.0))
+
+
+def _moved(x: FlowState, pred: tuple, frac: float) -> FlowState:
+    """x moved by ``frac`` of the displacement ``pred`` (rotation vector applied on the left)."""
     omega, v, dw = pred
     R = so3_exp_torch(frac * omega) @ x.R
     return FlowState(R, x.p + frac * v, (x.w + frac * dw).clamp(0.0, gripper.MAX_WIDTH))
@@ -96,7 +100,5 @@ def heun_step(
     ahead = euler_step(x, pred, t, dt)
     second = predict(ahead, t + dt)
     a, b = 1.0 / (1.0 - t), 1.0 / (1.0 - t - dt)
-    mean = tuple(0.5 * (a * u + b * v) for u, v in zip(pred, second))
-    omega, v, dw = mean
-    R = so3_exp_torch(dt * omega) @ x.R
-    return FlowState(R, x.p + dt * v, (x.w + dt * dw).clamp(0.0, gripper.MAX_WIDTH))
+    velocity = tuple(0.5 * (a * u + b * v) for u, v in zip(pred, second))
+    return _moved(x, velocity, dt)
