@@ -93,6 +93,8 @@ class Batch:
     context_clouds: list[np.ndarray] | None = None
     context_x: FlowState | None = None  # (S * B, ...) relative to each context cloud
     context_mask: torch.Tensor | None = None  # (S, B) which context slots are used
+    # per scene, the grasps its targets were drawn from (``model.posterior_target``)
+    pools: list[FlowState] = field(default_factory=list)
 
 
 def _cloud(
@@ -146,7 +148,7 @@ def draw_batch(
     ``table`` views), their targets drawn from the grasps that stay above the table there, and
     with ``support_margin`` > 0 the table under it in the cloud (``geometry.support``)."""
     clouds, R, p, w = [], [], [], []
-    ctx_clouds, cR, cp, cw, mask = [], [], [], [], []
+    ctx_clouds, cR, cp, cw, mask, pools = [], [], [], [], [], []
     for i in rng.choice(len(samples), num_scenes):
         s = samples[i]
         view = None if max_context else _table_view(s, table_fraction, rng)
@@ -174,17 +176,21 @@ def draw_batch(
             # targets are other grasps
             pool = np.setdiff1d(pool, ctx) if len(np.setdiff1d(pool, ctx)) else pool
         g = rng.choice(pool, grasps_per_scene)
+        pools.append(
+            _as_state([s.rotations[pool]], [(s.positions[pool] - c) / pos_scale], [s.widths[pool]])
+        )
         R.append(s.rotations[g])
         p.append((s.positions[g] - c) / pos_scale)
         w.append(s.widths[g])
     if not max_context:
-        return Batch(clouds, _as_state(R, p, w))
+        return Batch(clouds, _as_state(R, p, w), pools=pools)
     return Batch(
         clouds,
         _as_state(R, p, w),
         ctx_clouds,
         _as_state(cR, cp, cw),
         torch.as_tensor(np.stack(mask)),
+        pools,
     )
 
 

@@ -31,9 +31,12 @@ from icgrasp_ros.model.flow_matching import (
     sample_prior,
 )
 from icgrasp_ros.model.policy import GraspPolicy, PolicyConfig
+from icgrasp_ros.model.posterior_target import posterior_displacement
 from icgrasp_ros.model.scene_encoder import build_scene_graph
 from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+
+TARGETS = ("sample", "posterior")
 
 
 @dataclass
@@ -50,6 +53,9 @@ class TrainConfig:
     weight_decay: float = 1e-5
     grad_clip: float = 1.0
     partial_fraction: float = 0.5
+    # flow-matching target: "sample" (the displacement to the drawn grasp) or "posterior" (its
+    # mean over the scene's grasps given x_t, model.posterior_target: same optimum, less noise)
+    target: str = "sample"
     # views per object resting on the table (training.table_views), and the share of the
     # scenes without context that show one
     table_views: int = 0
@@ -74,16 +80,21 @@ class TrainConfig:
         unknown = set(data) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"{path}: unknown training config keys {sorted(unknown)}")
-        return cls(**data)
+        cfg = cls(**data)
+        if cfg.target not in TARGETS:
+            raise ValueError(f"{path}: target must be one of {TARGETS}, got {cfg.target!r}")
+        return cfg
 
 
 def _dist_info() -> tuple[int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
 
 
-def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> torch.Tensor:
+def training_loss(
+    policy: GraspPolicy, batch: Batch, gen: torch.Generator, target: str = "sample"
+) -> torch.Tensor:
     """Flow-matching loss of one batch (``flow_matching.flow_loss``), conditioned on the batch's
-    context when it has one (paper §III-B: trained end to end)."""
+    context when it has one (paper §III-B: trained end to end); ``target`` as in TrainConfig."""
     cfg = policy.config
     scene = policy.encode_scene(build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes))
     x1 = batch.x1
@@ -95,20 +106,24 @@ def training_loss(policy: GraspPolicy, batch: Batch, gen: torch.Generator) -> to
     if batch.context_x is not None:
         graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
         context = policy.context_queries(graph, batch.context_x).per_scene(len(batch.clouds))
-    return flow_loss(
-        policy.displacement(scene, xt, t, context, batch.context_mask), displacement(xt, x1), t
+    goal = (
+        posterior_displacement(xt, t, x1, batch.pools, cfg.noise_std)
+        if target == "posterior"
+        else displacement(xt, x1)
     )
+    return flow_loss(policy.displacement(scene, xt, t, context, batch.context_mask), goal, t)
 
 
 class Objective(torch.nn.Module):
     """The loss as a module, so DistributedDataParallel can wrap it and all-reduce gradients."""
 
-    def __init__(self, policy: GraspPolicy):
+    def __init__(self, policy: GraspPolicy, target: str = "sample"):
         super().__init__()
         self.policy = policy
+        self.target = target
 
     def forward(self, batch: Batch, gen: torch.Generator) -> torch.Tensor:
-        return training_loss(self.policy, batch, gen)
+        return training_loss(self.policy, batch, gen, self.target)
 
 
 def validate(
@@ -213,7 +228,7 @@ def train(
         step, gen_state = state["step"], state["generator"]
         rng.bit_generator.state = state["rng"]
         gen.set_state(gen_state)
-    model = Objective(policy)
+    model = Objective(policy, cfg.target)
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
     samples = load_samples(

@@ -29,7 +29,8 @@ def one_object(tmp_path_factory):
     return out
 
 
-def test_tiny_model_overfits_one_object(one_object):
+@pytest.mark.parametrize("target", ["sample", "posterior"])
+def test_tiny_model_overfits_one_object(one_object, target):
     torch.manual_seed(0)
     samples = load_samples(one_object, [OBJECT], seed=0, progress=False)
     policy = GraspPolicy(PolicyConfig.from_dict(TINY)).train()
@@ -37,9 +38,8 @@ def test_tiny_model_overfits_one_object(one_object):
     rng, gen = np.random.default_rng(0), torch.Generator().manual_seed(0)
     losses = []
     for _ in range(200):
-        loss = training_loss(
-            policy, draw_batch(samples, 2, 16, 128, policy.config.pos_scale, 0.0, rng), gen
-        )
+        batch = draw_batch(samples, 2, 16, 128, policy.config.pos_scale, 0.0, rng)
+        loss = training_loss(policy, batch, gen, target)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -53,6 +53,22 @@ def test_tiny_model_overfits_one_object(one_object):
     ref = s.positions + 0.1034 * s.rotations[:, :, 2]
     d = np.linalg.norm(tcp_positions(poses)[:, None] - ref[None], axis=-1).min(1)
     assert np.median(d) < 0.02  # median fingertip distance to a verified grasp: 2 cm
+
+
+def test_batches_carry_the_pool_each_scene_drew_its_targets_from(one_object):
+    samples = load_samples(one_object, [OBJECT], seed=0, progress=False, table=2)
+    batch = draw_batch(samples, 6, 4, 128, 0.1, 0.5, np.random.default_rng(0), table_fraction=0.5)
+    sizes = {len(pool.w) for pool in batch.pools}
+    assert len(batch.pools) == 6 and max(sizes) == len(samples[0].widths)
+    assert min(sizes) == min(int(v.allowed.sum()) for v in samples[0].table)  # table scenes
+    for i, pool in enumerate(batch.pools):
+        p = batch.x1.p[4 * i : 4 * i + 4]
+        assert (p[:, None] - pool.p[None]).norm(dim=-1).min(1).values.max() < 1e-6
+
+
+def test_unknown_target_is_refused(one_object, tmp_path):
+    with pytest.raises(ValueError, match="target"):
+        TrainConfig.from_file(_config(tmp_path / "c.yaml", one_object, 2, target="mean"))
 
 
 def _config(path, one_object, steps, **changes):

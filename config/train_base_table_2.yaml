@@ -1,0 +1,32 @@
+# Second leg of the table campaign: the table campaign's weights (campaigns/base-table/last.pt)
+# trained on the same data for 8 000 more steps with a fresh optimiser and a lower learning rate;
+# the same seed as the first leg, so the same validation scenes (docs/results/training_campaign.md).
+# icgrasp train --config config/train_base_table_2.yaml --out campaigns/base-table-2  (--resume continues it)
+dataset: data/grasps
+objects: id                 # procedural + random_urdfs 0000-0799
+val_objects: rand/0000-0799
+policy:
+  channels: 16
+  l_max: 2
+  num_points: 512
+  level_sizes: [128, 32]
+  k_query: 12
+  k_query_coarse: 4
+  query_layers: 1
+  support_margin: 0.03      # m of table around the object's footprint in the policy's input
+steps: 8000
+scenes_per_batch: 8
+grasps_per_scene: 16
+lr: 0.0001
+lr_min: 0.00001
+partial_fraction: 0.5
+checkpoint_every: 250
+val_every: 1000
+val_scenes: 16
+val_grasps: 8
+val_table_scenes: 24
+threads: 1
+seed: 5                     # as the first leg: the same validation scenes
+init_from: campaigns/base-table/last.pt
+table_views: 4              # resting poses per object, one camera view each
+table_fraction: 0.6         # share of the scenes that show one
