@@ -1,10 +1,19 @@
-"""Learned steering against none, with registration off (``icgrasp bench steering``).
+"""Context steering by mode, on the scene's own object or across instances
+(``icgrasp bench steering``).
 
-On the in-context evaluation's region tasks (``evaluation.context.make_region_tasks``: full
-clouds, each context entry in its own pose and sampling), the planner with its defaults but
-``transfer_t = 0`` plans ``grasps`` grasps per task and context size, with the shipped learned
-steering (``planning.learned_steering``) and without it; the figure is the target-region hit
-rate of the published grasps, mean and standard error over the tasks.
+On region tasks (full clouds, each context entry in its own pose and sampling; the context made
+on the scene's own object, ``evaluation.context.make_region_tasks``, or on another instance or a
+stretched twin, ``evaluation.cross_instance``) the planner plans ``grasps`` grasps per task and
+context size, its store holding the context grasps as successes, in three modes:
+
+- ``off``: registration off (``transfer_t`` 0) and no learned steering: the flow's own context
+  encoder (eqs. 1–5) alone;
+- ``learned``: registration off, the shipped learned steering (``planning.learned_steering``);
+- ``registration``: the planner's defaults (context transfer by registration, where learned
+  steering does not act).
+
+Figures: target-region hit rate of the published grasps (mean and standard error over the
+tasks) and their success in the executor.
 """
 
 from __future__ import annotations
@@ -16,20 +25,43 @@ from tqdm import tqdm
 
 from icgrasp_ros.bench.plan import successes_store
 from icgrasp_ros.evaluation.context import RegionTask, make_region_tasks
+from icgrasp_ros.evaluation.cross_instance import make_instance_tasks, make_stretch_tasks
+from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.planner import GraspPlanner
 
+MODES = {
+    "off": {"transfer_t": 0.0, "learned_steering": False},
+    "learned": {"transfer_t": 0.0, "learned_steering": True},
+    "registration": {"transfer_t": DEFAULTS.context_transfer, "learned_steering": False},
+}
+CONTEXT_FROM = ("same", "instance", "stretch")
 
-def _planner(policy, task: RegionTask, size: int, steer: bool) -> GraspPlanner:
-    store = successes_store(*task.context(size), capacity=64)
-    return GraspPlanner(policy, store, transfer_t=0.0, learned_steering=steer)
+
+def region_tasks(
+    source: str, objects: list[str], count: int, seed: int, dataset, min_hits: int
+) -> list[RegionTask]:
+    """``count`` tasks whose context is made on the scene's object (``same``), on another
+    procedural instance (``instance``; ``objects`` unused) or on the original of a stretched
+    twin (``stretch``)."""
+    if source == "same":
+        return make_region_tasks(objects, count, seed, dataset, min_hits)
+    if source == "instance":
+        return make_instance_tasks(count, seed, dataset)
+    if source == "stretch":
+        return make_stretch_tasks(objects, count, seed, dataset, min_hits)
+    raise ValueError(f"context source must be one of {CONTEXT_FROM}, got {source!r}")
 
 
-def _hit(policy, task: RegionTask, size: int, steer: bool, grasps: int) -> float:
-    planner = _planner(policy, task, size, steer)
-    if steer and size and planner.steering is None:
+def _run(policy, task: RegionTask, size: int, mode: str, grasps: int) -> tuple[float, list]:
+    """Hit rate and per-grasp success of one plan with ``size`` context entries in ``mode``."""
+    planner = GraspPlanner(
+        policy, successes_store(*task.context(size), capacity=64), **MODES[mode]
+    )
+    if mode == "learned" and size and planner.steering is None:
         raise ValueError("no learned steering ships for this checkpoint")
     result = planner.plan(task.world_cloud(), grasps, policy.config.flow_steps, task.scene.seed)
-    return float(task.hits(result.poses, result.widths).mean())
+    outcomes = task.scene.executor().execute_many(result.poses, result.widths)
+    return float(task.hits(result.poses, result.widths).mean()), [r.success for r in outcomes]
 
 
 def bench_steering(
@@ -41,20 +73,34 @@ def bench_steering(
     dataset: str | Path,
     grasps: int = 32,
     progress: bool = True,
+    context_from: str = "same",
+    modes: tuple[str, ...] = tuple(MODES),
 ) -> dict:
-    """Hit rates by set, context size and mode ('off' / 'learned'), with their standard errors."""
-    result = {"seed": seed, "tasks": tasks, "grasps": grasps, "sizes": list(sizes), "sets": {}}
+    """Hit rates (with standard errors) and success by set, mode and context size (keys
+    ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once)."""
+    result = {
+        "seed": seed,
+        "tasks": tasks,
+        "grasps": grasps,
+        "sizes": list(sizes),
+        "context_from": context_from,
+        "sets": {},
+    }
     for name, objects in sets.items():
-        region_tasks = make_region_tasks(objects, tasks, seed, dataset, max(sizes))
-        hits = {f"{mode}_{k}": [] for mode in ("off", "learned") for k in sizes}
-        for task in tqdm(region_tasks, desc=f"steering {name}", disable=not progress):
+        todo = region_tasks(context_from, objects, tasks, seed, dataset, max(sizes))
+        hits = {f"{m}_{k}": [] for m in modes for k in sizes}
+        success = {key: [] for key in hits}
+        for task in tqdm(todo, desc=f"steering {name}", disable=not progress):
             for k in sizes:
-                hits[f"off_{k}"].append(_hit(policy, task, k, False, grasps))
-                learned = _hit(policy, task, k, True, grasps) if k else hits[f"off_{k}"][-1]
-                hits[f"learned_{k}"].append(learned)
+                once = _run(policy, task, k, modes[0], grasps) if not k else None
+                for m in modes:
+                    hit, ok = once or _run(policy, task, k, m, grasps)
+                    hits[f"{m}_{k}"].append(hit)
+                    success[f"{m}_{k}"] += ok
         result["sets"][name] = {
-            "tasks": len(region_tasks),
+            "tasks": len(todo),
             "hit": {key: float(np.mean(v)) for key, v in hits.items()},
             "hit_sem": {key: float(np.std(v) / np.sqrt(len(v))) for key, v in hits.items()},
+            "success": {key: float(np.mean(v)) if v else None for key, v in success.items()},
         }
     return result

@@ -168,8 +168,13 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
     from icgrasp_ros.sim.objects import resolve_objects
 
     policy = load_policy(args.checkpoint, args.threads)
-    sets = {spec: resolve_objects(spec) for spec in args.objects.split(";")}
+    sets = (
+        {"proc 10-19": []}
+        if args.context_from == "instance"
+        else {spec: resolve_objects(spec) for spec in args.objects.split(";")}
+    )
     sizes = tuple(int(k) for k in args.context.split(","))
+    modes = tuple(args.modes.split(","))
     result = bench_steering(
         policy,
         sets,
@@ -179,10 +184,16 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
         args.dataset,
         args.grasps,
         not args.no_progress,
+        args.context_from,
+        modes,
     )
     lines = [
-        f"{name} context {k}: hit {r['hit'][f'off_{k}']:.3f} without, "
-        f"{r['hit'][f'learned_{k}']:.3f} with learned steering ({r['tasks']} tasks)"
+        f"{name} context {k}: "
+        + ", ".join(
+            f"{m} hit {r['hit'][f'{m}_{k}']:.3f} success {r['success'][f'{m}_{k}']:.3f}"
+            for m in modes
+        )
+        + f" ({r['tasks']} tasks)"
         for name, r in result["sets"].items()
         for k in sizes
     ]
@@ -349,9 +360,28 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bv.set_defaults(func=_cmd_bench_view_pairs)
     bst = bench_sub.add_parser(
         "steering",
-        help="region hit rate with registration off, with and without the learned steering",
+        help="region hit rate and success by context size: the flow's context encoder alone, "
+        "the learned steering, registration; the context on the same object or another",
     )
-    bst.add_argument("--objects", default="id;ood", help="object sets separated by ';'")
+    bst.add_argument(
+        "--objects",
+        default="id;ood",
+        help="object sets separated by ';' (for --context-from stretch: the originals)",
+    )
+    bst.add_argument(
+        "--context-from",
+        default="same",
+        choices=("same", "instance", "stretch"),
+        help="where the context grasps were made: the scene's object, a training instance of "
+        "its procedural family (scenes on instances 10-19, named regions), or the original of "
+        "the stretched twin the scene shows",
+    )
+    bst.add_argument(
+        "--modes",
+        default="off,learned,registration",
+        help="comma-separated: off (context encoder alone), learned (learned steering), "
+        "registration (the planner's defaults)",
+    )
     bst.add_argument("--scenes", type=int, default=30, help="region tasks per set")
     bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
     bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")

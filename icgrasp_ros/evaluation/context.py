@@ -30,6 +30,7 @@ from icgrasp_ros.planning.context_affinity import entry_shapes, grasp_affinity
 from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.ranking import rank_against_cloud, scorer_of
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
+from icgrasp_ros.sim.objects import GraspObject
 from icgrasp_ros.sim.regions import grasp_hits, sample_region
 
 SURFACE_POINTS = 2048
@@ -48,6 +49,9 @@ class RegionTask:
     region: np.ndarray  # (P,) target-region mask
     grasp_poses: np.ndarray  # (H, 4, 4) verified grasps hitting the region, object frame
     grasp_widths: np.ndarray  # (H,)
+    # the object the context grasps were made on (another instance, a stretched twin); None:
+    # the scene's own object
+    source: GraspObject | None = None
 
     def world_cloud(self) -> np.ndarray:
         P = self.scene.pose
@@ -65,9 +69,10 @@ class RegionTask:
         h = len(self.grasp_widths)
         order = rng.permutation(h) if h >= size else rng.choice(h, size)
         clouds, poses = [], []
+        source = self.source or self.scene.obj
         for k, i in enumerate(order[:size]):
             Q, r = self._entry_pose(k)
-            pts, _ = self.scene.obj.sample_surface(SURFACE_POINTS, r)
+            pts, _ = source.sample_surface(SURFACE_POINTS, r)
             clouds.append(pts @ Q[:3, :3].T + Q[:3, 3])
             poses.append(Q @ self.grasp_poses[i])
         return clouds, np.array(poses).reshape(-1, 4, 4), self.grasp_widths[order[:size]]
@@ -79,7 +84,8 @@ class RegionTask:
 
     def true_motions(self, size: int) -> np.ndarray:
         """(size, 4, 4): the rigid motion taking each context entry's cloud onto this scene's
-        (what registration estimates; ``bench transfer`` measures it against them)."""
+        (what registration estimates; ``bench transfer`` measures it against them), for a task
+        whose context is on the scene's own object."""
         return np.array(
             [self.scene.pose @ np.linalg.inv(self._entry_pose(k)[0]) for k in range(size)]
         ).reshape(-1, 4, 4)
@@ -102,26 +108,39 @@ def make_region_tasks(
             break
         name = scene.obj.name
         if name not in cache:
-            path = file_for(Path(dataset_dir), name)
-            og = load_object_grasps(path) if path.exists() else None
-            cache[name] = og.grasps if og is not None and not og.error and len(og.grasps) else None
+            cache[name] = dataset_grasps(dataset_dir, name)
         grasps = cache[name]
         if grasps is None:
             continue
         rng = np.random.default_rng(zlib.crc32(f"region:{scene.seed}".encode()))
         surface, _ = scene.obj.sample_surface(SURFACE_POINTS, rng)
-        best = None
-        for _ in range(REGION_TRIES):
-            region = sample_region(surface, rng)
-            hit = np.flatnonzero(grasp_hits(surface, region, grasps.poses, grasps.widths))
-            if best is None or len(hit) > len(best[1]):
-                best = (region, hit)
-            if len(hit) >= min_hits:
-                break
-        region, hit = best
+        region, hit = pick_region(surface, grasps, rng, min_hits)
         if len(hit) >= 2:
             tasks.append(RegionTask(scene, surface, region, grasps.poses[hit], grasps.widths[hit]))
     return tasks
+
+
+def dataset_grasps(dataset_dir: str | Path, name: str):
+    """The verified grasps of ``name`` in the dataset (``dataset.Grasps``), or None."""
+    path = file_for(Path(dataset_dir), name)
+    og = load_object_grasps(path) if path.exists() else None
+    return og.grasps if og is not None and not og.error and len(og.grasps) else None
+
+
+def pick_region(
+    surface: np.ndarray, grasps, rng: np.random.Generator, min_hits: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The first of up to REGION_TRIES random regions on ``surface`` with ``min_hits`` of
+    ``grasps`` hitting it, else the one with the most: (region mask, indices of its grasps)."""
+    best = None
+    for _ in range(REGION_TRIES):
+        region = sample_region(surface, rng)
+        hit = np.flatnonzero(grasp_hits(surface, region, grasps.poses, grasps.widths))
+        if best is None or len(hit) > len(best[1]):
+            best = (region, hit)
+        if len(hit) >= min_hits:
+            break
+    return best
 
 
 @dataclass
@@ -211,13 +230,28 @@ def evaluate_context(
     transfer_t: float = 0.0,
 ) -> dict:
     """Table I (hit rate mean/std over scenes) and Table II (success over all grasps) for one
-    object set, with the ``wo`` column from ``baseline`` (no context encoder) when given; also
-    hit rate and success of the best ``top_k`` by the planner's ranking (what a robot runs), and
-    each scene's object and hit rate by context size (``per_scene``).
+    object set (``evaluate_tasks`` on ``make_region_tasks``)."""
+    tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
+    return evaluate_tasks(policy, baseline, tasks, sizes, num_grasps, progress, top_k, transfer_t)
+
+
+def evaluate_tasks(
+    policy,
+    baseline,
+    tasks: list[RegionTask],
+    sizes: tuple[int, ...],
+    num_grasps: int,
+    progress: bool = True,
+    top_k: int = 4,
+    transfer_t: float = 0.0,
+) -> dict:
+    """Hit rate (mean/std over ``tasks``) and success over all grasps by context size, with the
+    ``wo`` column from ``baseline`` (no context encoder) when given; also hit rate and success
+    of the best ``top_k`` by the planner's ranking (what a robot runs), and each scene's object
+    and hit rate by context size (``per_scene``).
     ``transfer_t`` > 0 plans with context transfer from that flow time, as the planner does."""
     from tqdm import tqdm
 
-    tasks = make_region_tasks(names, num_scenes, seed, dataset_dir, max(sizes))
     hit, ok, top_hit, top_ok = ({b: [] for b in sizes} for _ in range(4))
     wo_ok, wo_hit, per_scene = [], [], []
     for task in tqdm(tasks, desc="context eval", unit="scene", disable=not progress):

@@ -217,6 +217,19 @@ def load_object(name: str) -> GraspObject:
     )
 
 
+def stretched(obj: GraspObject, scale: np.ndarray) -> GraspObject:
+    """``obj`` with each object-frame axis scaled by ``scale`` (3,): convex parts stay convex, the
+    named regions keep their parts, the mass scales with the volume (the same density). Named
+    ``<name>*sx,sy,sz``."""
+    scale = np.asarray(scale, dtype=np.float64)
+    if scale.shape != (3,) or np.any(scale <= 0):
+        raise ValueError(f"stretch needs three positive factors, got {scale}")
+    name = f"{obj.name}*" + ",".join(f"{v:.3f}" for v in scale)
+    return GraspObject(
+        name, [p * scale for p in obj.parts], obj.mass * float(np.prod(scale)), dict(obj.regions)
+    )
+
+
 def random_urdf_name(index: int) -> str:
     return f"rand/{index:04d}"
 
