@@ -7,7 +7,9 @@ those enter the context. With ``--demonstrations N``, after round 0 the context 
 N grasps that hit the task region and hold in the object's current pose are published on
 ``grasp_success`` by hand, as a user would; round 1 plans the next grasps on the object as it
 was demonstrated on (a fresh camera view), later rounds in new poses show where the planner
-goes from there.
+goes from there. ``--demonstrate-on instance`` gives the demonstrations on another instance of
+the object's family instead (a mug the user has at hand steering grasps on a new mug); every
+round is then in a new pose.
 In task mode each round also records whether its pose allows the task at all (``_reachable``:
 a mug's handle under it allows no grasp), and the round means give task hit and success over
 the poses that do, beside those over all.
@@ -28,7 +30,13 @@ from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import TABLE_PLANE
-from icgrasp_ros.sim.objects import BrokenMeshError, load_object, resolve_objects
+from icgrasp_ros.sim.objects import (
+    PROC_PER_FAMILY,
+    BrokenMeshError,
+    load_object,
+    resolve_objects,
+)
+from icgrasp_ros.sim.procedural import parse_procedural_name, procedural_name
 from icgrasp_ros.sim.regions import grasp_hits
 
 WORST_FRACTION = 0.2  # the objects whose round 0 is worst, reported apart
@@ -56,6 +64,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="after round 0, clear the context and publish this many verified in-region grasps; "
         "round 1 then plans on the object as demonstrated (a fresh view), later rounds in new "
         "poses",
+    )
+    parser.add_argument(
+        "--demonstrate-on",
+        default="same",
+        help="the object the demonstrations are given on: same (the object itself; round 1 "
+        "plans on it as demonstrated), instance (another instance of its procedural family "
+        "with dataset grasps, seeded; every round in a new pose), or an object name",
     )
     parser.add_argument(
         "--selection",
@@ -178,6 +193,19 @@ def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
     return loop.demonstrate(poses) if len(poses) else 0
 
 
+def demonstration_object(name: str, demonstrate_on: str, seed: int) -> str:
+    """The object the demonstrations for ``name`` are given on: ``name`` itself (``same``), a
+    seeded other instance of its procedural family among the dataset's (``instance``;
+    ValueError for an object outside the procedural families), or the named object."""
+    if demonstrate_on == "same":
+        return name
+    if demonstrate_on != "instance":
+        return demonstrate_on
+    family, index = parse_procedural_name(name)
+    others = [i for i in range(PROC_PER_FAMILY) if i != index]
+    return procedural_name(family, int(np.random.default_rng(seed).choice(others)))
+
+
 def self_improve(args: argparse.Namespace) -> dict:
     names = draw_objects(args.objects, args.num_objects, args.seed)
     planner = {
@@ -195,11 +223,12 @@ def self_improve(args: argparse.Namespace) -> dict:
         print(HEADER, file=sys.stderr, flush=True)
     with ClosedLoop(planner, sim, args.timeout) as loop:
         for k, name in enumerate(names):
+            shown_on = demonstration_object(name, args.demonstrate_on, args.seed + k)
             loop.clear_context()
             rows = []
             for r in range(args.rounds):
                 # the next grasps: the object as demonstrated
-                in_place = bool(args.demonstrations) and r == 1
+                in_place = bool(args.demonstrations) and r == 1 and shown_on == name
                 if in_place:
                     loop.sim.reset(keep_pose=True)
                 rows.append(
@@ -209,6 +238,8 @@ def self_improve(args: argparse.Namespace) -> dict:
                     )
                 )
                 if r == 0 and args.demonstrations:
+                    if shown_on != name:
+                        loop.sim.reset(shown_on)
                     _demonstrate(loop, args.dataset, args.demonstrations, args.seed + k)
                 if not args.quiet:
                     print(format_row(rows[-1]), file=sys.stderr, flush=True)
@@ -266,6 +297,7 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
         "objects": [obj[0].object for obj in per_object],
         "task_region": args.task,
         "demonstrations": args.demonstrations,
+        "demonstrate_on": args.demonstrate_on,
         "selection": args.selection,
         "context_size": args.context_size,
         "context_transfer": args.transfer_t,

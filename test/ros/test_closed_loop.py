@@ -185,3 +185,42 @@ def test_round_means_over_reachable_poses_leave_the_others_out():
     ] == pytest.approx(0.625)
     plain = [[EpisodeRow(0, "a", 0, 4, 1.0, 1.0, 1.0, 10.0)]]
     assert "task_hit_reachable" not in _round_means(plain, 1)[0]
+
+
+def test_demonstration_object_is_another_instance_of_the_family():
+    from icgrasp_ros.ros.experiment import demonstration_object
+    from icgrasp_ros.sim.procedural import parse_procedural_name
+
+    assert demonstration_object("proc/mug_013", "same", seed=0) == "proc/mug_013"
+    assert demonstration_object("proc/mug_013", "proc/mug_002", seed=0) == "proc/mug_002"
+    drawn = {demonstration_object("proc/mug_003", "instance", seed) for seed in range(20)}
+    assert all(parse_procedural_name(n)[0] == "mug" for n in drawn)
+    assert "proc/mug_003" not in drawn and len(drawn) > 3
+    assert all(parse_procedural_name(n)[1] < 10 for n in drawn)  # they have dataset grasps
+    with pytest.raises(ValueError):
+        demonstration_object("rand/0800", "instance", seed=0)
+
+
+def test_demonstrations_on_another_instance_steer_the_next_rounds(monkeypatch):
+    from icgrasp_ros.ros import experiment
+
+    shown_on, demonstrate = [], experiment._demonstrate
+
+    def recorded(loop, dataset, count, seed):
+        shown_on.append(loop.sim.obj.name)
+        return demonstrate(loop, dataset, count, seed)
+
+    monkeypatch.setattr(experiment, "_demonstrate", recorded)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(
+        "--objects proc/mug_012 --num-objects 1 --rounds 2 --execute-top-k 2 --num-grasps 8 "
+        "--checkpoint base --task handle --demonstrations 2 --demonstrate-on instance "
+        f"--dataset {DATASET} --quiet".split()
+    )
+    result = self_improve(args)
+    assert len(shown_on) == 1 and shown_on[0].startswith("proc/mug_0")
+    assert shown_on[0] != "proc/mug_012"
+    rows = result["per_object"][0]
+    assert [r["object"] for r in rows] == ["proc/mug_012"] * 2  # rounds on the new mug
+    assert rows[1]["context"] == 2 and result["demonstrate_on"] == "instance"
