@@ -3,8 +3,9 @@
 The table evaluation (``evaluation.table``: objects at rest, one robot-camera view) with the
 whole planner and with one stage taken out at a time, on the same seeded scenes: the top-up
 batches (``plane_topup`` 0), the turn of grasps through the table (dropped instead), the
-learned success scorer (ranking by consensus and contact instead), and the flow alone (its
-first sample above the table, no clearance, no ranking).
+clearance step's moves (the flow's grasps published unmoved, ranked as cleared), the learned
+success scorer (ranking by consensus and contact instead), and the flow alone (its first sample
+above the table, no clearance, no ranking).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ VARIANTS = {
     "planner (all stages)": ({}, True),
     "without top-up": ({"topup": 0}, True),
     "without table turn": ({"turn": False}, True),
+    "without clearance moves": ({"refine": False}, True),
     "without success scorer": ({}, False),
 }
 FLOW_ONLY = "flow only (first sample above the table)"

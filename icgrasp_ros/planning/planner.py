@@ -96,7 +96,9 @@ class GraspPlanner:
     ``learned_steering``: start with the shipped ``steering`` scorer if it fits the policy, and
     ``steer_factor``: how many times the asked number the flow samples for it to choose from;
     ``sampler``: the flow's integrator (``flow_matching.SAMPLERS``); ``turn``: turn grasps
-    through the support plane off it (False: drop them, the stage's ablation)."""
+    through the support plane off it (False: drop them, the stage's ablation); ``refine``:
+    publish the grasps as the clearance step moved them (False: as the flow made them, ranked
+    the same, the stage's ablation)."""
 
     def __init__(
         self,
@@ -113,10 +115,12 @@ class GraspPlanner:
         learned_steering: bool = DEFAULTS.learned_steering,
         sampler: str = DEFAULTS.flow_sampler,
         turn: bool = True,
+        refine: bool = True,
     ):
         self.policy = policy
         self.sampler = sampler
         self.turn = turn
+        self.refine = refine
         self.steer_factor = steer_factor
         self.steering = shipped_steering(policy) if learned_steering else None
         self.steering_cache = SteeringCache()
@@ -204,6 +208,7 @@ class GraspPlanner:
             support_plane,
             scorer_of(self.policy, encoded),
             held,
+            self.refine,
         )
         if exploring:
             poses, widths, scores = spread_out(poses, widths, scores)

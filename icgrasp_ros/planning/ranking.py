@@ -131,11 +131,13 @@ def rank_against_cloud(
     plane: np.ndarray | None = None,
     success_of: SuccessOf | None = None,
     held: np.ndarray | None = None,
+    refine: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
     them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
     cleared grasps if given, else ``success_of`` if given; plus 1 where the mask ``held`` is set
-    and the grasp is clear). Returns poses, widths, scores and the clear mask, in that order."""
+    and the grasp is clear). Returns poses, widths, scores and the clear mask, in that order:
+    the grasps as cleared, or with ``refine`` False as given (scored as cleared)."""
     refined, cues = clear_against_cloud(points, poses, widths, seed, plane)
     contact, consensus = cues[:, 0], cues[:, 2]
     success = (
@@ -150,7 +152,8 @@ def rank_against_cloud(
         scores = success if success is not None else 0.5 * (consensus + contact)
     scores = scores - (~refined.clear) + (refined.clear & held if held is not None else 0)
     order = np.argsort(-scores, kind="stable")
-    return refined.poses[order], refined.widths[order], scores[order], refined.clear[order]
+    out = (refined.poses, refined.widths) if refine else (poses, widths)
+    return out[0][order], out[1][order], scores[order], refined.clear[order]
 
 
 def held_in_place(carried: np.ndarray, stored: np.ndarray) -> np.ndarray:

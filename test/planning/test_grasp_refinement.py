@@ -173,3 +173,22 @@ def test_without_the_turn_grasps_through_the_plane_are_dropped_not_turned():
     kept, _, dropped = sample_above_plane(cloud, sample, 2, 0, TABLE, topup=0, turn=False)
     assert dropped == 1 and len(kept) == 1
     np.testing.assert_allclose(kept[0], from_above)
+
+
+def test_without_refinement_the_ranking_publishes_the_grasps_unmoved_in_the_same_order():
+    from icgrasp_ros.planning.ranking import rank_against_cloud
+
+    rng = np.random.default_rng(2)
+    box = rng.uniform([-0.02, -0.03, 0.0], [0.02, 0.03, 0.05], (400, 3))
+    tcps = box[rng.integers(len(box), size=40)] + rng.normal(0, 0.005, (40, 3))
+    poses = np.stack([grasp_at(p, R) for p, R in zip(tcps, random_rotations(40, rng))])
+    widths = rng.uniform(0.01, 0.04, 40)
+    moved, moved_w, scores, clear = rank_against_cloud(box, poses, widths, seed=0)
+    kept, kept_w, same_scores, same_clear = rank_against_cloud(
+        box, poses, widths, seed=0, refine=False
+    )
+    np.testing.assert_array_equal(scores, same_scores)
+    np.testing.assert_array_equal(clear, same_clear)
+    order = [int(np.flatnonzero((poses == P).all((1, 2)))[0]) for P in kept]  # each an input
+    np.testing.assert_array_equal(kept_w, widths[order])
+    assert not np.allclose(moved_w, kept_w)  # the clearance did move some of them
