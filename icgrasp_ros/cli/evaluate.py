@@ -61,9 +61,11 @@ def _eval_base(policy, args: argparse.Namespace, kinds: tuple[str, ...], result:
 def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
     """The table evaluation (``evaluation.table``) of every object set, in ``result["table"]``."""
     from icgrasp_ros.evaluation.table import evaluate_table
+    from icgrasp_ros.sim.camera import RobotView
     from icgrasp_ros.sim.objects import resolve_objects
 
     result["table"] = {}
+    result["edge_mix"] = args.edge_mix
     for spec in args.objects.split(";"):
         r = evaluate_table(
             policy,
@@ -73,6 +75,7 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
             args.seed,
             progress=not args.no_progress,
             steps=args.flow_steps,
+            view=RobotView(edge_mix=args.edge_mix),
         )
         result["table"][spec] = r
         print(

@@ -253,6 +253,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULTS.flow_steps,
         help="flow steps of the planner in the table evaluation (default: the planner's)",
     )
+    ev.add_argument(
+        "--edge-mix",
+        type=float,
+        default=0.0,
+        help="table evaluation: share of the object's edge pixels whose depth mixes with the "
+        "table behind them (flying pixels; 0: none)",
+    )
     ev.add_argument("--threads", type=int, default=2, help="torch threads")
     ev.add_argument(
         "--hold-time",

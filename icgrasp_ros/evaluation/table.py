@@ -49,9 +49,11 @@ def make_table_scenes(names: list[str], num_scenes: int, seed: int) -> list[Eval
     return scenes
 
 
-def table_cloud(scene: EvalScene, executor: GraspExecutor) -> np.ndarray:
+def table_cloud(
+    scene: EvalScene, executor: GraspExecutor, view: RobotView = RobotView()
+) -> np.ndarray:
     """The scene's one robot-camera view (N, 3, world frame), seeded by the scene."""
-    return RobotView().capture(executor, np.random.default_rng(scene.seed + 1))
+    return view.capture(executor, np.random.default_rng(scene.seed + 1))
 
 
 def policy_cloud(policy, cloud: np.ndarray, seed: int) -> np.ndarray:
@@ -90,12 +92,14 @@ def evaluate_table(
     progress: bool = True,
     planner_options: dict | None = None,
     steps: int = DEFAULTS.flow_steps,
+    view: RobotView = RobotView(),
 ) -> dict:
     """Raw, planner and antipodal success on ``num_scenes`` table scenes (module docstring);
     ``raw_first_success``: the first raw sample that stays above the table, what the flow gives
     with no stage but the table check.
     ``planner_options``: keyword arguments of ``GraspPlanner`` (e.g. ``topup=0`` to ablate a
-    stage); ``steps``: the planner's flow steps (the raw samples take the policy's own). A plan
+    stage); ``steps``: the planner's flow steps (the raw samples take the policy's own);
+    ``view``: the camera (e.g. with edge artefacts, ``RobotView.edge_mix``). A plan
     that publishes nothing counts as a failed first grasp (``empty`` counts them); a view the
     policy cannot use skips the scene with a warning (``skipped``)."""
     from tqdm import tqdm
@@ -110,7 +114,7 @@ def evaluate_table(
         disable=not progress,
     ):
         ex = scene.executor()
-        cloud = table_cloud(scene, ex)
+        cloud = table_cloud(scene, ex, view)
         seen = policy_cloud(policy, cloud, scene.seed)
         encoded = encode_or_skip(policy, seen, scene, TABLE, tqdm.write)
         if encoded is None:

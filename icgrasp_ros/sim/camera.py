@@ -10,7 +10,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from icgrasp_ros.sim.executor import GraspExecutor
+from icgrasp_ros.sim.executor import TABLE_PLANE, GraspExecutor
+
+EDGE_JUMP = 0.02  # m of depth between neighbouring pixels that makes an edge
 
 
 @dataclass(frozen=True)
@@ -22,6 +24,9 @@ class DepthCamera:
     fov_deg: float = 45.0
     noise_std: float = 0.0  # m, Gaussian depth noise along each ray
     max_range: float = 3.0  # m
+    # share of the object's edge pixels (next to the table over EDGE_JUMP m further) whose
+    # return mixes both surfaces: a depth anywhere between them ("flying pixels")
+    edge_mix: float = 0.0
 
     def ray_directions(self, eye: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Unit ray directions (H*W, 3) in the world frame, looking from ``eye`` at ``target``."""
@@ -67,12 +72,42 @@ class DepthCamera:
             self.max_range,
         )
         hit = np.isin(geom, list(executor.object_geoms))
+        if self.edge_mix > 0:
+            # the table behind a pixel caps how far its return can fly
+            normal, offset = np.asarray(TABLE_PLANE[:3]), TABLE_PLANE[3]
+            along = dirs @ normal
+            behind = np.where(along < 0, -(eye @ normal + offset) / np.minimum(along, -1e-9), 0)
+            dist = self._mixed_edges(dist, hit, behind, rng or np.random.default_rng(0))
         depth = dist[hit]
         if self.noise_std > 0:
             depth = depth + (rng or np.random.default_rng(0)).normal(
                 0.0, self.noise_std, depth.shape
             )
         return eye + depth[:, None] * dirs[hit]
+
+    def _mixed_edges(
+        self, dist: np.ndarray, hit: np.ndarray, behind: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Ray distances (H*W,) with ``edge_mix`` of the object pixels that border a farther
+        background return (4-neighbours, a jump over EDGE_JUMP) moved a uniform share of the way
+        to it, as a sensor averaging both surfaces in one pixel reports, but not past the table
+        along their own ray (``behind``: its distance there, 0 where the ray never meets it)."""
+        image = dist.reshape(self.height, self.width)
+        on = hit.reshape(image.shape)
+        far = np.zeros(image.shape)
+        for axis, step in ((0, 1), (0, -1), (1, 1), (1, -1)):
+            nb, nb_on = np.roll(image, step, axis), np.roll(on, step, axis)
+            valid = ~nb_on & (nb > 0) & (nb - image > EDGE_JUMP)
+            # rolled-in borders are not neighbours
+            edge = [slice(None), slice(None)]
+            edge[axis] = 0 if step == 1 else -1
+            valid[tuple(edge)] = False
+            far = np.where(valid & on & (nb > far), nb, far)
+        far = np.minimum(far, behind.reshape(image.shape))
+        mix = (far > image) & (rng.random(image.shape) < self.edge_mix)
+        out = image.copy()
+        out[mix] += rng.random(int(mix.sum())) * (far[mix] - image[mix])
+        return out.reshape(-1)
 
 
 def viewpoints(
@@ -95,19 +130,22 @@ def viewpoints(
 class RobotView:
     """Where a robot's depth camera looks at an object on the table from, and what it loses:
     ``distance`` (m) from the object, elevation (deg) above the table, any azimuth, depth noise
-    ``noise_std`` (m) along each ray and a share ``missing`` of returns dropped."""
+    ``noise_std`` (m) along each ray, a share ``missing`` of returns dropped and a share
+    ``edge_mix`` of the edge pixels mixed with the table behind them (``DepthCamera``)."""
 
     distance: tuple[float, float] = (0.4, 0.9)
     elevation_deg: tuple[float, float] = (20.0, 75.0)
     noise_std: float = 0.002
     missing: float = 0.05
+    edge_mix: float = 0.0
 
     def capture(self, executor: GraspExecutor, rng: np.random.Generator) -> np.ndarray:
         """The object's points (N, 3, world frame) seen from one random robot viewpoint."""
         centre = executor.scene.pose[:3, 3]
         distance = rng.uniform(*self.distance)
         eye = viewpoints(1, rng, centre, distance, *self.elevation_deg)[0]
-        seen = DepthCamera(noise_std=self.noise_std).capture(executor, eye, centre, rng)
+        camera = DepthCamera(noise_std=self.noise_std, edge_mix=self.edge_mix)
+        seen = camera.capture(executor, eye, centre, rng)
         return seen[rng.random(len(seen)) >= self.missing]
 
 

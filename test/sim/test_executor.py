@@ -135,6 +135,28 @@ def test_camera_noise_is_seeded(box):
     np.testing.assert_array_equal(a, b)
 
 
+def test_edge_pixels_fly_towards_the_table_behind_them_and_nowhere_else(box):
+    """With edge mixing, only points on the object's silhouette move, each along its ray to a
+    depth between the object and the table; without it the view is unchanged."""
+    pose = make_pose(np.eye(3), np.array([0, 0, BOX_SIZE[2] / 2]))
+    ex = GraspExecutor(Scene(box, pose, table=True))
+    eye, centre = np.array([0.3, 0.1, 0.25]), pose[:3, 3]
+    plain = DepthCamera(width=80, height=60).capture(ex, eye, centre, np.random.default_rng(0))
+    again = DepthCamera(width=80, height=60, edge_mix=0.0).capture(ex, eye, centre)
+    np.testing.assert_array_equal(plain, again)
+    mixed = DepthCamera(width=80, height=60, edge_mix=1.0).capture(
+        ex, eye, centre, np.random.default_rng(0)
+    )
+    assert mixed.shape == plain.shape  # the same rays hit the object
+    moved = np.linalg.norm(mixed - plain, axis=1) > 1e-9
+    assert 0 < moved.sum() < 0.3 * len(plain)  # the silhouette only
+    farther = np.linalg.norm(mixed - eye, axis=1) - np.linalg.norm(plain - eye, axis=1)
+    assert np.all(farther[moved] > 0)  # towards the table behind
+    local = np.abs(mixed[moved] - centre) - np.array(BOX_SIZE) / 2
+    assert np.mean(local.max(axis=1) > 1e-3) > 0.5  # most leave the box's surface
+    assert mixed[:, 2].min() > -1e-6  # never under the table
+
+
 def test_settled_pose_rests_on_table(box):
     pose = settle_on_table(box, random_rotations(1, np.random.default_rng(2))[0])
     corners = (box.parts[0] @ pose[:3, :3].T) + pose[:3, 3]
