@@ -147,3 +147,19 @@ def test_two_process_ddp_training(one_object, tmp_path):
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert GraspPolicy.load(tmp_path / "ddp" / "last.pt").meta["step"] == 3
+
+
+def test_context_batches_train_on_the_posterior_over_the_region(one_object, tmp_path):
+    samples = load_samples(one_object, [OBJECT], seed=0, progress=False)
+    batch = draw_batch(samples, 3, 4, 128, 0.1, 0.0, np.random.default_rng(1), max_context=4)
+    s = samples[0]
+    for i, pool in enumerate(batch.pools):
+        # the pool is the region's grasps: every target is in it, and it is not all of them
+        p = batch.x1.p[4 * i : 4 * i + 4]
+        assert (p[:, None] - pool.p[None]).norm(dim=-1).min(1).values.max() < 1e-6
+        assert len(pool.w) < len(s.widths)
+    changes = dict(policy=TINY | {"context": True}, max_context=4, target="posterior")
+    cfg_path = _config(tmp_path / "c.yaml", one_object, 2, **changes)
+    train(TrainConfig.from_file(cfg_path), tmp_path / "run", progress=False)
+    rows = [json.loads(l) for l in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and all(np.isfinite(r["loss"]) for r in rows)
