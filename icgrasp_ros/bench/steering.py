@@ -13,7 +13,8 @@ context size, its store holding the context grasps as successes, in three modes:
   steering does not act).
 
 Figures: target-region hit rate of the published grasps (mean and standard error over the
-tasks) and their success in the executor.
+tasks) and their success in the executor; on full clouds, or with ``views`` on one camera view
+of the scene and one of every context entry.
 """
 
 from __future__ import annotations
@@ -52,14 +53,17 @@ def region_tasks(
     raise ValueError(f"context source must be one of {CONTEXT_FROM}, got {source!r}")
 
 
-def _run(policy, task: RegionTask, size: int, mode: str, grasps: int) -> tuple[float, list]:
-    """Hit rate and per-grasp success of one plan with ``size`` context entries in ``mode``."""
-    planner = GraspPlanner(
-        policy, successes_store(*task.context(size), capacity=64), **MODES[mode]
-    )
+def _run(
+    policy, task: RegionTask, size: int, mode: str, grasps: int, view: bool
+) -> tuple[float, list]:
+    """Hit rate and per-grasp success of one plan with ``size`` context entries in ``mode``, on
+    full clouds or (``view``) single camera views of the scene and of every context entry."""
+    store = successes_store(*task.context(size, view), capacity=64)
+    planner = GraspPlanner(policy, store, **MODES[mode])
     if mode == "learned" and size and planner.steering is None:
         raise ValueError("no learned steering ships for this checkpoint")
-    result = planner.plan(task.world_cloud(), grasps, policy.config.flow_steps, task.scene.seed)
+    cloud = task.world_cloud(view)
+    result = planner.plan(cloud, grasps, policy.config.flow_steps, task.scene.seed)
     outcomes = task.scene.executor().execute_many(result.poses, result.widths)
     return float(task.hits(result.poses, result.widths).mean()), [r.success for r in outcomes]
 
@@ -75,15 +79,18 @@ def bench_steering(
     progress: bool = True,
     context_from: str = "same",
     modes: tuple[str, ...] = tuple(MODES),
+    views: bool = False,
 ) -> dict:
     """Hit rates (with standard errors) and success by set, mode and context size (keys
-    ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once)."""
+    ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once); ``views``:
+    single camera views instead of full clouds."""
     result = {
         "seed": seed,
         "tasks": tasks,
         "grasps": grasps,
         "sizes": list(sizes),
         "context_from": context_from,
+        "clouds": "partial" if views else "full",
         "sets": {},
     }
     for name, objects in sets.items():
@@ -92,9 +99,9 @@ def bench_steering(
         success = {key: [] for key in hits}
         for task in tqdm(todo, desc=f"steering {name}", disable=not progress):
             for k in sizes:
-                once = _run(policy, task, k, modes[0], grasps) if not k else None
+                once = _run(policy, task, k, modes[0], grasps, views) if not k else None
                 for m in modes:
-                    hit, ok = once or _run(policy, task, k, m, grasps)
+                    hit, ok = once or _run(policy, task, k, m, grasps, views)
                     hits[f"{m}_{k}"].append(hit)
                     success[f"{m}_{k}"] += ok
         result["sets"][name] = {

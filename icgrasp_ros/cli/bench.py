@@ -186,6 +186,7 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
         not args.no_progress,
         args.context_from,
         modes,
+        args.clouds == "partial",
     )
     lines = [
         f"{name} context {k}: "
@@ -375,6 +376,12 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
         help="where the context grasps were made: the scene's object, a training instance of "
         "its procedural family (scenes on instances 10-19, named regions), or the original of "
         "the stretched twin the scene shows",
+    )
+    bst.add_argument(
+        "--clouds",
+        default="full",
+        choices=("full", "partial"),
+        help="full surface clouds, or one camera view of the scene and of every context entry",
     )
     bst.add_argument(
         "--modes",

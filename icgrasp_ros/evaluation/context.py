@@ -29,7 +29,9 @@ from icgrasp_ros.model.context_encoder import ContextQueries
 from icgrasp_ros.planning.context_affinity import entry_shapes, grasp_affinity
 from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.ranking import rank_against_cloud, scorer_of
+from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
+from icgrasp_ros.sim.executor import GraspExecutor, Scene
 from icgrasp_ros.sim.objects import GraspObject
 from icgrasp_ros.sim.regions import grasp_hits, sample_region
 
@@ -53,7 +55,11 @@ class RegionTask:
     # the scene's own object
     source: GraspObject | None = None
 
-    def world_cloud(self) -> np.ndarray:
+    def world_cloud(self, view: bool = False) -> np.ndarray:
+        """The scene's cloud: the task's surface points in the scene pose, or with ``view`` one
+        camera view of the object (``EvalScene.cloud``'s partial cloud)."""
+        if view:
+            return self.scene.cloud("partial", self.scene.executor())
         P = self.scene.pose
         return self.surface @ P[:3, :3].T + P[:3, 3]
 
@@ -62,9 +68,13 @@ class RegionTask:
         local = np.linalg.inv(self.scene.pose) @ poses
         return grasp_hits(self.surface, self.region, local, widths)
 
-    def context(self, size: int) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    def context(
+        self, size: int, view: bool = False
+    ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
         """``size`` context entries (clouds, poses, widths), each in its own random pose and point
-        sampling; nested over sizes, drawn with replacement only if the region has fewer grasps."""
+        sampling (with ``view``: one camera view of the floating object in that pose, 1 mm
+        depth noise); nested over sizes, drawn with replacement only if the region has fewer
+        grasps."""
         rng = np.random.default_rng(self.scene.seed + 3)
         h = len(self.grasp_widths)
         order = rng.permutation(h) if h >= size else rng.choice(h, size)
@@ -72,8 +82,12 @@ class RegionTask:
         source = self.source or self.scene.obj
         for k, i in enumerate(order[:size]):
             Q, r = self._entry_pose(k)
-            pts, _ = source.sample_surface(SURFACE_POINTS, r)
-            clouds.append(pts @ Q[:3, :3].T + Q[:3, 3])
+            if view:
+                seen = GraspExecutor(Scene(source, Q, table=False))
+                clouds.append(capture_cloud(seen, 1, r, DepthCamera(noise_std=0.001)))
+            else:
+                pts, _ = source.sample_surface(SURFACE_POINTS, r)
+                clouds.append(pts @ Q[:3, :3].T + Q[:3, 3])
             poses.append(Q @ self.grasp_poses[i])
         return clouds, np.array(poses).reshape(-1, 4, 4), self.grasp_widths[order[:size]]
 

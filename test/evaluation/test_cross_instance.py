@@ -66,3 +66,19 @@ def test_instance_tasks_pair_an_unseen_instance_with_a_training_one():
     # seeded
     again = make_instance_tasks(6, seed=0, dataset_dir=DATASET)
     assert [t.scene.seed for t in again] == [t.scene.seed for t in tasks]
+
+
+def test_single_view_context_is_one_view_of_the_source_in_the_same_entry_poses():
+    task = make_stretch_tasks(["rand/0800"], 1, seed=0, dataset_dir=DATASET)[0]
+    full_clouds, full_poses, widths = task.context(3)
+    clouds, poses, view_widths = task.context(3, view=True)
+    np.testing.assert_array_equal(poses, full_poses)
+    np.testing.assert_array_equal(widths, view_widths)
+    for k, cloud in enumerate(clouds):
+        Q = task._entry_pose(k)[0]
+        local = (cloud - Q[:3, 3]) @ Q[:3, :3]
+        # on the original's surface (1 mm depth noise), a view rather than the whole surface
+        gap = np.min([np.max(local @ eq[:, :3].T + eq[:, 3], 1) for eq in task.source.planes], 0)
+        assert np.abs(gap).max() < 0.006 and 64 < len(cloud) != len(full_clouds[k])
+    scene_view = task.world_cloud(view=True)
+    assert len(scene_view) != len(task.world_cloud())
