@@ -40,13 +40,31 @@ def _commit() -> str | None:
         return None
 
 
+# the checkout as the command started: a long run's result is the code it imported then, not
+# what the tree holds when it ends
+_AT_START: dict = {}
+
+
+def record_start() -> None:
+    """Remember the commit and time now, as the command's start (the command line calls it)."""
+    _AT_START.setdefault("commit", _commit())
+    _AT_START.setdefault("started", _now())
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
 def provenance(argv: list[str] | None = None) -> dict:
-    """The provenance block of a result made by the command ``argv`` (default: this process's)."""
+    """The provenance block of a result made by the command ``argv`` (default: this process's):
+    the commit it started on (``record_start``; else the current one), its start and end."""
     args = sys.argv if argv is None else argv
+    started = {"started": _AT_START["started"]} if "started" in _AT_START else {}
     return {
         "command": " ".join(["icgrasp", *args[1:]] if argv is None else args),
-        "commit": _commit(),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "commit": _AT_START["commit"] if "commit" in _AT_START else _commit(),
+        **started,
+        "date": _now(),
         "versions": {p: _version(p) for p in PACKAGES} | {"python": platform.python_version()},
         "machine": {
             "cpus": os.cpu_count(),

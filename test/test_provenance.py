@@ -48,3 +48,14 @@ def test_every_result_json_has_a_provenance_block():
     for path in files:
         block = json.loads(path.read_text()).get("provenance")
         assert block and {"command", "commit", "date", "versions"} <= set(block), path.name
+
+
+def test_the_commit_is_the_one_the_command_started_on(monkeypatch):
+    from icgrasp_ros import provenance as prov
+
+    monkeypatch.setattr(prov, "_AT_START", {})
+    monkeypatch.setattr(prov, "_commit", lambda: "aaaa")
+    prov.record_start()
+    monkeypatch.setattr(prov, "_commit", lambda: "bbbb-dirty")  # edited while it ran
+    block = prov.provenance(["icgrasp", "eval"])
+    assert block["commit"] == "aaaa" and block["started"] <= block["date"]

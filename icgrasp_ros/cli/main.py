@@ -11,6 +11,7 @@ from icgrasp_ros.allocator import keep_freed_memory
 from icgrasp_ros.cli.bench import add_bench_parser
 from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json
 from icgrasp_ros.cli.evaluate import run_eval
+from icgrasp_ros.provenance import record_start
 
 
 def _cmd_dataset_build(args: argparse.Namespace) -> int:
@@ -304,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    record_start()
     if not args.default_allocator:
         keep_freed_memory()
     return args.func(args)
