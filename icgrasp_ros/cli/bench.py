@@ -6,7 +6,13 @@ import argparse
 from pathlib import Path
 
 from icgrasp_ros.cli.bench_quality import add_quality_parsers
-from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, load_policy, report
+from icgrasp_ros.cli.bench_steering import add_steering_parser
+from icgrasp_ros.cli.common import (
+    JSON_HELP,
+    load_policy,
+    registration_bench_args,
+    report,
+)
 
 
 def _cmd_bench_sim(args: argparse.Namespace) -> int:
@@ -154,53 +160,6 @@ def _share(x: float | None) -> str:
     return "-" if x is None else f"{x:.2f}"
 
 
-def _registration_bench_args(parser: argparse.ArgumentParser, seed: int) -> None:
-    """The options the registration benchmarks share: dataset, seed, threads, progress, JSON."""
-    parser.add_argument("--dataset", default=DEFAULT_DATASET, help="grasp dataset directory")
-    parser.add_argument("--seed", type=int, default=seed)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
-
-
-def _cmd_bench_steering(args: argparse.Namespace) -> int:
-    from icgrasp_ros.bench.steering import bench_steering
-    from icgrasp_ros.sim.objects import resolve_objects
-
-    policy = load_policy(args.checkpoint, args.threads)
-    sets = (
-        {"proc 10-19": []}
-        if args.context_from == "instance"
-        else {spec: resolve_objects(spec) for spec in args.objects.split(";")}
-    )
-    sizes = tuple(int(k) for k in args.context.split(","))
-    modes = tuple(args.modes.split(","))
-    result = bench_steering(
-        policy,
-        sets,
-        args.scenes,
-        sizes,
-        args.seed,
-        args.dataset,
-        args.grasps,
-        not args.no_progress,
-        args.context_from,
-        modes,
-        args.clouds == "partial",
-    )
-    lines = [
-        f"{name} context {k}: "
-        + ", ".join(
-            f"{m} hit {r['hit'][f'{m}_{k}']:.3f} success {r['success'][f'{m}_{k}']:.3f}"
-            for m in modes
-        )
-        + f" ({r['tasks']} tasks)"
-        for name, r in result["sets"].items()
-        for k in sizes
-    ]
-    return report(result, args.json, "\n".join(lines))
-
-
 def _cmd_bench_context_loss(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench.context_loss import context_loss
     from icgrasp_ros.sim.objects import resolve_objects
@@ -331,7 +290,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bt.add_argument(
         "--grasps", type=int, default=16, help="grasps planned per scene for --start-times"
     )
-    _registration_bench_args(bt, seed=0)
+    registration_bench_args(bt, seed=0)
     bt.set_defaults(func=_cmd_bench_transfer)
     bv = bench_sub.add_parser(
         "view-pairs",
@@ -357,44 +316,9 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
         help="leave out the support's normal: points one view could not see count against a "
         "motion",
     )
-    _registration_bench_args(bv, seed=7)
+    registration_bench_args(bv, seed=7)
     bv.set_defaults(func=_cmd_bench_view_pairs)
-    bst = bench_sub.add_parser(
-        "steering",
-        help="region hit rate and success by context size: the flow's context encoder alone, "
-        "the learned steering, registration; the context on the same object or another",
-    )
-    bst.add_argument(
-        "--objects",
-        default="id;ood",
-        help="object sets separated by ';' (for --context-from stretch: the originals)",
-    )
-    bst.add_argument(
-        "--context-from",
-        default="same",
-        choices=("same", "instance", "stretch"),
-        help="where the context grasps were made: the scene's object, a training instance of "
-        "its procedural family (scenes on instances 10-19, named regions), or the original of "
-        "the stretched twin the scene shows",
-    )
-    bst.add_argument(
-        "--clouds",
-        default="full",
-        choices=("full", "partial"),
-        help="full surface clouds, or one camera view of the scene and of every context entry",
-    )
-    bst.add_argument(
-        "--modes",
-        default="off,learned,registration",
-        help="comma-separated: off (context encoder alone), learned (learned steering), "
-        "registration (the planner's defaults)",
-    )
-    bst.add_argument("--scenes", type=int, default=30, help="region tasks per set")
-    bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
-    bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")
-    bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
-    _registration_bench_args(bst, seed=0)
-    bst.set_defaults(func=_cmd_bench_steering)
+    add_steering_parser(bench_sub)
     add_quality_parsers(bench_sub)
     bc = bench_sub.add_parser(
         "context-loss",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -36,3 +37,12 @@ def load_policy(name: str, threads: int):
 
     torch.set_num_threads(threads)
     return GraspPolicy.load(name)
+
+
+def registration_bench_args(parser: argparse.ArgumentParser, seed: int) -> None:
+    """The options the registration benchmarks share: dataset, seed, threads, progress, JSON."""
+    parser.add_argument("--dataset", default=DEFAULT_DATASET, help="grasp dataset directory")
+    parser.add_argument("--seed", type=int, default=seed)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)

@@ -35,7 +35,6 @@ from icgrasp_ros.sim.regions import grasp_hits, named_region_mask
 SOURCE_INSTANCES = range(0, 10)  # procedural instances in the training set
 TARGET_INSTANCES = range(10, 20)  # instances training never saw
 STRETCH = (0.85, 1.15)  # per-axis scale of a stretched twin
-CONTEXT_SOURCES = ("same", "instance", "stretch")
 
 
 def _scene(obj, seed: int) -> tuple[EvalScene, np.random.Generator]:

@@ -33,11 +33,14 @@ class FlowState:
     p: torch.Tensor  # (G, 3)
     w: torch.Tensor  # (G,)
 
+    def to(self, device: torch.device | str) -> "FlowState":
+        return FlowState(self.R.to(device), self.p.to(device), self.w.to(device))
+
 
 def sample_prior(n: int, generator: torch.Generator, noise_std: float) -> FlowState:
     R = random_rotations_torch(n, generator, torch.float32)
-    p = torch.randn(n, 3, generator=generator) * noise_std
-    w = torch.rand(n, generator=generator) * gripper.MAX_WIDTH
+    p = torch.randn(n, 3, generator=generator, device=generator.device) * noise_std
+    w = torch.rand(n, generator=generator, device=generator.device) * gripper.MAX_WIDTH
     return FlowState(R, p, w)
 
 

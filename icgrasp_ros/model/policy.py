@@ -199,7 +199,7 @@ class GraspPolicy(nn.Module):
         return self._queries_in_grasp_frames(self.encode_scene(graph), x)
 
     def _queries_in_grasp_frames(self, scene: EncodedScene, x: FlowState) -> ContextQueries:
-        q = self.joint_queries(scene, x, torch.ones(len(x.w)))
+        q = self.joint_queries(scene, x, torch.ones(len(x.w), device=x.w.device))
         local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
         return ContextQueries(local.pos, local.feat)
 

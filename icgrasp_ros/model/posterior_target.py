@@ -71,14 +71,15 @@ def posterior_displacement(
 def _twins(pools: list[FlowState]) -> tuple[torch.Tensor, ...]:
     """Candidates and their jaw twins padded to one length: R (S, 2K, 3, 3), p, w, valid."""
     size = max(len(pool.w) for pool in pools)
-    flip = ROT_Z_PI.double()
+    like = {"dtype": torch.float64, "device": pools[0].w.device}
+    flip = ROT_Z_PI.to(**like)
     R, p, w, valid = [], [], [], []
     for pool in pools:
         pad = size - len(pool.w)
-        Rs = torch.cat([pool.R.double(), torch.eye(3, dtype=torch.float64).expand(pad, 3, 3)])
-        ps = torch.cat([pool.p.double(), torch.zeros(pad, 3, dtype=torch.float64)])
-        ws = torch.cat([pool.w.double(), torch.zeros(pad, dtype=torch.float64)])
-        used = torch.arange(size) < len(pool.w)
+        Rs = torch.cat([pool.R.double(), torch.eye(3, **like).expand(pad, 3, 3)])
+        ps = torch.cat([pool.p.double(), torch.zeros(pad, 3, **like)])
+        ws = torch.cat([pool.w.double(), torch.zeros(pad, **like)])
+        used = torch.arange(size, device=like["device"]) < len(pool.w)
         R.append(torch.cat([Rs, Rs @ flip]))
         p.append(torch.cat([ps, ps]))
         w.append(torch.cat([ws, ws]))

@@ -9,6 +9,7 @@ atomically every ``checkpoint_every`` steps; ``--resume`` continues from them ex
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import time
@@ -35,8 +36,11 @@ from icgrasp_ros.model.posterior_target import posterior_displacement
 from icgrasp_ros.model.scene_encoder import build_scene_graph
 from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+from icgrasp_ros.training.plots import plot_losses
 
 TARGETS = ("sample", "posterior")
+DEVICES = ("cpu", "cuda")
+AMP = ("off", "bf16")
 
 
 @dataclass
@@ -73,6 +77,10 @@ class TrainConfig:
     val_table_scenes: int = 0
     threads: int = 2
     seed: int = 0
+    # "cpu" or "cuda"; amp "bf16" runs the forward pass in bfloat16 autocast (no loss scaling
+    # needed), "off" in float32
+    device: str = "cpu"
+    amp: str = "off"
 
     @classmethod
     def from_file(cls, path: str | Path) -> "TrainConfig":
@@ -81,8 +89,11 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"{path}: unknown training config keys {sorted(unknown)}")
         cfg = cls(**data)
-        if cfg.target not in TARGETS:
-            raise ValueError(f"{path}: target must be one of {TARGETS}, got {cfg.target!r}")
+        for key, allowed in (("target", TARGETS), ("device", DEVICES), ("amp", AMP)):
+            if getattr(cfg, key) not in allowed:
+                raise ValueError(
+                    f"{path}: {key} must be one of {allowed}, got {getattr(cfg, key)!r}"
+                )
         return cfg
 
 
@@ -95,23 +106,25 @@ def training_loss(
 ) -> torch.Tensor:
     """Flow-matching loss of one batch (``flow_matching.flow_loss``), conditioned on the batch's
     context when it has one (paper §III-B: trained end to end); ``target`` as in TrainConfig."""
-    cfg = policy.config
-    scene = policy.encode_scene(build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes))
-    x1 = batch.x1
+    cfg, device = policy.config, gen.device
+    graph = build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes).to(device)
+    scene = policy.encode_scene(graph)
+    x1 = batch.x1.to(device)
     x0 = sample_prior(len(x1.w), gen, cfg.noise_std)
     x1.R = nearest_symmetric(x0.R, x1.R)
-    t = torch.rand(len(x1.w), generator=gen) * T_MAX
+    t = torch.rand(len(x1.w), generator=gen, device=device) * T_MAX
     xt = interpolate(x0, x1, t)
-    context = None
+    context, mask = None, None
     if batch.context_x is not None:
         graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
-        context = policy.context_queries(graph, batch.context_x).per_scene(len(batch.clouds))
+        queries = policy.context_queries(graph.to(device), batch.context_x.to(device))
+        context, mask = queries.per_scene(len(batch.clouds)), batch.context_mask.to(device)
     goal = (
-        posterior_displacement(xt, t, x1, batch.pools, cfg.noise_std)
+        posterior_displacement(xt, t, x1, [p.to(device) for p in batch.pools], cfg.noise_std)
         if target == "posterior"
         else displacement(xt, x1)
     )
-    return flow_loss(policy.displacement(scene, xt, t, context, batch.context_mask), goal, t)
+    return flow_loss(policy.displacement(scene, xt, t, context, mask), goal, t)
 
 
 class Objective(torch.nn.Module):
@@ -152,38 +165,6 @@ def lr_at(step: int, cfg: TrainConfig) -> float:
     return warm * (cfg.lr_min + (cfg.lr - cfg.lr_min) * cos)
 
 
-def plot_losses(log_path: Path, out_png: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = [json.loads(l) for l in log_path.read_text().splitlines() if l.strip()]
-    steps = [r["step"] for r in rows if "loss" in r]
-    loss = [r["loss"] for r in rows if "loss" in r]
-    val = [(r["step"], r["val_success"]) for r in rows if "val_success" in r]
-    table = [(r["step"], r["val_table_raw"]) for r in rows if "val_table_raw" in r]
-    fig, ax = plt.subplots(figsize=(7, 4))
-    k = max(1, len(loss) // 100)
-    smooth = np.convolve(loss, np.ones(k) / k, mode="valid") if loss else []
-    ax.plot(steps[k - 1 :], smooth, label="flow loss (smoothed)")
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    if val:
-        ax2 = ax.twinx()
-        ax2.plot(*zip(*val), "o-", color="tab:green", label="raw, full clouds")
-        if table:
-            ax2.plot(*zip(*table), "s-", color="tab:red", label="raw, one view on the table")
-        ax2.set_ylim(0, 1)
-        ax2.set_ylabel("validation success")
-        ax2.legend(loc="upper right")
-    ax.set_title(log_path.parent.name)
-    fig.tight_layout()
-    fig.savefig(out_png, dpi=100)
-    plt.close(fig)
-
-
 def train(
     cfg: TrainConfig,
     out_dir: Path,
@@ -208,13 +189,16 @@ def train(
             f"initialised from {cfg.init_from}; new: {len(missing)} tensors "
             "(e.g. the context encoder)"
         )
+    device = _device(cfg.device)
+    policy.to(device)
     opt = torch.optim.AdamW(
         _param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay
     )
+    # the flow's noise is drawn where the model runs; a run resumes on the device kind it began
     step, rng, gen = (
         0,
         np.random.default_rng([cfg.seed, rank]),
-        torch.Generator().manual_seed(cfg.seed * 1000 + rank),
+        torch.Generator(device=device).manual_seed(cfg.seed * 1000 + rank),
     )
     state_path, ckpt_path, log_path = (
         out_dir / "train_state.pt",
@@ -264,7 +248,8 @@ def train(
             cfg.table_fraction,
             pc.support_margin,
         )
-        loss = model(batch, gen)
+        with torch.autocast(device.type, torch.bfloat16, enabled=cfg.amp == "bf16"):
+            loss = model(batch, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
@@ -281,7 +266,7 @@ def train(
             "elapsed_s": time.time() - start,
         }
         if step % cfg.val_every == 0 or step == cfg.steps:
-            row |= validate(policy, val_scenes, val_table, cfg.val_grasps, cfg.seed)
+            row |= validate(_on_cpu(policy), val_scenes, val_table, cfg.val_grasps, cfg.seed)
             tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
             if "val_table_raw" in row:
                 tqdm.write(f"step {step}: raw success on the table {row['val_table_raw']:.3f}")
@@ -294,6 +279,19 @@ def train(
     if world > 1:
         torch.distributed.barrier()
     return ckpt_path
+
+
+def _device(name: str) -> torch.device:
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device cuda: torch sees no CUDA device (train with device: cpu)")
+    return torch.device(name)
+
+
+def _on_cpu(policy: GraspPolicy) -> GraspPolicy:
+    """The policy itself on the CPU, else a CPU copy: validation plans as the planner does."""
+    if next(policy.parameters()).device.type == "cpu":
+        return policy
+    return copy.deepcopy(policy).cpu()
 
 
 def _param_groups(policy: GraspPolicy, context_scale: float) -> list[dict]:
@@ -348,6 +346,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--threads", type=int, default=None, help="override the config's torch CPU threads"
     )
+    parser.add_argument(
+        "--device", choices=DEVICES, default=None, help="override the config's device"
+    )
+    parser.add_argument(
+        "--amp",
+        choices=AMP,
+        default=None,
+        help="override the config's mixed precision (bf16: bfloat16 autocast)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -355,8 +362,9 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrainConfig.from_file(args.config)
     if args.steps is not None:
         cfg.steps = args.steps
-    if args.threads is not None:
-        cfg.threads = args.threads
+    for key in ("threads", "device", "amp"):
+        if getattr(args, key) is not None:
+            setattr(cfg, key, getattr(args, key))
     path = train(
         cfg,
         Path(args.out),

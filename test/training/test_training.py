@@ -163,3 +163,53 @@ def test_context_batches_train_on_the_posterior_over_the_region(one_object, tmp_
     train(TrainConfig.from_file(cfg_path), tmp_path / "run", progress=False)
     rows = [json.loads(l) for l in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
     assert len(rows) == 2 and all(np.isfinite(r["loss"]) for r in rows)
+
+
+def test_bf16_autocast_trains_and_a_missing_gpu_is_refused(one_object, tmp_path):
+    cfg_path = _config(tmp_path / "c.yaml", one_object, 2, amp="bf16")
+    train(TrainConfig.from_file(cfg_path), tmp_path / "bf16", progress=False)
+    rows = [json.loads(l) for l in (tmp_path / "bf16" / "log.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and all(np.isfinite(r["loss"]) for r in rows)
+    with pytest.raises(ValueError, match="amp"):
+        TrainConfig.from_file(_config(tmp_path / "d.yaml", one_object, 2, amp="fp8"))
+    if not torch.cuda.is_available():
+        cfg = TrainConfig.from_file(_config(tmp_path / "e.yaml", one_object, 2, device="cuda"))
+        with pytest.raises(ValueError, match="CUDA"):
+            train(cfg, tmp_path / "cuda", progress=False)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("target", ["sample", "posterior"])
+def test_cuda_predicts_what_the_cpu_does_and_trains(one_object, target):
+    """The same batch and weights give the CPU's displacement on the GPU (the speed path is the
+    reference path), and a training step there runs with finite loss and gradients."""
+    from icgrasp_ros.model.flow_matching import interpolate, sample_prior
+    from icgrasp_ros.model.scene_encoder import build_scene_graph
+
+    samples = load_samples(one_object, [OBJECT], seed=0, progress=False)
+    policy = GraspPolicy(PolicyConfig.from_dict(TINY | {"context": True})).train()
+    batch = draw_batch(samples, 2, 8, 128, 0.1, 0.5, np.random.default_rng(0), max_context=3)
+    cfg = policy.config
+    x0 = sample_prior(len(batch.x1.w), torch.Generator().manual_seed(0), cfg.noise_std)
+    t = torch.linspace(0.0, 0.9, len(batch.x1.w))
+    xt = interpolate(x0, batch.x1, t)
+    graphs = [
+        build_scene_graph(c, cfg.num_points, cfg.level_sizes)
+        for c in (batch.clouds, batch.context_clouds)
+    ]
+    out = []
+    for device in ("cpu", "cuda"):
+        policy.to(device)
+        scene = policy.encode_scene(graphs[0].to(device))
+        queries = policy.context_queries(graphs[1].to(device), batch.context_x.to(device))
+        pred = policy.displacement(
+            scene, xt.to(device), t.to(device), queries.per_scene(2), batch.context_mask.to(device)
+        )
+        out.append([p.detach().cpu() for p in pred])
+    for a, b in zip(*out):
+        torch.testing.assert_close(b, a, atol=1e-4, rtol=1e-3)
+    loss = training_loss(policy, batch, torch.Generator(device="cuda").manual_seed(0), target)
+    loss.backward()
+    assert torch.isfinite(loss) and all(
+        torch.isfinite(p.grad).all() for p in policy.parameters() if p.grad is not None
+    )

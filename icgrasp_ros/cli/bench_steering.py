@@ -1,0 +1,85 @@
+"""``icgrasp bench steering``: region hit rate and success by steering mode and context source."""
+
+from __future__ import annotations
+
+import argparse
+
+from icgrasp_ros.cli.common import load_policy, registration_bench_args, report
+
+
+def _cmd_bench_steering(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench.steering import bench_steering
+    from icgrasp_ros.sim.objects import resolve_objects
+
+    policy = load_policy(args.checkpoint, args.threads)
+    sets = (
+        {"proc 10-19": []}
+        if args.context_from == "instance"
+        else {spec: resolve_objects(spec) for spec in args.objects.split(";")}
+    )
+    sizes = tuple(int(k) for k in args.context.split(","))
+    modes = tuple(args.modes.split(","))
+    result = bench_steering(
+        policy,
+        sets,
+        args.scenes,
+        sizes,
+        args.seed,
+        args.dataset,
+        args.grasps,
+        not args.no_progress,
+        args.context_from,
+        modes,
+        args.clouds == "partial",
+    )
+    lines = [
+        f"{name} context {k}: "
+        + ", ".join(
+            f"{m} hit {r['hit'][f'{m}_{k}']:.3f} success {r['success'][f'{m}_{k}']:.3f}"
+            for m in modes
+        )
+        + f" ({r['tasks']} tasks)"
+        for name, r in result["sets"].items()
+        for k in sizes
+    ]
+    return report(result, args.json, "\n".join(lines))
+
+
+def add_steering_parser(bench_sub) -> None:
+    """``bench steering`` on the ``bench`` subparsers."""
+    bst = bench_sub.add_parser(
+        "steering",
+        help="region hit rate and success by context size: the flow's context encoder alone, "
+        "the learned steering, registration; the context on the same object or another",
+    )
+    bst.add_argument(
+        "--objects",
+        default="id;ood",
+        help="object sets separated by ';' (for --context-from stretch: the originals)",
+    )
+    bst.add_argument(
+        "--context-from",
+        default="same",
+        choices=("same", "instance", "stretch"),
+        help="where the context grasps were made: the scene's object, a training instance of "
+        "its procedural family (scenes on instances 10-19, named regions), or the original of "
+        "the stretched twin the scene shows",
+    )
+    bst.add_argument(
+        "--clouds",
+        default="full",
+        choices=("full", "partial"),
+        help="full surface clouds, or one camera view of the scene and of every context entry",
+    )
+    bst.add_argument(
+        "--modes",
+        default="off,learned,registration",
+        help="comma-separated: off (context encoder alone), learned (learned steering), "
+        "registration (the planner's defaults)",
+    )
+    bst.add_argument("--scenes", type=int, default=30, help="region tasks per set")
+    bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
+    bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")
+    bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
+    registration_bench_args(bst, seed=0)
+    bst.set_defaults(func=_cmd_bench_steering)
