@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import zlib
 from dataclasses import asdict, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +30,7 @@ from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 from icgrasp_ros.ros.demo import HEADER, add_loop_arguments, format_row, sim_parameters
+from icgrasp_ros.sim.antipodal import Grasps, sample_antipodal
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import TABLE_PLANE
 from icgrasp_ros.sim.objects import (
@@ -43,6 +46,7 @@ WORST_FRACTION = 0.2  # the objects whose round 0 is worst, reported apart
 DEMONSTRATION_POSES = 5  # resting poses tried for showing the demonstrations
 # verified region grasps above the table executed to tell whether a pose allows the task
 REACH_TRIES = 20
+ANTIPODAL_PAIRS = 2048  # mesh contact pairs sampled for an object without dataset grasps
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -136,24 +140,32 @@ def _loads(name: str) -> bool:
     return True
 
 
-def _dataset_file(loop: ClosedLoop, dataset: str) -> Path | None:
-    """The sim object's verified grasps to demonstrate from; None in plain mode or without a
-    file."""
+def _region_grasps(loop: ClosedLoop, dataset: str) -> Grasps | None:
+    """Object-frame grasps to demonstrate from and to tell reachability by: the sim object's
+    verified dataset grasps, or for an object without them (an instance training never saw)
+    antipodal candidates from its mesh; each is executed before it counts. None in plain mode."""
+    if loop.sim.region is None:
+        return None
     path = file_for(Path(dataset), loop.sim.obj.name)
-    return path if loop.sim.region is not None and path.exists() else None
+    return load_object_grasps(path).grasps if path.exists() else _antipodal(loop.sim.obj.name)
+
+
+@lru_cache(maxsize=8)
+def _antipodal(name: str) -> Grasps:
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    return sample_antipodal(load_object(name), ANTIPODAL_PAIRS, rng)
 
 
 def _demonstration_poses(
     loop: ClosedLoop, dataset: str, count: int, seed: int, tries: int | None = None
 ) -> np.ndarray:
     """Up to ``count`` world-frame grasps a user could show on the sim's object as it lies now:
-    dataset grasps that hit its task region, stay above the table and hold in the sim (of at
-    most ``tries`` of them executed, in a seeded order)."""
+    grasps (``_region_grasps``) that hit its task region, stay above the table and hold in the
+    sim (of at most ``tries`` of them executed, in a seeded order)."""
     sim = loop.sim
-    path = _dataset_file(loop, dataset)
-    if path is None:
+    grasps = _region_grasps(loop, dataset)
+    if grasps is None:
         return np.zeros((0, 4, 4))
-    grasps = load_object_grasps(path).grasps
     hit = np.flatnonzero(grasp_hits(sim.surface, sim.region, grasps.poses, grasps.widths))
     world, widths = sim.object_pose @ grasps.poses[hit], grasps.widths[hit]
     shown = []
@@ -168,10 +180,10 @@ def _demonstration_poses(
 
 
 def _reachable(loop: ClosedLoop, dataset: str, seed: int) -> bool | None:
-    """Whether the object's current pose allows the task at all: one of REACH_TRIES verified grasps
-    that hit the region and clear the table holds (a mug on its side with the handle under it
-    allows none). None in plain mode or without the object's dataset file."""
-    if _dataset_file(loop, dataset) is None:
+    """Whether the object's current pose allows the task at all: one of REACH_TRIES grasps that
+    hit the region and clear the table holds (a mug on its side with the handle under it
+    allows none). None in plain mode."""
+    if loop.sim.region is None:
         return None
     return len(_demonstration_poses(loop, dataset, 1, seed, REACH_TRIES)) > 0
 
@@ -182,7 +194,7 @@ def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
     as a user would turn it, and the last pose shows what it allows. Returns how many were
     stored."""
     loop.clear_context()
-    if _dataset_file(loop, dataset) is None:
+    if loop.sim.region is None:
         return 0
     for attempt in range(DEMONSTRATION_POSES):
         poses = _demonstration_poses(loop, dataset, count, seed)

@@ -224,3 +224,17 @@ def test_demonstrations_on_another_instance_steer_the_next_rounds(monkeypatch):
     rows = result["per_object"][0]
     assert [r["object"] for r in rows] == ["proc/mug_012"] * 2  # rounds on the new mug
     assert rows[1]["context"] == 2 and result["demonstrate_on"] == "instance"
+
+
+def test_an_object_without_dataset_grasps_is_demonstrated_on_by_mesh_candidates():
+    from icgrasp_ros.ros.experiment import _demonstration_poses, _reachable
+    from icgrasp_ros.sim.regions import grasp_hits
+
+    unseen = "proc/mug_012"  # indices 10-19 have no dataset file
+    assert not (Path(DATASET) / "proc__mug_012.npz").exists()
+    with ClosedLoop(PLANNER, {"object": unseen, "seed": 1, "task_region": "handle"}) as loop:
+        poses = _demonstration_poses(loop, DATASET, 2, seed=0)
+        assert len(poses) == 2 and _reachable(loop, DATASET, seed=0) is True
+        sim = loop.sim
+        local = np.linalg.inv(sim.object_pose) @ poses
+        assert grasp_hits(sim.surface, sim.region, local, np.full(2, 0.08)).all()
