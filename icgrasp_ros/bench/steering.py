@@ -83,7 +83,10 @@ def bench_steering(
 ) -> dict:
     """Hit rates (with standard errors) and success by set, mode and context size (keys
     ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once); ``views``:
-    single camera views instead of full clouds."""
+    single camera views instead of full clouds. ValueError for an unknown mode."""
+    unknown = set(modes) - set(MODES)
+    if unknown or not modes:
+        raise ValueError(f"steering modes must be among {tuple(MODES)}, got {modes}")
     result = {
         "seed": seed,
         "tasks": tasks,

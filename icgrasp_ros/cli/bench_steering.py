@@ -32,10 +32,11 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
         modes,
         args.clouds == "partial",
     )
+    fmt = lambda v: "–" if v is None or v != v else f"{v:.3f}"
     lines = [
         f"{name} context {k}: "
         + ", ".join(
-            f"{m} hit {r['hit'][f'{m}_{k}']:.3f} success {r['success'][f'{m}_{k}']:.3f}"
+            f"{m} hit {fmt(r['hit'][f'{m}_{k}'])} success {fmt(r['success'][f'{m}_{k}'])}"
             for m in modes
         )
         + f" ({r['tasks']} tasks)"

@@ -29,8 +29,10 @@ import torch
 from icgrasp_ros.geometry import gripper, so3_exp_torch, so3_log_torch
 from icgrasp_ros.model.flow_matching import ROT_Z_PI, FlowState, displacement
 
-# slack for x_t given in float32: the true candidate must never be ruled out by rounding
+# slack for x_t given in float32, so that rounding never rules out the true candidate: on the
+# rotation tests (radians, traces), and on the width (m; float32 rounds it to ~1e-9)
 _TOL = 1e-4
+_WIDTH_TOL = 1e-6
 
 
 def posterior_displacement(
@@ -105,5 +107,5 @@ def _log_likelihood(omega, R1, p1, w1, pt, wt, tt, noise_std):
     )
     pos = -((pt - tt[..., None] * p1[:, None]) ** 2).sum(-1) / (2 * (noise_std * (1 - tt)) ** 2)
     lo = tt * w1[:, None]
-    ok &= (wt >= lo - _TOL) & (wt <= lo + (1 - tt) * gripper.MAX_WIDTH + _TOL)
+    ok &= (wt >= lo - _WIDTH_TOL) & (wt <= lo + (1 - tt) * gripper.MAX_WIDTH + _WIDTH_TOL)
     return rot + pos, ok

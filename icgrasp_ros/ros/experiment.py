@@ -208,11 +208,12 @@ def _demonstrate(loop: ClosedLoop, dataset: str, count: int, seed: int) -> int:
 def demonstration_object(name: str, demonstrate_on: str, seed: int) -> str:
     """The object the demonstrations for ``name`` are given on: ``name`` itself (``same``), a
     seeded other instance of its procedural family among the dataset's (``instance``;
-    ValueError for an object outside the procedural families), or the named object."""
+    ValueError for an object outside the procedural families), or the named object (loaded
+    here, so that a bad name fails before the first round: BrokenMeshError)."""
     if demonstrate_on == "same":
         return name
     if demonstrate_on != "instance":
-        return demonstrate_on
+        return load_object(demonstrate_on).name
     family, index = parse_procedural_name(name)
     others = [i for i in range(PROC_PER_FAMILY) if i != index]
     return procedural_name(family, int(np.random.default_rng(seed).choice(others)))

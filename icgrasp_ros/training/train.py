@@ -102,41 +102,52 @@ def _dist_info() -> tuple[int, int]:
 
 
 def training_loss(
-    policy: GraspPolicy, batch: Batch, gen: torch.Generator, target: str = "sample"
+    policy: GraspPolicy,
+    batch: Batch,
+    gen: torch.Generator,
+    target: str = "sample",
+    amp: bool = False,
 ) -> torch.Tensor:
     """Flow-matching loss of one batch (``flow_matching.flow_loss``), conditioned on the batch's
-    context when it has one (paper §III-B: trained end to end); ``target`` as in TrainConfig."""
+    context when it has one (paper §III-B: trained end to end); ``target`` as in TrainConfig.
+    The noise, path and target are computed in full precision on ``gen``'s device, which must
+    be the policy's; ``amp`` runs the network in bfloat16 autocast."""
     cfg, device = policy.config, gen.device
-    graph = build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes).to(device)
-    scene = policy.encode_scene(graph)
+    if next(policy.parameters()).device != device:
+        raise ValueError(f"the generator is on {device}, the policy elsewhere")
     x1 = batch.x1.to(device)
     x0 = sample_prior(len(x1.w), gen, cfg.noise_std)
     x1.R = nearest_symmetric(x0.R, x1.R)
     t = torch.rand(len(x1.w), generator=gen, device=device) * T_MAX
     xt = interpolate(x0, x1, t)
-    context, mask = None, None
-    if batch.context_x is not None:
-        graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
-        queries = policy.context_queries(graph.to(device), batch.context_x.to(device))
-        context, mask = queries.per_scene(len(batch.clouds)), batch.context_mask.to(device)
     goal = (
         posterior_displacement(xt, t, x1, [p.to(device) for p in batch.pools], cfg.noise_std)
         if target == "posterior"
         else displacement(xt, x1)
     )
-    return flow_loss(policy.displacement(scene, xt, t, context, mask), goal, t)
+    with torch.autocast(device.type, torch.bfloat16, enabled=amp):
+        graph = build_scene_graph(batch.clouds, cfg.num_points, cfg.level_sizes).to(device)
+        scene = policy.encode_scene(graph)
+        context, mask = None, None
+        if batch.context_x is not None:
+            graph = build_scene_graph(batch.context_clouds, cfg.num_points, cfg.level_sizes)
+            queries = policy.context_queries(graph.to(device), batch.context_x.to(device))
+            context, mask = queries.per_scene(len(batch.clouds)), batch.context_mask.to(device)
+        pred = policy.displacement(scene, xt, t, context, mask)
+    return flow_loss(tuple(p.float() for p in pred), goal, t)
 
 
 class Objective(torch.nn.Module):
     """The loss as a module, so DistributedDataParallel can wrap it and all-reduce gradients."""
 
-    def __init__(self, policy: GraspPolicy, target: str = "sample"):
+    def __init__(self, policy: GraspPolicy, target: str = "sample", amp: bool = False):
         super().__init__()
         self.policy = policy
         self.target = target
+        self.amp = amp
 
     def forward(self, batch: Batch, gen: torch.Generator) -> torch.Tensor:
-        return training_loss(self.policy, batch, gen, self.target)
+        return training_loss(self.policy, batch, gen, self.target, self.amp)
 
 
 def validate(
@@ -176,7 +187,7 @@ def train(
     the run early at that step (checkpointed), e.g. to fit a time slot; resume continues it."""
     rank, world = _dist_info()
     if world > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+        torch.distributed.init_process_group("nccl" if cfg.device == "cuda" else "gloo")
     torch.set_num_threads(max(1, cfg.threads // world))
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
@@ -208,11 +219,14 @@ def train(
     if resume and state_path.exists():
         policy.load_state_dict(GraspPolicy.load(ckpt_path).state_dict())
         state = torch.load(state_path, map_location="cpu", weights_only=False)
+        began = state.get("device", "cpu")
+        if began != device.type:
+            raise ValueError(f"{state_path}: the run began on {began}; resume it there")
         opt.load_state_dict(state["optimizer"])
         step, gen_state = state["step"], state["generator"]
         rng.bit_generator.state = state["rng"]
         gen.set_state(gen_state)
-    model = Objective(policy, cfg.target)
+    model = Objective(policy, cfg.target, cfg.amp == "bf16")
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
     samples = load_samples(
@@ -248,8 +262,7 @@ def train(
             cfg.table_fraction,
             pc.support_margin,
         )
-        with torch.autocast(device.type, torch.bfloat16, enabled=cfg.amp == "bf16"):
-            loss = model(batch, gen)
+        loss = model(batch, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
@@ -282,9 +295,14 @@ def train(
 
 
 def _device(name: str) -> torch.device:
-    if name == "cuda" and not torch.cuda.is_available():
+    """The CPU, or this rank's GPU (``LOCAL_RANK`` under torchrun)."""
+    if name == "cpu":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
         raise ValueError("device cuda: torch sees no CUDA device (train with device: cpu)")
-    return torch.device(name)
+    device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    torch.cuda.set_device(device)
+    return device
 
 
 def _on_cpu(policy: GraspPolicy) -> GraspPolicy:
@@ -311,6 +329,7 @@ def _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path) -> None
             "step": step,
             "rng": rng.bit_generator.state,
             "generator": gen.get_state(),
+            "device": gen.device.type,
         },
         tmp,
     )

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from icgrasp_ros.geometry import random_rotations_torch
+from icgrasp_ros.geometry import random_rotations_torch, so3_log_torch
 from icgrasp_ros.model.flow_matching import (
     T_MAX,
     FlowState,
@@ -51,6 +51,13 @@ def test_at_time_zero_every_candidate_is_equally_likely():
     torch.testing.assert_close(v, mean_p - xt.p, atol=1e-5, rtol=0)
     mean_w = torch.stack([p.w.mean() for p in pools]).repeat_interleave(6)
     torch.testing.assert_close(dw, mean_w - xt.w, atol=1e-6, rtol=0)
+    # rotations: the mean over candidates of the log to the jaw twin nearer x_t (= x_0)
+    omega = posterior_displacement(xt, t, x1, pools, 1.0)[0]
+    for i in range(len(t)):
+        pool = pools[i // 6]
+        twin = nearest_symmetric(xt.R[i].expand(len(pool.w), 3, 3), pool.R)
+        expected = so3_log_torch(twin @ xt.R[i].T).mean(0)
+        torch.testing.assert_close(omega[i], expected, atol=1e-5, rtol=0)
 
 
 def _max_z(noise_std: float) -> float:
@@ -62,8 +69,9 @@ def _max_z(noise_std: float) -> float:
     feats = torch.cat([xt.p, xt.R.flatten(1), 10 * xt.w[:, None], torch.ones_like(t)[:, None]], 1)
     post = posterior_displacement(xt, t, x1, pools, noise_std)
     z = []
-    for own, mean in list(zip(displacement(xt, x1), post))[:2]:
-        prod = feats[:, :, None] * (own - mean)[:, None, :]
+    for own, mean in zip(displacement(xt, x1), post):
+        residual = (own - mean).reshape(len(t), -1)
+        prod = feats[:, :, None] * residual[:, None, :]
         z.append(prod.mean(0) / (prod.std(0) / len(t) ** 0.5))
     return torch.cat([a.flatten() for a in z]).abs().max().item()
 

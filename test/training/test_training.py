@@ -165,6 +165,30 @@ def test_context_batches_train_on_the_posterior_over_the_region(one_object, tmp_
     assert len(rows) == 2 and all(np.isfinite(r["loss"]) for r in rows)
 
 
+def test_bf16_autocast_leaves_the_noise_path_and_target_in_full_precision(one_object, monkeypatch):
+    from icgrasp_ros.training import train as train_module
+
+    samples = load_samples(one_object, [OBJECT], seed=0, progress=False)
+    policy = GraspPolicy(PolicyConfig.from_dict(TINY)).train()
+    seen = []
+    flow_loss = train_module.flow_loss
+    monkeypatch.setattr(
+        train_module,
+        "flow_loss",
+        lambda pred, goal, t: seen.append((pred, goal)) or flow_loss(pred, goal, t),
+    )
+    for amp in (False, True):
+        batch = draw_batch(samples, 2, 8, 128, 0.1, 0.5, np.random.default_rng(0))
+        training_loss(policy, batch, torch.Generator().manual_seed(0), "posterior", amp)
+    (pred32, goal32), (pred16, goal16) = seen
+    for a, b in zip(goal32, goal16):
+        assert b.dtype == torch.float32
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    # the network did run in bfloat16: its output differs, a little
+    diff = max((a - b).abs().max().item() for a, b in zip(pred32, pred16))
+    assert 0 < diff < 0.5
+
+
 def test_bf16_autocast_trains_and_a_missing_gpu_is_refused(one_object, tmp_path):
     cfg_path = _config(tmp_path / "c.yaml", one_object, 2, amp="bf16")
     train(TrainConfig.from_file(cfg_path), tmp_path / "bf16", progress=False)
