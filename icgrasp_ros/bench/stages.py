@@ -15,13 +15,13 @@ from contextlib import contextmanager
 from icgrasp_ros.evaluation.table import evaluate_table
 from icgrasp_ros.planning.config import DEFAULTS
 
-# name -> (GraspPlanner options, with the success scorer)
+# key -> (row name, GraspPlanner options, with the success scorer)
 VARIANTS = {
-    "planner (all stages)": ({}, True),
-    "without top-up": ({"topup": 0}, True),
-    "without table turn": ({"turn": False}, True),
-    "without clearance moves": ({"refine": False}, True),
-    "without success scorer": ({}, False),
+    "all": ("planner (all stages)", {}, True),
+    "topup": ("without top-up", {"topup": 0}, True),
+    "turn": ("without table turn", {"turn": False}, True),
+    "refine": ("without clearance moves", {"refine": False}, True),
+    "scorer": ("without success scorer", {}, False),
 }
 FLOW_ONLY = "flow only (first sample above the table)"
 
@@ -46,12 +46,17 @@ def bench_stages(
     seed: int,
     progress: bool = True,
     steps: int = DEFAULTS.flow_steps,
+    variants: tuple[str, ...] = tuple(VARIANTS),
 ) -> dict:
-    """One row per variant (module docstring): first-grasp, best-4 and published success and
-    grasps published per scene; the flow-only row has the first grasp only. ``steps``: the
-    planner's flow steps."""
+    """One row per variant (module docstring; ``variants``: keys of VARIANTS, ValueError for
+    others): first-grasp, best-4 and published success and grasps published per scene; with
+    ``all``, also the flow-only row (the first grasp only). ``steps``: the planner's flow
+    steps."""
+    unknown = set(variants) - set(VARIANTS)
+    if unknown:
+        raise ValueError(f"stage variants must be among {tuple(VARIANTS)}, got {sorted(unknown)}")
     rows = {}
-    for name, (options, scorer) in VARIANTS.items():
+    for name, options, scorer in (VARIANTS[v] for v in variants):
         with _scorer(policy, scorer):
             r = evaluate_table(
                 policy,

@@ -43,6 +43,7 @@ def _cmd_bench_stages(args: argparse.Namespace) -> int:
             args.seed,
             not args.no_progress,
             args.flow_steps,
+            tuple(args.variants.split(",")),
         )
     text = "\n\n".join(f"{spec}:\n{markdown(r)}" for spec, r in result["sets"].items())
     return report(result, args.json, text)
@@ -80,6 +81,12 @@ def add_quality_parsers(bench_sub: argparse._SubParsersAction) -> None:
         type=int,
         default=DEFAULTS.flow_steps,
         help="the planner's flow steps (default: its own)",
+    )
+    bsg.add_argument(
+        "--variants",
+        default="all,topup,turn,refine,scorer",
+        help="comma-separated: all (the whole planner, and the flow alone), topup, turn, refine "
+        "(clearance moves), scorer: the stage each takes out",
     )
     bsg.add_argument("--threads", type=int, default=2, help="torch threads")
     bsg.add_argument("--seed", type=int, default=0)

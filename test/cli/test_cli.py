@@ -296,3 +296,13 @@ def test_bench_plan_times_the_whole_planner_with_a_context():
     result = last_json(icgrasp("bench", "plan", *args, "--json"))
     assert [c["context"] for c in result["configs"]] == [0, 2]
     assert all(c["ranked"] and c["p50_ms"] > 0 for c in result["configs"])
+
+
+def test_bench_stages_runs_the_chosen_variants_only():
+    args = ["--objects", "proc/box_005", "--scenes", "1", "--grasps", "4", "--threads", "1"]
+    result = last_json(icgrasp("bench", "stages", *args, "--variants", "refine", "--json"))
+    assert list(result["sets"]["proc/box_005"]["rows"]) == ["without clearance moves"]
+    from icgrasp_ros.bench.stages import bench_stages
+
+    with pytest.raises(ValueError, match="variants"):
+        bench_stages(None, ["proc/box_005"], 1, 4, 0, variants=("clearance",))
