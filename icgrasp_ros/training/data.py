@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from icgrasp_ros.geometry.support import with_support
 from icgrasp_ros.model.flow_matching import FlowState
-from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
+from icgrasp_ros.sim.camera import DepthCamera, RobotView, capture_cloud
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import GraspExecutor, Scene
 from icgrasp_ros.sim.objects import load_object
@@ -46,14 +46,19 @@ class ObjectSamples:
 
 
 def load_samples(
-    dataset_dir: Path, names: list[str], seed: int, progress: bool = True, table: int = 0
+    dataset_dir: Path,
+    names: list[str],
+    seed: int,
+    progress: bool = True,
+    table: int = 0,
+    edge_mix: float = 0.0,
 ) -> list[ObjectSamples]:
     """Objects of ``names`` with at least MIN_GRASPS verified grasps, with their clouds.
 
     Partial views come from the simulated camera around the floating object (any direction,
     as the object may rest in any pose in front of a real camera); with ``table`` > 0 also that
     many views of it resting on a table (``table_views``, on their own seeded generator, so
-    the other clouds do not change)."""
+    the other clouds do not change), their camera with ``edge_mix`` (``RobotView``)."""
     rng = np.random.default_rng(seed)
     out = []
     for name in tqdm(names, desc="clouds", unit="obj", disable=not progress):
@@ -78,7 +83,8 @@ def load_samples(
         )
         if table:
             table_rng = np.random.default_rng([seed, len(out), 7])
-            sample.table = table_views(obj, poses, og.grasps.widths, table, table_rng)
+            camera = RobotView(edge_mix=edge_mix)
+            sample.table = table_views(obj, poses, og.grasps.widths, table, table_rng, camera)
         out.append(sample)
     return out
 

@@ -38,14 +38,20 @@ class TableView:
 
 
 def table_views(
-    obj: GraspObject, grasps: np.ndarray, widths: np.ndarray, count: int, rng: np.random.Generator
+    obj: GraspObject,
+    grasps: np.ndarray,
+    widths: np.ndarray,
+    count: int,
+    rng: np.random.Generator,
+    camera: RobotView = RobotView(),
 ) -> list[TableView]:
-    """Up to ``count`` views of ``obj`` at rest on the table; ``grasps`` (G, 4, 4) and
-    ``widths`` (G,) in the object frame. Views with fewer than MIN_POINTS points are left out."""
+    """Up to ``count`` views of ``obj`` at rest on the table through ``camera``; ``grasps``
+    (G, 4, 4) and ``widths`` (G,) in the object frame. Views with fewer than MIN_POINTS points
+    are left out."""
     views = []
     for _ in range(count):
         pose = settle_on_table(obj, random_rotations(1, rng)[0])
-        seen = RobotView().capture(GraspExecutor(Scene(obj, pose, table=True)), rng)
+        seen = camera.capture(GraspExecutor(Scene(obj, pose, table=True)), rng)
         if len(seen) < MIN_POINTS:
             continue
         allowed = above_plane(pose @ grasps, widths, np.asarray(TABLE_PLANE))

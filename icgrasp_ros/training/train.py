@@ -9,7 +9,6 @@ atomically every ``checkpoint_every`` steps; ``--resume`` continues from them ex
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import time
@@ -36,6 +35,7 @@ from icgrasp_ros.model.posterior_target import posterior_displacement
 from icgrasp_ros.model.scene_encoder import build_scene_graph
 from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+from icgrasp_ros.training.devices import on_cpu, training_device
 from icgrasp_ros.training.plots import plot_losses
 
 TARGETS = ("sample", "posterior")
@@ -63,6 +63,7 @@ class TrainConfig:
     # views per object resting on the table (training.table_views), and the share of the
     # scenes without context that show one
     table_views: int = 0
+    table_edge_mix: float = 0.0  # flying pixels in those views (sim.camera.RobotView.edge_mix)
     table_fraction: float = 0.0
     # > 0: region-steering batches with up to this many context grasps
     max_context: int = 0
@@ -200,7 +201,7 @@ def train(
             f"initialised from {cfg.init_from}; new: {len(missing)} tensors "
             "(e.g. the context encoder)"
         )
-    device = _device(cfg.device)
+    device = training_device(cfg.device)
     policy.to(device)
     opt = torch.optim.AdamW(
         _param_groups(policy, cfg.context_lr_scale), lr=cfg.lr, weight_decay=cfg.weight_decay
@@ -235,6 +236,7 @@ def train(
         cfg.seed,
         progress and rank == 0,
         cfg.table_views,
+        cfg.table_edge_mix,
     )
     if not samples:
         raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")
@@ -279,7 +281,7 @@ def train(
             "elapsed_s": time.time() - start,
         }
         if step % cfg.val_every == 0 or step == cfg.steps:
-            row |= validate(_on_cpu(policy), val_scenes, val_table, cfg.val_grasps, cfg.seed)
+            row |= validate(on_cpu(policy), val_scenes, val_table, cfg.val_grasps, cfg.seed)
             tqdm.write(f"step {step}: val success {row['val_success']:.3f}")
             if "val_table_raw" in row:
                 tqdm.write(f"step {step}: raw success on the table {row['val_table_raw']:.3f}")
@@ -292,24 +294,6 @@ def train(
     if world > 1:
         torch.distributed.barrier()
     return ckpt_path
-
-
-def _device(name: str) -> torch.device:
-    """The CPU, or this rank's GPU (``LOCAL_RANK`` under torchrun)."""
-    if name == "cpu":
-        return torch.device("cpu")
-    if not torch.cuda.is_available():
-        raise ValueError("device cuda: torch sees no CUDA device (train with device: cpu)")
-    device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-    torch.cuda.set_device(device)
-    return device
-
-
-def _on_cpu(policy: GraspPolicy) -> GraspPolicy:
-    """The policy itself on the CPU, else a CPU copy: validation plans as the planner does."""
-    if next(policy.parameters()).device.type == "cpu":
-        return policy
-    return copy.deepcopy(policy).cpu()
 
 
 def _param_groups(policy: GraspPolicy, context_scale: float) -> list[dict]:

@@ -82,3 +82,12 @@ def test_with_a_support_margin_table_scenes_show_the_table(samples):
             height = seen @ view.plane[:3] + view.plane[3] - view.cloud.mean(0) @ view.plane[:3]
             flat = np.abs(height - height.min()) < 1e-9
             assert abs(flat.mean() - share) < 0.02
+
+
+def test_edge_artefacts_reach_the_training_views(samples):
+    mixed = load_samples(DATASET, [OBJECT], seed=0, progress=False, table=4, edge_mix=1.0)[0]
+    first, other = samples[0].table[0], mixed.table[0]
+    np.testing.assert_array_equal(first.pose, other.pose)  # the same resting pose
+    assert first.cloud.shape != other.cloud.shape or not np.allclose(first.cloud, other.cloud)
+    world = transform_points(other.pose, other.cloud)
+    assert world[:, 2].min() > -0.005  # never under the table (2 mm depth noise aside)
