@@ -1,4 +1,5 @@
-"""``icgrasp bench steering``: region hit rate and success by steering mode and context source."""
+"""``icgrasp bench steering`` (region hit rate and success by steering mode and context source)
+and ``icgrasp bench raw-steering`` (the flow's own context encoder, raw samples)."""
 
 from __future__ import annotations
 
@@ -46,8 +47,41 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
     return report(result, args.json, "\n".join(lines))
 
 
+def _cmd_bench_raw_steering(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench.raw_steering import raw_steering
+    from icgrasp_ros.sim.objects import resolve_objects
+
+    policy = load_policy(args.checkpoint, args.threads)
+    sizes = tuple(int(k) for k in args.context.split(","))
+    result = raw_steering(
+        policy,
+        resolve_objects(args.objects),
+        args.scenes,
+        sizes,
+        args.seed,
+        args.dataset,
+        args.grasps,
+        not args.no_progress,
+    )
+    line = ", ".join(f"context {k}: {v:.3f}" for k, v in result["hit"].items())
+    line += f"; another task's context: {result['shuffled']['hit']:.3f} ({result['tasks']} tasks)"
+    return report(result, args.json, "raw hit " + line)
+
+
 def add_steering_parser(bench_sub) -> None:
-    """``bench steering`` on the ``bench`` subparsers."""
+    """``bench steering`` and ``bench raw-steering`` on the ``bench`` subparsers."""
+    raw = bench_sub.add_parser(
+        "raw-steering",
+        help="raw flow samples' region hit rate by context size against another task's "
+        "context: does the flow's own context encoder steer?",
+    )
+    raw.add_argument("--objects", default="rand/0700-0799", help="object selection")
+    raw.add_argument("--scenes", type=int, default=30, help="region tasks")
+    raw.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
+    raw.add_argument("--checkpoint", default="incontext", help="shipped name or path")
+    raw.add_argument("--grasps", type=int, default=32, help="raw samples per task")
+    registration_bench_args(raw, seed=0)
+    raw.set_defaults(func=_cmd_bench_raw_steering)
     bst = bench_sub.add_parser(
         "steering",
         help="region hit rate and success by context size: the flow's context encoder alone, "

@@ -31,6 +31,7 @@ COMMANDS = [
     "bench view-pairs",
     "bench context-loss",
     "bench steering",
+    "bench raw-steering",
     "bench sampler",
     "bench stages",
     "bench ros",
@@ -242,6 +243,7 @@ def test_experiment_tiny():
             "4",
             "--no-progress",
         ],
+        ["raw-steering", "--scenes", "2", "--context", "0,2", "--grasps", "4", "--no-progress"],
         [
             "steering",
             "--context-from",
