@@ -80,5 +80,8 @@ def test_single_view_context_is_one_view_of_the_source_in_the_same_entry_poses()
         # on the original's surface (1 mm depth noise), a view rather than the whole surface
         gap = np.min([np.max(local @ eq[:, :3].T + eq[:, 3], 1) for eq in task.source.planes], 0)
         assert np.abs(gap).max() < 0.006 and 64 < len(cloud) != len(full_clouds[k])
-    scene_view = task.world_cloud(view=True)
-    assert len(scene_view) != len(task.world_cloud())
+    # the scene's view lies on the twin in the scene pose (the original is 6 mm off somewhere)
+    P = task.scene.pose
+    local = (task.world_cloud(view=True) - P[:3, 3]) @ P[:3, :3]
+    gap = lambda obj: np.min([np.max(local @ e[:, :3].T + e[:, 3], 1) for e in obj.planes], 0)
+    assert np.abs(gap(task.scene.obj)).max() < 0.004 < np.abs(gap(task.source)).max()
