@@ -67,15 +67,20 @@ def make_scenes(
     """``num_scenes`` scenes cycling over the loadable objects, each in a seeded random pose,
     executed with ``protocol`` (None: the executor's default)."""
     objs = load_objects(names)
-    scenes = []
-    for k in range(num_scenes):
-        s = zlib.crc32(f"{seed}:{k}".encode())
-        rng = np.random.default_rng(s)
-        R = random_rotations(1, rng)[0]
-        scenes.append(
-            EvalScene(objs[k % len(objs)], make_pose(R, rng.uniform(-0.1, 0.1, 3)), s, protocol)
-        )
-    return scenes
+    return [
+        floating_scene(objs[k % len(objs)], zlib.crc32(f"{seed}:{k}".encode()), protocol)[0]
+        for k in range(num_scenes)
+    ]
+
+
+def floating_scene(
+    obj: GraspObject, seed: int, protocol: Protocol | None = None
+) -> tuple[EvalScene, np.random.Generator]:
+    """``obj`` floating in a random pose drawn from ``seed`` (within 0.1 m of the origin), and
+    the generator after the draw."""
+    rng = np.random.default_rng(seed)
+    pose = make_pose(random_rotations(1, rng)[0], rng.uniform(-0.1, 0.1, 3))
+    return EvalScene(obj, pose, seed, protocol), rng
 
 
 def load_objects(names: list[str]) -> list[GraspObject]:

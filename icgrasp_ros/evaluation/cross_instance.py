@@ -20,14 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from icgrasp_ros.evaluation.base import EvalScene
+from icgrasp_ros.evaluation.base import floating_scene
 from icgrasp_ros.evaluation.context import (
     SURFACE_POINTS,
     RegionTask,
     dataset_grasps,
     pick_region,
 )
-from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.sim.objects import load_object, stretched
 from icgrasp_ros.sim.procedural import FAMILIES, named_region_parts, procedural_name
 from icgrasp_ros.sim.regions import grasp_hits, named_region_mask
@@ -35,13 +34,6 @@ from icgrasp_ros.sim.regions import grasp_hits, named_region_mask
 SOURCE_INSTANCES = range(0, 10)  # procedural instances in the training set
 TARGET_INSTANCES = range(10, 20)  # instances training never saw
 STRETCH = (0.85, 1.15)  # per-axis scale of a stretched twin
-
-
-def _scene(obj, seed: int) -> tuple[EvalScene, np.random.Generator]:
-    """``obj`` in a seeded random floating pose (as ``base.make_scenes``), and the generator."""
-    rng = np.random.default_rng(seed)
-    pose = make_pose(random_rotations(1, rng)[0], rng.uniform(-0.1, 0.1, 3))
-    return EvalScene(obj, pose, seed), rng
 
 
 def make_instance_tasks(
@@ -80,7 +72,7 @@ def make_instance_tasks(
 def _instance_task(target, source, grasps, region: str, seed: int) -> RegionTask | None:
     if grasps is None:
         return None
-    scene, rng = _scene(target, seed)
+    scene, rng = floating_scene(target, seed)
     surface, _ = target.sample_surface(SURFACE_POINTS, rng)
     mask = named_region_mask(target, surface, region)
     src_surface, _ = source.sample_surface(SURFACE_POINTS, rng)
@@ -116,7 +108,7 @@ def make_stretch_tasks(
         region, hit = pick_region(surface, cache[name], rng, min_hits)
         if len(hit) < 2:
             continue
-        scene, _ = _scene(twin, s)
+        scene, _ = floating_scene(twin, s)
         grasps = cache[name]
         tasks.append(
             RegionTask(
