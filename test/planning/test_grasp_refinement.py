@@ -113,13 +113,17 @@ def test_box_corners_span_the_palm_and_fingers(width):
     np.testing.assert_allclose(gripper.box_corners(np.array([width, width])), np.stack([c, c]))
 
 
-def test_refinement_with_a_plane_keeps_only_variants_above_it():
-    rng = np.random.default_rng(1)
-    # an object on the table
+def _grasps_near_a_box(rng: np.random.Generator, count: int, width_range: tuple[float, float]):
+    """A box's cloud resting on the table (400 points) and ``count`` random grasps whose TCPs lie
+    near it: (cloud, poses, widths)."""
     box = rng.uniform([-0.02, -0.03, 0.0], [0.02, 0.03, 0.05], (400, 3))
-    tcps = box[rng.integers(len(box), size=600)] + rng.normal(0, 0.005, (600, 3))
-    poses = np.stack([grasp_at(p, R) for p, R in zip(tcps, random_rotations(600, rng))])
-    widths = rng.uniform(0.02, 0.06, 600)
+    tcps = box[rng.integers(len(box), size=count)] + rng.normal(0, 0.005, (count, 3))
+    poses = np.stack([grasp_at(p, R) for p, R in zip(tcps, random_rotations(count, rng))])
+    return box, poses, rng.uniform(*width_range, count)
+
+
+def test_refinement_with_a_plane_keeps_only_variants_above_it():
+    box, poses, widths = _grasps_near_a_box(np.random.default_rng(1), 600, (0.02, 0.06))
     free = refine_against_cloud(box, poses, widths)
     held = refine_against_cloud(box, poses, widths, TABLE)
     assert np.all(above_plane(held.poses[held.clear], held.widths[held.clear], TABLE))
@@ -178,11 +182,7 @@ def test_without_the_turn_grasps_through_the_plane_are_dropped_not_turned():
 def test_without_refinement_the_ranking_publishes_the_grasps_unmoved_in_the_same_order():
     from icgrasp_ros.planning.ranking import rank_against_cloud
 
-    rng = np.random.default_rng(2)
-    box = rng.uniform([-0.02, -0.03, 0.0], [0.02, 0.03, 0.05], (400, 3))
-    tcps = box[rng.integers(len(box), size=40)] + rng.normal(0, 0.005, (40, 3))
-    poses = np.stack([grasp_at(p, R) for p, R in zip(tcps, random_rotations(40, rng))])
-    widths = rng.uniform(0.01, 0.04, 40)
+    box, poses, widths = _grasps_near_a_box(np.random.default_rng(2), 40, (0.01, 0.04))
     moved, moved_w, scores, clear = rank_against_cloud(box, poses, widths, seed=0)
     kept, kept_w, same_scores, same_clear = rank_against_cloud(
         box, poses, widths, seed=0, refine=False
