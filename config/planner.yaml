@@ -21,6 +21,9 @@
     explore_factor: 4  # 1..16
     learned_steering: true
     steer_factor: 4  # 1..16
+    steer_rounds: 5  # 1..16
+    steer_restart_t: 0.7  # 0.0..0.99
+    steer_seeds: 2  # 1..256
     support_plane: [0.0, 0.0, 0.0, 0.0]  # 4 numbers
     planning_frame: ""
     camera_pose: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # 7 numbers

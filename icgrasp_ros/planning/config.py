@@ -148,6 +148,28 @@ class PlannerConfig:
         lo=1,
         hi=16,
     )
+    steer_rounds: int = param(
+        5,
+        "with learned steering, resampling rounds: each round after the first restarts the "
+        "flow at steer_restart_t on the paths to the steer_seeds best grasps so far and keeps "
+        "the num_grasps best of old and new; 1: selection only (faster)",
+        lo=1,
+        hi=16,
+    )
+    steer_restart_t: float = param(
+        0.7,
+        "with learned steering, the flow time (0..1) each resampling round restarts at: lower "
+        "draws new grasps farther from the best so far",
+        lo=0.0,
+        hi=0.99,
+    )
+    steer_seeds: int = param(
+        2,
+        "with learned steering, how many of the best grasps so far each resampling round "
+        "restarts the flow near",
+        lo=1,
+        hi=256,
+    )
     support_plane: tuple[float, ...] = param(
         (0.0, 0.0, 0.0, 0.0),
         "a,b,c,d of a plane in planning_frame the gripper must stay above "

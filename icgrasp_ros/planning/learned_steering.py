@@ -1,17 +1,22 @@
-"""Learned context steering without registration: keep the planned grasps a learned comparison
-with the context ranks best (``model.context_scorer``).
+"""Learned context steering without registration: particle resampling of the flow's
+trajectories by a learned comparison with the context (``model.context_scorer``).
 
 The flow samples ``steer_factor`` times as many grasps as asked; each grasp's ϕ features in its
 own frame, under both jaw orientations, are scored against the chosen context entries' (each
 entry encoded once on its own cloud, in its own grasp frame, both jaw twins; cached by entry
-id), and the best are kept. All features are grasp-frame invariants, so the logits do not
-change when the current scene moves with its grasps or a context scene with its grasp, and the
-kept grasps move with the cloud. Poses are (N, 4, 4) in the current cloud's frame, widths (N,)
-in metres.
+id), and the best are kept (``keep_best``). Selection alone is bounded by what the flow samples
+near the region, so ``resample`` then regenerates: each further round restarts the flow at a
+time t on the paths to the best grasps so far (the flow-matching path x_t = t·x1 + (1 − t)·x0
+with fresh noise, paper eq. 1's interpolant), so the new grasps are drawn from the flow near
+them, and keeps the best of old and new. All features are grasp-frame invariants, so the logits
+do not change when the current scene moves with its grasps or a context scene with its grasp,
+and the kept grasps move with the cloud. Poses are (N, 4, 4) in the current cloud's frame,
+widths (N,) in metres.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +29,7 @@ from icgrasp_ros.planning.context_cache import EntryCache
 from icgrasp_ros.planning.context_store import ContextEntry
 
 SHIPPED = CHECKPOINT_DIR / "steering.pt"
+STEER_SEED_STRIDE = 7919  # noise seed offset of each resampling round
 
 
 def shipped_steering(policy, path: str | Path = SHIPPED) -> ContextScorer | None:
@@ -72,8 +78,12 @@ def steering_logits(
 ) -> np.ndarray:
     """(N,) hit logits of grasps planned on ``encoded`` against the context features (B, 2, D),
     the mean over the grasp's two jaw orientations (so a half turn does not change it)."""
-    both = planned_descriptors(policy, encoded, poses, widths).astype(np.float32)  # (2, N, D)
-    flat = both.reshape(-1, both.shape[-1])
+    return _logits(scorer, planned_descriptors(policy, encoded, poses, widths), context)
+
+
+def _logits(scorer: ContextScorer, both: np.ndarray, context: np.ndarray) -> np.ndarray:
+    """(N,) logits of grasps with features (2, N, D) (as planned, half-turned), twin mean."""
+    flat = both.astype(np.float32).reshape(-1, both.shape[-1])
     return scorer.scores(flat, context).reshape(2, -1).mean(0)
 
 
@@ -83,3 +93,35 @@ def keep_best(
     """The ``count`` grasps with the highest logits (ties: the earlier sample), best first."""
     order = np.argsort(-logits, kind="stable")[:count]
     return poses[order], widths[order]
+
+
+def resample(
+    policy,
+    scorer: ContextScorer,
+    encoded: EncodedCloud,
+    context: np.ndarray,
+    first: tuple[np.ndarray, np.ndarray],
+    regenerate: Callable[[tuple[np.ndarray, np.ndarray], int], tuple[np.ndarray, np.ndarray]],
+    count: int,
+    rounds: int,
+    seeds: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count`` grasps the scorer ranks best, best first, after ``rounds`` rounds: the
+    first keeps the best of ``first`` (poses, widths); each further round ``r`` adds
+    ``regenerate((poses, widths) of the best ``seeds`` so far, r)`` (the flow restarted near
+    them) and keeps the best ``count`` of old and new. Logits are computed on the pooled set,
+    since the scorer centres them over its query set; each grasp's features once."""
+    poses, widths = first
+    feats = planned_descriptors(policy, encoded, poses, widths)
+    for r in range(rounds):
+        if r:
+            new_poses, new_widths = regenerate((poses[:seeds], widths[:seeds]), r)
+            new_feats = planned_descriptors(policy, encoded, new_poses, new_widths)
+            poses, widths = (
+                np.concatenate([poses, new_poses]),
+                np.concatenate([widths, new_widths]),
+            )
+            feats = np.concatenate([feats, new_feats], axis=1)
+        order = np.argsort(-_logits(scorer, feats, context), kind="stable")[:count]
+        poses, widths, feats = poses[order], widths[order], feats[:, order]
+    return poses, widths

@@ -11,8 +11,9 @@ are left; where every carried grasp goes through the plane, the flow starts on t
 ``FALLBACK_T``. While only failures are stored (exploring) the flow samples ``explore_factor``
 times as many grasps, the ranking moves away from the failures and the best grasps are spread
 apart (``ranking.spread_out``). With a learned ``steering`` scorer, a context and no transfer
-(``transfer_t`` 0), the flow samples ``steer_factor`` times as many grasps and the ones the scorer
-ranks best are kept before the clearance and ranking (``learned_steering``); with transfer on,
+(``transfer_t`` 0), the flow samples ``steer_factor`` times as many grasps, the ones the scorer
+ranks best are kept, and further rounds restart the flow near the best and keep the best of old
+and new, before the clearance and ranking (``learned_steering``); with transfer on,
 the scorer is not used. Defaults: ``config.PlannerConfig``. Poses are (N, 4, 4)
 gripper-base poses in the cloud's frame, widths (N,) in metres.
 """
@@ -22,6 +23,7 @@ from __future__ import annotations
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
 import numpy as np
@@ -46,10 +48,10 @@ from icgrasp_ros.planning.context_selection import select
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.learned_steering import (
+    STEER_SEED_STRIDE,
     SteeringCache,
-    keep_best,
+    resample,
     shipped_steering,
-    steering_logits,
 )
 from icgrasp_ros.planning.ranking import (
     held_in_place,
@@ -94,7 +96,10 @@ class GraspPlanner:
     support plane leaves too few (``sample_above_plane``); ``explore_factor``: how many times
     the asked number of grasps the flow samples while the planner explores (module docstring);
     ``learned_steering``: start with the shipped ``steering`` scorer if it fits the policy, and
-    ``steer_factor``: how many times the asked number the flow samples for it to choose from;
+    ``steer_factor``: how many times the asked number the flow samples for it to choose from,
+    ``steer_rounds``, ``steer_restart_t``, ``steer_seeds``: its resampling rounds, the flow time
+    each further round restarts at and on the paths to how many of the best grasps so far
+    (``learned_steering.resample``);
     ``sampler``: the flow's integrator (``flow_matching.SAMPLERS``); ``turn``: turn grasps
     through the support plane off it (False: drop them, the stage's ablation); ``refine``:
     publish the grasps as the clearance step moved them (False: as the flow made them, ranked
@@ -112,6 +117,9 @@ class GraspPlanner:
         topup: int = DEFAULTS.plane_topup,
         explore_factor: int = DEFAULTS.explore_factor,
         steer_factor: int = DEFAULTS.steer_factor,
+        steer_rounds: int = DEFAULTS.steer_rounds,
+        steer_restart_t: float = DEFAULTS.steer_restart_t,
+        steer_seeds: int = DEFAULTS.steer_seeds,
         learned_steering: bool = DEFAULTS.learned_steering,
         sampler: str = DEFAULTS.flow_sampler,
         turn: bool = True,
@@ -122,6 +130,11 @@ class GraspPlanner:
         self.turn = turn
         self.refine = refine
         self.steer_factor = steer_factor
+        self.steer_rounds, self.steer_restart_t, self.steer_seeds = (
+            steer_rounds,
+            steer_restart_t,
+            steer_seeds,
+        )
         self.steering = shipped_steering(policy) if learned_steering else None
         self.steering_cache = SteeringCache()
         self.transfer_t = transfer_t
@@ -163,7 +176,8 @@ class GraspPlanner:
         scorer, or consensus and contact (with a context: and affinity to it), and return the best
         ``num_grasps`` (of ``explore_factor`` times as many sampled while exploring; with
         learned steering, of the ``num_grasps`` the scorer ranks best of ``steer_factor`` times
-        as many)."""
+        as many and ``steer_rounds`` − 1 batches more restarted near the best,
+        ``learned_steering.resample``)."""
         start = time.perf_counter()
         pts = validate_cloud(points)
         chosen, context = self.context()
@@ -176,26 +190,21 @@ class GraspPlanner:
         steering = self._active_steering(chosen)
         sampled = num_grasps * (self.explore_factor if exploring else 1)
         sampled *= self.steer_factor if steering is not None else 1
-        sample = lambda s: self.policy.plan(
-            seen,
-            sampled,
-            seed=s,
-            steps=steps,
-            context=steer,
-            encoded=encoded,
-            start=start_grasps,
-            start_t=start_t,
-            sampler=self.sampler,
-        )
-        poses, widths, dropped = sample_above_plane(
-            pts, sample, sampled, seed, support_plane, self.topup, self.turn
-        )
+
+        flow = partial(self._flow, pts, seen, encoded, steer, sampled, steps, support_plane)
+        poses, widths, dropped = flow(start_grasps, start_t, seed)
         if steering is not None:
-            context_features = self.steering_cache.get(self.policy, chosen)
-            logits = steering_logits(
-                self.policy, steering, encoded, poses, widths, context_features
+            poses, widths = resample(
+                self.policy,
+                steering,
+                encoded,
+                self.steering_cache.get(self.policy, chosen),
+                (poses, widths),
+                lambda best, r: flow(best, self.steer_restart_t, seed + STEER_SEED_STRIDE * r)[:2],
+                num_grasps,
+                self.steer_rounds,
+                self.steer_seeds,
             )
-            poses, widths = keep_best(poses, widths, logits, num_grasps)
         held_poses, held_widths = self._held(start_grasps, chosen, support_plane)
         poses, widths = np.concatenate([held_poses, poses]), np.concatenate([held_widths, widths])
         held = np.arange(len(poses)) < len(held_poses)
@@ -216,6 +225,36 @@ class GraspPlanner:
         size = len(context) if context is not None else 0
         return PlanResult(
             poses, widths, scores, 1000 * (time.perf_counter() - start), size, dropped
+        )
+
+    def _flow(
+        self,
+        points: np.ndarray,
+        seen: np.ndarray,
+        encoded: EncodedCloud,
+        context: ContextQueries | None,
+        count: int,
+        steps: int,
+        support_plane: np.ndarray | None,
+        first: tuple[np.ndarray, np.ndarray] | None,
+        first_t: float,
+        seed: int,
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """``count`` flow samples on ``seen`` (encoded), started at ``first_t`` on the paths to
+        ``first`` if given, through ``sample_above_plane`` against ``points``' support plane."""
+        sample = lambda s: self.policy.plan(
+            seen,
+            count,
+            seed=s,
+            steps=steps,
+            context=context,
+            encoded=encoded,
+            start=first,
+            start_t=first_t,
+            sampler=self.sampler,
+        )
+        return sample_above_plane(
+            points, sample, count, seed, support_plane, self.topup, self.turn
         )
 
     @property

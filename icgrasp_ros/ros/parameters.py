@@ -16,6 +16,9 @@ PLANNER_ATTRIBUTES = {
     "plane_topup": "topup",
     "explore_factor": "explore_factor",
     "steer_factor": "steer_factor",
+    "steer_rounds": "steer_rounds",
+    "steer_restart_t": "steer_restart_t",
+    "steer_seeds": "steer_seeds",
     "flow_sampler": "sampler",
 }
 

@@ -14,7 +14,12 @@ from icgrasp_ros.model.flow_matching import FlowState, sample_prior
 from icgrasp_ros.model.irreps import num_components
 from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
-from icgrasp_ros.planning.learned_steering import entry_features, keep_best, steering_logits
+from icgrasp_ros.planning.learned_steering import (
+    entry_features,
+    keep_best,
+    resample,
+    steering_logits,
+)
 from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.objects import load_object
@@ -83,8 +88,9 @@ def test_the_steered_plan_moves_with_the_cloud(tiny):
     expected = gripper.tcp_positions(T @ base.poses)
     gap = np.linalg.norm(expected[:, None] - gripper.tcp_positions(other.poses)[None], axis=-1)
     assert gap.min(1).max() < 1e-3
-    unsteered = plan(np.eye(3), cloud, steer_factor=1)
-    assert not np.allclose(np.sort(unsteered.widths), np.sort(base.widths))  # it kept others
+    unsteered = plan(np.eye(3), cloud, steer_factor=1, steer_rounds=1)
+    tcp = lambda plan: np.sort(gripper.tcp_positions(plan.poses), axis=0)
+    assert not np.allclose(tcp(unsteered), tcp(base))  # it kept others
 
 
 def test_transfer_on_leaves_the_plan_as_without_a_scorer(tiny):
@@ -158,3 +164,65 @@ def test_context_on_one_part_keeps_grasps_on_that_part(hammer):
     base = handle[cand].mean()
     assert kept_on_handle(handle) > base + 0.25
     assert kept_on_handle(head) < base - 0.15
+
+
+def test_resampling_keeps_the_best_of_every_round_and_restarts_near_the_best(tiny):
+    """Each round restarts near the ``seeds`` best so far; the result is the best of all the
+    grasps drawn, by the logits on their union, best first."""
+    policy, scorer, cloud = tiny
+    encoded = policy.encode_cloud(cloud, 0)
+    context = entry_features(policy, steered_planner(policy, scorer, cloud).store.entries())
+    rng = np.random.default_rng(0)
+
+    def draw(n):
+        at = cloud[rng.choice(len(cloud), n)] - [0.0, 0.0, gripper.TCP_Z]
+        return make_pose(random_rotations(n, rng), at), rng.uniform(0.02, 0.08, n)
+
+    drawn, calls = [draw(16)], []
+
+    def regenerate(best, r):
+        calls.append((best, r))
+        drawn.append(draw(16))
+        return drawn[-1]
+
+    poses, widths = resample(policy, scorer, encoded, context, drawn[0], regenerate, 8, 3, 4)
+    assert [r for _, r in calls] == [1, 2] and len(widths) == 8
+    first = steering_logits(policy, scorer, encoded, *drawn[0], context)
+    np.testing.assert_allclose(calls[0][0][1], drawn[0][1][np.argsort(-first)[:4]])
+    P, W = (np.concatenate(a) for a in zip(*drawn))
+    best = np.argsort(-steering_logits(policy, scorer, encoded, P, W, context))[:8]
+    np.testing.assert_allclose(widths, W[best])
+    np.testing.assert_allclose(poses, P[best])
+
+
+def test_planned_grasps_follow_the_context_part_with_registration_off(hammer):
+    """The planner with the trained fixture, registration off, plans on a new cloud in a new
+    pose: two handle grasps as context put more of its grasps on the handle than two head
+    grasps do, and the resampling rounds move them further than selection alone."""
+    policy, scorer, obj = hammer
+    rng = np.random.default_rng(7)
+    grasps = load_object_grasps(file_for(DATASET, obj.name)).grasps
+    surface, _ = obj.sample_surface(1024, rng)
+    on = lambda part: grasp_hits(
+        surface, named_region_mask(obj, surface, part), grasps.poses, grasps.widths
+    )
+    T, T_ctx = motion(21), motion(22)
+    context_cloud = moved(obj.sample_surface(1024, rng)[0], T_ctx).astype(np.float32)
+    handle = named_region_mask(obj, surface, "handle")
+
+    def on_handle(part, rounds):
+        store = ContextStore(None, capacity=16)
+        for i in np.random.default_rng(3).choice(np.flatnonzero(on(part)), 2, replace=False):
+            pose = T_ctx @ grasps.poses[i]
+            store.add(ContextEntry(context_cloud, pose, grasps.widths[i], "w", True))
+        planner = GraspPlanner(policy, store, transfer_t=0.0, learned_steering=False)
+        planner.steering, planner.steer_rounds = scorer, rounds
+        plan = planner.plan(moved(surface, T), 16, steps=10, seed=0)
+        back = np.linalg.inv(T) @ plan.poses
+        return grasp_hits(surface, handle, back, plan.widths).mean()
+
+    selected = {part: on_handle(part, 1) for part in ("handle", "head")}
+    resampled = {part: on_handle(part, 4) for part in ("handle", "head")}
+    assert selected["handle"] > selected["head"] + 0.3
+    assert resampled["handle"] > resampled["head"] + 0.4
+    assert resampled["handle"] > selected["handle"] + 0.1
