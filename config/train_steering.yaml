@@ -5,12 +5,12 @@
 dataset: data/grasps
 objects: id                 # procedural + random_urdfs 0000-0799 ...
 exclude: rand/0700-0799     # ... minus the held-out policy-ID objects
-max_objects: 140            # a seeded choice of the training objects with dataset grasps
+max_objects: 480            # a seeded choice of the training objects with dataset grasps
 held_out: [rand/0700-0799, rand/0800-0899]
 held_out_objects: 24        # per held-out set
 grasps: 128                 # verified grasps per object in the feature bank
 regions: 32                 # random target regions per object
-steps: 800 
+steps: 3000
 episodes: 32                # episodes per step
 queries: 128                # query grasps per episode
 max_context: 16             # K ~ U{1..16} context grasps per episode
