@@ -134,17 +134,24 @@ def hammer():
     return policy, scorer, obj
 
 
+def hammer_surface(obj, seed):
+    """The verified grasps of ``obj``, a new surface sampling and which grasps hit a part of it
+    (``on(part)``, over the verified grasps, or ``on(part, poses, widths)``)."""
+    grasps = load_object_grasps(file_for(DATASET, obj.name)).grasps
+    surface, _ = obj.sample_surface(1024, np.random.default_rng(seed))
+    on = lambda part, P=grasps.poses, W=grasps.widths: grasp_hits(
+        surface, named_region_mask(obj, surface, part), P, W
+    )
+    return grasps, surface, on
+
+
 def test_context_on_one_part_keeps_grasps_on_that_part(hammer):
     """Registration off: candidates are the hammer's verified grasps on a new cloud in a new
     pose; two handle grasps as context (another pose, another sampling) keep mostly handle
     grasps, and the same count of head grasps keeps mostly head grasps."""
     policy, scorer, obj = hammer
-    rng = np.random.default_rng(5)
-    grasps = load_object_grasps(file_for(DATASET, obj.name)).grasps
-    surface, _ = obj.sample_surface(1024, rng)
-    hits = lambda part: grasp_hits(
-        surface, named_region_mask(obj, surface, part), grasps.poses, grasps.widths
-    )
+    grasps, surface, hits = hammer_surface(obj, 5)
+    rng = np.random.default_rng(6)
     handle, head = hits("handle"), hits("head")
     T, T_ctx = motion(11), motion(12)
     cand = rng.choice(len(handle), 128, replace=False)
@@ -200,26 +207,20 @@ def test_planned_grasps_follow_the_context_part_with_registration_off(hammer):
     pose: two handle grasps as context put more of its grasps on the handle than two head
     grasps do, and the resampling rounds move them further than selection alone."""
     policy, scorer, obj = hammer
-    rng = np.random.default_rng(7)
-    grasps = load_object_grasps(file_for(DATASET, obj.name)).grasps
-    surface, _ = obj.sample_surface(1024, rng)
-    on = lambda part: grasp_hits(
-        surface, named_region_mask(obj, surface, part), grasps.poses, grasps.widths
-    )
+    grasps, surface, on = hammer_surface(obj, 7)
     T, T_ctx = motion(21), motion(22)
-    context_cloud = moved(obj.sample_surface(1024, rng)[0], T_ctx).astype(np.float32)
-    handle = named_region_mask(obj, surface, "handle")
+    context_cloud = moved(obj.sample_surface(1024, np.random.default_rng(8))[0], T_ctx)
 
     def on_handle(part, rounds):
         store = ContextStore(None, capacity=16)
         for i in np.random.default_rng(3).choice(np.flatnonzero(on(part)), 2, replace=False):
             pose = T_ctx @ grasps.poses[i]
-            store.add(ContextEntry(context_cloud, pose, grasps.widths[i], "w", True))
+            cloud = context_cloud.astype(np.float32)
+            store.add(ContextEntry(cloud, pose, grasps.widths[i], "w", True))
         planner = GraspPlanner(policy, store, transfer_t=0.0, learned_steering=False)
         planner.steering, planner.steer_rounds = scorer, rounds
         plan = planner.plan(moved(surface, T), 16, steps=10, seed=0)
-        back = np.linalg.inv(T) @ plan.poses
-        return grasp_hits(surface, handle, back, plan.widths).mean()
+        return on("handle", np.linalg.inv(T) @ plan.poses, plan.widths).mean()
 
     selected = {part: on_handle(part, 1) for part in ("handle", "head")}
     resampled = {part: on_handle(part, 4) for part in ("handle", "head")}
