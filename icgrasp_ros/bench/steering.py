@@ -54,12 +54,13 @@ def region_tasks(
 
 
 def _run(
-    policy, task: RegionTask, size: int, mode: str, grasps: int, view: bool
+    policy, task: RegionTask, size: int, mode: str, grasps: int, view: bool, settings: dict
 ) -> tuple[float, list]:
     """Hit rate and per-grasp success of one plan with ``size`` context entries in ``mode``, on
-    full clouds or (``view``) single camera views of the scene and of every context entry."""
+    full clouds or (``view``) single camera views of the scene and of every context entry;
+    ``settings``: more ``GraspPlanner`` keyword arguments."""
     store = successes_store(*task.context(size, view), capacity=64)
-    planner = GraspPlanner(policy, store, **MODES[mode])
+    planner = GraspPlanner(policy, store, **MODES[mode], **settings)
     if mode == "learned" and size and planner.steering is None:
         raise ValueError("no learned steering ships for this checkpoint")
     cloud = task.world_cloud(view)
@@ -80,10 +81,13 @@ def bench_steering(
     context_from: str = "same",
     modes: tuple[str, ...] = tuple(MODES),
     views: bool = False,
+    settings: dict | None = None,
 ) -> dict:
     """Hit rates (with standard errors) and success by set, mode and context size (keys
     ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once); ``views``:
-    single camera views instead of full clouds. ValueError for an unknown mode."""
+    single camera views instead of full clouds; ``settings``: planner keyword arguments every
+    mode plans with (the learned steering's ``steer_rounds``, ...). ValueError for an unknown
+    mode."""
     unknown = set(modes) - set(MODES)
     if unknown or not modes:
         raise ValueError(f"steering modes must be among {tuple(MODES)}, got {modes}")
@@ -94,6 +98,7 @@ def bench_steering(
         "sizes": list(sizes),
         "context_from": context_from,
         "clouds": "partial" if views else "full",
+        "settings": settings or {},
         "sets": {},
     }
     for name, objects in sets.items():
@@ -102,9 +107,10 @@ def bench_steering(
         success = {key: [] for key in hits}
         for task in tqdm(todo, desc=f"steering {name}", disable=not progress):
             for k in sizes:
-                once = _run(policy, task, k, modes[0], grasps, views) if not k else None
+                run = lambda m: _run(policy, task, k, m, grasps, views, settings or {})
+                once = run(modes[0]) if not k else None
                 for m in modes:
-                    hit, ok = once or _run(policy, task, k, m, grasps, views)
+                    hit, ok = once or run(m)
                     hits[f"{m}_{k}"].append(hit)
                     success[f"{m}_{k}"] += ok
         result["sets"][name] = {

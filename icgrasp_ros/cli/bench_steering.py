@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from icgrasp_ros.cli.common import load_policy, registration_bench_args, report
+from icgrasp_ros.planning.config import DEFAULTS
 
 
 def _cmd_bench_steering(args: argparse.Namespace) -> int:
@@ -32,6 +33,11 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
         args.context_from,
         modes,
         args.clouds == "partial",
+        {
+            "steer_rounds": args.steer_rounds,
+            "steer_restart_t": args.steer_restart_t,
+            "steer_seeds": args.steer_seeds,
+        },
     )
     fmt = lambda v: "–" if v is None or v != v else f"{v:.3f}"
     lines = [
@@ -116,5 +122,12 @@ def add_steering_parser(bench_sub) -> None:
     bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
     bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")
     bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
+    for name, kind in (("steer_rounds", int), ("steer_restart_t", float), ("steer_seeds", int)):
+        bst.add_argument(
+            "--" + name.replace("_", "-"),
+            type=kind,
+            default=getattr(DEFAULTS, name),
+            help=f"learned steering's {name} (default: the planner's)",
+        )
     registration_bench_args(bst, seed=0)
     bst.set_defaults(func=_cmd_bench_steering)

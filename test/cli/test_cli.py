@@ -241,6 +241,8 @@ def test_experiment_tiny():
             "0,2",
             "--grasps",
             "4",
+            "--steer-rounds",
+            "2",
             "--no-progress",
         ],
         ["raw-steering", "--scenes", "2", "--context", "0,2", "--grasps", "4", "--no-progress"],
