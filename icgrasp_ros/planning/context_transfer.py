@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from icgrasp_ros.geometry import gripper
+from icgrasp_ros.planning.context_store import ContextEntry
+from icgrasp_ros.planning.refinement import turn_above_plane, turnable_above_plane
 from icgrasp_ros.planning.registration import (
     Feasible,
     Registration,
@@ -23,6 +25,8 @@ from icgrasp_ros.planning.registration import (
 MAX_ENTRIES = 8  # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
 VOTE_RADIUS = 0.04  # m: of 3+ transferred grasps, those with the most others this close are kept
+# flow start on the carried grasps when no turn gets one off the support plane
+FALLBACK_T = 0.5
 
 
 def transferred_entries(count: int) -> range:
@@ -81,3 +85,36 @@ def transfer_grasps(
         up,
     )
     return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)
+
+
+def transfer_start(
+    points: np.ndarray,
+    chosen: list[ContextEntry],
+    seed: int,
+    transfer_t: float,
+    support_plane: np.ndarray | None = None,
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
+    """The grasps the planner's flow starts on and its start time: the chosen successes carried
+    onto ``points`` (``transfer_grasps``) at ``transfer_t``, turned off the support plane
+    (a, b, c, d) if given; if none can be, all of them at FALLBACK_T; None (pure noise) without
+    a context or with ``transfer_t`` 0."""
+    if not chosen or transfer_t <= 0:
+        return None, transfer_t
+    feasible = (
+        None if support_plane is None else lambda P, W: turnable_above_plane(P, W, support_plane)
+    )
+    carried = transfer_grasps(
+        points,
+        [e.cloud for e in chosen],
+        np.stack([e.pose for e in chosen]),
+        np.array([e.width for e in chosen]),
+        seed,
+        feasible,
+        None if support_plane is None else support_plane[:3],
+    )
+    if support_plane is None:
+        return carried, transfer_t
+    turned, keep = turn_above_plane(points, *carried, support_plane, np.random.default_rng(seed))
+    if not keep.any():
+        return carried, min(FALLBACK_T, transfer_t)
+    return (turned[keep], carried[1][keep]), transfer_t

@@ -8,13 +8,13 @@ context's grasps carried onto the cloud (``context_transfer``), clears each gras
 cloud (``refinement``) and ranks the grasps (``ranking``). With a support plane, grasps through
 it are turned about their jaw axis or dropped, and more flow batches are sampled while too few
 are left; where every carried grasp goes through the plane, the flow starts on them at
-``FALLBACK_T``. While only failures are stored (exploring) the flow samples ``explore_factor``
-times as many grasps, the ranking moves away from the failures and the best grasps are spread
-apart (``ranking.spread_out``). With a learned ``steering`` scorer, a context and no transfer
-(``transfer_t`` 0), the flow samples ``steer_factor`` times as many grasps, the ones the scorer
-ranks best are kept, and further rounds restart the flow near the best and keep the best of old
-and new, before the clearance and ranking (``learned_steering``); with transfer on,
-the scorer is not used. Defaults: ``config.PlannerConfig``. Poses are (N, 4, 4)
+``context_transfer.FALLBACK_T``. While only failures are stored (exploring) the flow samples
+``explore_factor`` times as many grasps, the ranking moves away from the failures and the best
+grasps are spread apart (``ranking.spread_out``). With a learned ``steering`` scorer, a context
+and no transfer (``transfer_t`` 0), the flow samples ``steer_factor`` times as many grasps, the
+ones the scorer ranks best are kept, and further rounds restart the flow near the best and keep
+the best of old and new, before the clearance and ranking (``learned_steering``); with transfer
+on, the scorer is not used. Defaults: ``config.PlannerConfig``. Poses are (N, 4, 4)
 gripper-base poses in the cloud's frame, widths (N,) in metres.
 """
 
@@ -46,7 +46,7 @@ from icgrasp_ros.planning.context_affinity import (
 from icgrasp_ros.planning.context_cache import ContextCache
 from icgrasp_ros.planning.context_selection import select
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
-from icgrasp_ros.planning.context_transfer import transfer_grasps
+from icgrasp_ros.planning.context_transfer import transfer_start
 from icgrasp_ros.planning.learned_steering import (
     STEER_SEED_STRIDE,
     SteeringCache,
@@ -60,17 +60,11 @@ from icgrasp_ros.planning.ranking import (
     scorer_of,
     spread_out,
 )
-from icgrasp_ros.planning.refinement import (
-    turn_above_plane,
-    turnable_above_plane,
-)
 
 MAX_CONTEXT_DISTANCE = 0.10  # m from the fingertip centre to the nearest cloud point
 CONTEXT_CLOUD_POINTS = 2048  # points of a cloud stored with a context entry
 # stored grasps whose mean may centre descriptors before any plan
 MIN_POOL_FOR_CENTRE = 8
-# flow start on the carried grasps when no turn gets one off the support plane
-FALLBACK_T = 0.5
 # newest stored failures the ranking moves away from while no success is stored
 AVERSION_FAILURES = 16
 
@@ -185,7 +179,7 @@ class GraspPlanner:
         # the policy sees the table under the object if it was trained so
         seen = with_support(pts, support_plane, self.policy.config.support_margin, seed)
         encoded = self.policy.encode_cloud(seen, seed)  # once, for the flow and the affinity
-        start_grasps, start_t = self._start(pts, chosen, seed, support_plane)
+        start_grasps, start_t = transfer_start(pts, chosen, seed, self.transfer_t, support_plane)
         exploring = self._exploring(chosen)
         steering = self._active_steering(chosen)
         sampled = num_grasps * (self.explore_factor if exploring else 1)
@@ -277,41 +271,6 @@ class GraspPlanner:
         if self.policy is not self._steering_policy:
             self.steering = self._steering
         return self._steering
-
-    def _start(
-        self,
-        points: np.ndarray,
-        chosen: list[ContextEntry],
-        seed: int,
-        support_plane: np.ndarray | None,
-    ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
-        """The grasps the flow starts on and its start time: the chosen successes carried onto the
-        cloud (``context_transfer``) at ``transfer_t``, turned off the support plane if given; if
-        none can be, all of them at FALLBACK_T; None (pure noise) without a context or transfer."""
-        if not chosen or self.transfer_t <= 0:
-            return None, self.transfer_t
-        feasible = (
-            None
-            if support_plane is None
-            else lambda P, W: turnable_above_plane(P, W, support_plane)
-        )
-        carried = transfer_grasps(
-            points,
-            [e.cloud for e in chosen],
-            np.stack([e.pose for e in chosen]),
-            np.array([e.width for e in chosen]),
-            seed,
-            feasible,
-            None if support_plane is None else support_plane[:3],
-        )
-        if support_plane is None:
-            return carried, self.transfer_t
-        turned, keep = turn_above_plane(
-            points, *carried, support_plane, np.random.default_rng(seed)
-        )
-        if not keep.any():
-            return carried, min(FALLBACK_T, self.transfer_t)
-        return (turned[keep], carried[1][keep]), self.transfer_t
 
     @staticmethod
     def _held(

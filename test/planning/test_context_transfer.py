@@ -12,8 +12,8 @@ from motions import random_motion as motion
 from icgrasp_ros.geometry import gripper, make_pose
 from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
-from icgrasp_ros.planning.context_transfer import transfer_grasps
-from icgrasp_ros.planning.planner import FALLBACK_T, GraspPlanner
+from icgrasp_ros.planning.context_transfer import FALLBACK_T, transfer_grasps, transfer_start
+from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.planning.ranking import held_in_place
 from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
@@ -113,11 +113,12 @@ def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_ea
     # behind it, whatever the turn about that axis
     plane = np.append(jaw, -jaw @ tcp)
     planner = GraspPlanner(shipped, store, transfer_t=0.9)
-    start, start_t = planner._start(cloud, store.entries(), 0, plane)
+    start, start_t = transfer_start(cloud, store.entries(), 0, 0.9, plane)
     assert start_t == FALLBACK_T
     np.testing.assert_allclose(gripper.tcp_positions(start[0])[0], tcp, atol=0.02)
     # far below
-    kept, kept_t = planner._start(cloud, store.entries(), 0, np.append(-jaw, jaw @ tcp + 0.5))
+    below = np.append(-jaw, jaw @ tcp + 0.5)
+    kept, kept_t = transfer_start(cloud, store.entries(), 0, 0.9, below)
     assert kept_t == 0.9 and len(kept[0]) == 1
     used = []
     plan = shipped.plan
