@@ -94,6 +94,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="planner context_transfer (0: the learned context encoder alone)",
     )
     parser.add_argument(
+        "--steer-rounds",
+        type=int,
+        default=DEFAULTS.steer_rounds,
+        help="planner steer_rounds: the learned steering's resampling rounds (context_transfer 0)",
+    )
+    parser.add_argument(
         "--explore-factor",
         type=int,
         default=DEFAULTS.explore_factor,
@@ -228,6 +234,7 @@ def self_improve(args: argparse.Namespace) -> dict:
         "context_selection": args.selection,
         "context_size": args.context_size,
         "context_transfer": args.transfer_t,
+        "steer_rounds": args.steer_rounds,
         "explore_factor": args.explore_factor,
     }
     sim = sim_parameters(args, names[0])
@@ -314,6 +321,7 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
         "selection": args.selection,
         "context_size": args.context_size,
         "context_transfer": args.transfer_t,
+        "steer_rounds": args.steer_rounds,
         "explore_factor": args.explore_factor,
         "camera_views": args.camera_views,
         "execute_top_k": args.execute_top_k,
