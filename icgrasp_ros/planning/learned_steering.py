@@ -4,7 +4,7 @@ trajectories by a learned comparison with the context (``model.context_scorer``)
 The flow samples ``steer_factor`` times as many grasps as asked; each grasp's ϕ features in its
 own frame, under both jaw orientations, are scored against the chosen context entries' (each
 entry encoded once on its own cloud, in its own grasp frame, both jaw twins; cached by entry
-id), and the best are kept (``keep_best``). Selection alone is bounded by what the flow samples
+id), and the best are kept (``best_order``). Selection alone is bounded by what the flow samples
 near the region, so ``resample`` then regenerates: each further round restarts the flow at a
 time t on the paths to the best grasps so far (the flow-matching path x_t = t·x1 + (1 − t)·x0
 with fresh noise, paper eq. 1's interpolant), so the new grasps are drawn from the flow near
@@ -87,12 +87,9 @@ def _logits(scorer: ContextScorer, both: np.ndarray, context: np.ndarray) -> np.
     return scorer.scores(flat, context).reshape(2, -1).mean(0)
 
 
-def keep_best(
-    poses: np.ndarray, widths: np.ndarray, logits: np.ndarray, count: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """The ``count`` grasps with the highest logits (ties: the earlier sample), best first."""
-    order = np.argsort(-logits, kind="stable")[:count]
-    return poses[order], widths[order]
+def best_order(logits: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the ``count`` highest logits, best first (ties: the earlier sample)."""
+    return np.argsort(-logits, kind="stable")[:count]
 
 
 def resample(
@@ -122,6 +119,6 @@ def resample(
                 np.concatenate([widths, new_widths]),
             )
             feats = np.concatenate([feats, new_feats], axis=1)
-        order = np.argsort(-_logits(scorer, feats, context), kind="stable")[:count]
+        order = best_order(_logits(scorer, feats, context), count)
         poses, widths, feats = poses[order], widths[order], feats[:, order]
     return poses, widths

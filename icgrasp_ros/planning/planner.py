@@ -124,11 +124,9 @@ class GraspPlanner:
         self.turn = turn
         self.refine = refine
         self.steer_factor = steer_factor
-        self.steer_rounds, self.steer_restart_t, self.steer_seeds = (
-            steer_rounds,
-            steer_restart_t,
-            steer_seeds,
-        )
+        self.steer_rounds = steer_rounds
+        self.steer_restart_t = steer_restart_t
+        self.steer_seeds = steer_seeds
         self.steering = shipped_steering(policy) if learned_steering else None
         self.steering_cache = SteeringCache()
         self.transfer_t = transfer_t

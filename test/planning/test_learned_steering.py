@@ -15,8 +15,8 @@ from icgrasp_ros.model.irreps import num_components
 from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.learned_steering import (
+    best_order,
     entry_features,
-    keep_best,
     resample,
     steering_logits,
 )
@@ -165,7 +165,7 @@ def test_context_on_one_part_keeps_grasps_on_that_part(hammer):
         ]
         P, W = T @ grasps.poses[cand], grasps.widths[cand]
         logits = steering_logits(policy, scorer, encoded, P, W, entry_features(policy, entries))
-        kept, _ = keep_best(np.arange(len(cand)), W, logits, 32)
+        kept = best_order(logits, 32)
         return handle[cand][kept].mean()
 
     base = handle[cand].mean()
