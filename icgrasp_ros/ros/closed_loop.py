@@ -3,7 +3,9 @@
 Everything goes through the nodes' topics as it would between two machines: the sim
 publishes the cloud, the planner plans on it and publishes grasps, the sim executes the best
 ``execute_top_k`` and publishes each outcome, the planner stores it. An episode ends when the
-planner has handled all of its outcomes, so the next plan sees them in its context.
+planner has handled all of its outcomes, so the next plan sees them in its context. Grasps
+planned on a cloud of an earlier episode (a plan slower than ``REPUBLISH_AFTER``) are dropped
+by the sim (``match_cloud_stamp``), so they never count in a later episode.
 Demonstrations are published on ``grasp_success`` by a third node, as a user would.
 """
 
@@ -27,6 +29,7 @@ from icgrasp_ros.sim.executor import TABLE_PLANE
 
 # s without grasps after which a received cloud is published again
 REPUBLISH_AFTER = 15.0
+SPIN_SLICE = 2.0  # s the loop spins before it checks whether to publish the cloud again
 
 
 @dataclass
@@ -41,6 +44,7 @@ class EpisodeRow:
     latency_ms: float
     # set by the experiment: some verified region grasp holds in this pose
     task_reachable: bool | None = None
+    late_plans: int = 0  # plans of an earlier episode's cloud the sim dropped meanwhile
 
 
 class ClosedLoop:
@@ -92,18 +96,25 @@ class ClosedLoop:
         if new_pose:
             self.sim.reset(object_name)
         deadline = time.monotonic() + self.timeout
-        batches, outcomes = self.sim.batches, self.planner.outcomes
-        published = -np.inf
+        batches, outcomes, stale = self.sim.batches, self.planner.outcomes, self.sim.stale_batches
+        published = answered = -np.inf
+        plans = self.planner.plans
         while self.sim.batches == batches and time.monotonic() < deadline:
             # again while the planner has no cloud of this episode (discovery may drop one), or
-            # long after (its grasps were lost): a second cloud during a slow plan would be
-            # planned too and shift every later flow seed
+            # long after it last planned (its grasps were lost); never while its grasps are in
+            # flight: a second cloud would be planned too, executed as well and shift every
+            # later flow seed
             now = time.monotonic()
-            if self.planner.planner.latest == seen or now - published > REPUBLISH_AFTER:
+            if self.planner.plans != plans:
+                plans, answered = self.planner.plans, now
+            if (
+                self.planner.planner.latest == seen
+                or now - max(published, answered) > REPUBLISH_AFTER
+            ):
                 self.sim.publish_cloud()
                 published = now
             self._spin_until(
-                lambda: self.sim.batches > batches, min(time.monotonic() + 2.0, deadline)
+                lambda: self.sim.batches > batches, min(time.monotonic() + SPIN_SLICE, deadline)
             )
         executed = len(self.sim.episode.executed)
         self._spin_until(lambda: self.planner.outcomes - outcomes >= executed, deadline)
@@ -117,6 +128,7 @@ class ClosedLoop:
             ep.hit_rate if ep.task_region else 1.0,
             ep.task_success_rate,
             self.planner.last_latency_ms,
+            late_plans=self.sim.stale_batches - stale,
         )
 
     def clear_context(self) -> None:

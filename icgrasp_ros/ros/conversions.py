@@ -82,6 +82,11 @@ def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
     return msg
 
 
+def stamp_ns(header: Header) -> int:
+    """A header's stamp in nanoseconds: the key that ties grasps and outcomes to their cloud."""
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
 def pose_to_matrix(pose: Pose) -> np.ndarray:
     """4x4 from a Pose. ValueError for non-finite values or a zero quaternion; a non-unit
     quaternion is normalised (the caller may warn: see ``quaternion_norm``)."""

@@ -326,6 +326,7 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
         "camera_views": args.camera_views,
         "execute_top_k": args.execute_top_k,
         "rounds": _round_means(per_object, args.rounds),
+        "late_plans": sum(x.late_plans for obj in per_object for x in obj),
         "worst": {
             "objects": [per_object[i][0].object for i in worst],
             "rounds": _round_means([per_object[i] for i in worst], args.rounds),
@@ -383,6 +384,12 @@ def run(args: argparse.Namespace) -> dict:
             f"round {r['round']}: lift {r['lift_success']:.3f}, task hit "
             f"{r['task_hit']:.3f}{reach}, "
             f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms",
+            file=sys.stderr,
+        )
+    if result["late_plans"]:
+        print(
+            f"warning: {result['late_plans']} plans finished after their episode and were not "
+            "executed (plans slower than the cloud's republish: run on an idle machine)",
             file=sys.stderr,
         )
     if args.plot:

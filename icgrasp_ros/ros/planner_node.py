@@ -41,6 +41,7 @@ from icgrasp_ros.ros.conversions import (
     pose_to_matrix,
     poses_to_array,
     quaternion_norm,
+    stamp_ns,
     xyz_to_cloud,
 )
 from icgrasp_ros.ros.entry import spin_node
@@ -214,7 +215,7 @@ class PlannerNode(Node):
         self.pub_planned_cloud.publish(xyz_to_cloud(cloud.points, header))
         if not len(cloud.points):
             return self._reject("cloud", cloud.reason or "no finite points")
-        self.planner.remember(_stamp_ns(header), header.frame_id, cloud.points)
+        self.planner.remember(stamp_ns(header), header.frame_id, cloud.points)
         self.latest_cloud = (header, cloud.points, cloud.plane)
         if self._p("plan_on_cloud"):
             self._plan(header, cloud.points, cloud.plane)
@@ -236,7 +237,7 @@ class PlannerNode(Node):
             return f"rejected: {err}"
         self.plans += 1
         self.last_latency_ms, self.last_context_size = result.latency_ms, result.context_size
-        ids = self.history.add(_stamp_ns(header), header.frame_id, poses, widths)
+        ids = self.history.add(stamp_ns(header), header.frame_id, poses, widths)
         self.pub_widths.publish(floats(widths))
         self.pub_scores.publish(floats(scores))
         self.pub_grasps.publish(poses_to_array(link, header))
@@ -323,7 +324,7 @@ class PlannerNode(Node):
                 throttle_duration_sec=WARN_EVERY,
             )
         config = parameters.current(self)
-        key = _stamp_ns(msg.header)
+        key = stamp_ns(msg.header)
         frame = config.planning_frame or msg.header.frame_id
         cam = end_effector.pose_from_xyz_quat(config.camera_pose)
         to_plan = self.frames.pose(
@@ -341,10 +342,6 @@ class PlannerNode(Node):
     def destroy_node(self):
         self.planner.store.close()
         return super().destroy_node()
-
-
-def _stamp_ns(header) -> int:
-    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
 def _width_from_cloud(planner: GraspPlanner, key: int, pose: np.ndarray) -> float:

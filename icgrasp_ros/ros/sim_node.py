@@ -3,8 +3,10 @@
 It publishes the object's cloud (simulated depth camera, frame ``world``, the table at z = 0),
 executes the best ``execute_top_k`` of each received PoseArray in the executor and publishes
 each outcome on ``grasp_success`` / ``grasp_failure`` with the PoseArray's header, so the
-planner's context fills by itself. ``~/reset`` starts a new episode (a new resting pose),
-``~/next_object`` moves on in the ``objects`` list.
+planner's context fills by itself. A PoseArray whose stamp is not that of a cloud of the
+current episode was planned for an object pose that is gone (a slow plan finishing after a
+reset): it is dropped with a warning (``match_cloud_stamp``). ``~/reset`` starts a new
+episode (a new resting pose), ``~/next_object`` moves on in the ``objects`` list.
 
 Task mode (parameter ``task_region``, see ``regions.task_region_mask``): a grasp succeeds for
 the task only if it holds *and* hits the region (the one hit definition); only such grasps are
@@ -25,7 +27,12 @@ from std_msgs.msg import Float32MultiArray, Header
 from std_srvs.srv import Trigger
 
 from icgrasp_ros.geometry import random_rotations
-from icgrasp_ros.ros.conversions import matrix_to_pose, pose_to_matrix, xyz_to_cloud
+from icgrasp_ros.ros.conversions import (
+    matrix_to_pose,
+    pose_to_matrix,
+    stamp_ns,
+    xyz_to_cloud,
+)
 from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.executor import GraspExecutor, GraspResult, Scene, settle_on_table
@@ -44,6 +51,8 @@ class Episode:
     # per executed grasp: in the task region (task mode)
     hits: list[bool] = field(default_factory=list)
     task_region: str = ""
+    # stamps (ns) of the clouds published for this episode: grasps answer one of them
+    cloud_stamps: set[int] = field(default_factory=set)
 
     @property
     def success_rate(self) -> float:
@@ -119,6 +128,14 @@ class SimNode(Node):
                 "seconds after it (a planner that subscribed late missed it); 0: never (s)"
             ),
         )
+        self.declare_parameter(
+            "match_cloud_stamp",
+            True,
+            ParameterDescriptor(
+                description="execute only grasps stamped with a cloud of the current episode "
+                "(the planner echoes the cloud's stamp); false: execute any PoseArray"
+            ),
+        )
         self.pub_points = self.create_publisher(PointCloud2, "points", 10)
         self.pub_success = self.create_publisher(PoseStamped, "grasp_success", 10)
         self.pub_failure = self.create_publisher(PoseStamped, "grasp_failure", 10)
@@ -134,6 +151,7 @@ class SimNode(Node):
         self.executor_: GraspExecutor | None = None
         self.region: np.ndarray | None = None
         self.batches = 0  # PoseArrays executed (each its best execute_top_k grasps)
+        self.stale_batches = 0  # PoseArrays dropped: planned for a cloud of another episode
         self.add_on_set_parameters_callback(self._on_set)
         self.published_at, self._batches_at_publish = time.monotonic(), 0
         self.create_timer(0.5, self._republish)
@@ -200,6 +218,7 @@ class SimNode(Node):
 
     def publish_cloud(self) -> None:
         header = Header(frame_id=FRAME, stamp=self.get_clock().now().to_msg())
+        self.episode.cloud_stamps.add(stamp_ns(header))
         self.pub_points.publish(xyz_to_cloud(self.cloud, header))
         self.published_at = time.monotonic()
         self._batches_at_publish = self.batches
@@ -244,6 +263,8 @@ class SimNode(Node):
             return
         msg, widths = self._pending, self._widths
         self._pending = self._widths = None
+        if self._stale(msg.header):
+            return
         self.batches += 1
         k = self.get_parameter("execute_top_k").value
         for pose_msg, width in list(zip(msg.poses, widths))[:k]:
@@ -268,6 +289,20 @@ class SimNode(Node):
             f"episode {ep.number} ({ep.object}): {len(ep.executed)} executed, "
             f"lift success {ep.success_rate:.2f}{task}"
         )
+
+    def _stale(self, header: Header) -> bool:
+        """Whether grasps with ``header`` answer no cloud of this episode (then counted and
+        logged; never with ``match_cloud_stamp`` off)."""
+        if not self.get_parameter("match_cloud_stamp").value:
+            return False
+        if stamp_ns(header) in self.episode.cloud_stamps:
+            return False
+        self.stale_batches += 1
+        self.get_logger().warning(
+            f"grasps stamped {stamp_ns(header)} ns answer no cloud of episode "
+            f"{self.episode.number} (planned for an earlier pose?): not executed"
+        )
+        return True
 
     def _hits(self, T: np.ndarray, width: float) -> bool:
         """Whether a world-frame grasp hits the task region (always true in plain mode)."""

@@ -44,6 +44,31 @@ def test_buffer_grows_only_with_successes():
         )
 
 
+def test_plans_slower_than_the_republish_are_executed_once_in_their_own_episode(monkeypatch):
+    """A plan slower than the loop's republish interval must not make the loop publish the
+    cloud again while its grasps are in flight (a second plan would execute too, in this
+    episode or, after the reset, on the next pose)."""
+    import time
+
+    import icgrasp_ros.ros.closed_loop as closed_loop
+
+    monkeypatch.setattr(closed_loop, "REPUBLISH_AFTER", 0.1)
+    monkeypatch.setattr(closed_loop, "SPIN_SLICE", 0.2)
+    with ClosedLoop(PLANNER, {"object": OBJECT, "seed": 1, "execute_top_k": 2}) as loop:
+        plan = loop.planner.planner.plan
+
+        def slow_plan(*args, **kwargs):
+            time.sleep(0.4)
+            return plan(*args, **kwargs)
+
+        monkeypatch.setattr(loop.planner.planner, "plan", slow_plan)
+        rows = [loop.episode(r) for r in range(3)]
+        loop._spin_until(lambda: False, time.monotonic() + 1.0)  # let any late plan land
+        episodes = loop.sim.history[-2:] + [loop.sim.episode]
+        assert [len(ep.executed) for ep in episodes] == [r.executed for r in rows] == [2, 2, 2]
+        assert loop.sim.stale_batches == 0 and sum(r.late_plans for r in rows) == 0
+
+
 def test_task_mode_rejects_a_grasp_that_holds_outside_the_region():
     far_away = "sphere:0.5,0.5,0.5,0.01"  # object frame: no surface point lies in it
     with ClosedLoop(
@@ -164,6 +189,7 @@ def test_self_improve_reports_each_round():
     lift0 = np.mean([obj[0]["lift_success"] for obj in per])
     assert result["rounds"][0]["lift_success"] == pytest.approx(lift0)
     assert len(result["worst"]["objects"]) == 1
+    assert result["late_plans"] == sum(r["late_plans"] for obj in per for r in obj) == 0
 
 
 def test_round_means_over_reachable_poses_leave_the_others_out():

@@ -17,7 +17,7 @@ from visualization_msgs.msg import MarkerArray
 
 from icgrasp_ros.ros.conversions import cloud_to_xyz, matrix_to_pose, xyz_to_cloud
 from icgrasp_ros.ros.planner_node import PlannerNode
-from icgrasp_ros.ros.sim_node import SimNode
+from icgrasp_ros.ros.sim_node import FRAME, SimNode
 
 
 class Probe:
@@ -340,3 +340,37 @@ def test_sim_executes_grasps_and_outcomes_reach_the_buffer(context, checkpoint, 
     ex.shutdown()
     sim.destroy_node()
     planner.destroy_node()
+
+
+def test_sim_drops_grasps_planned_for_a_cloud_of_an_earlier_episode(context):
+    """A slow plan that lands after a reset was made for a pose that is gone: not executed."""
+    sim = SimNode(context=context, parameter_overrides=[Parameter("object", value="proc/box_000")])
+    user = rclpy.create_node("late_plans", context=context)
+    pub_grasps = user.create_publisher(PoseArray, "grasps", 10)
+    pub_widths = user.create_publisher(Float32MultiArray, "grasps/widths", 10)
+    ex = SingleThreadedExecutor(context=context)
+    for n in (sim, user):
+        ex.add_node(n)
+
+    def send(stamp_ns: int) -> None:
+        h = header(FRAME, *divmod(stamp_ns, 1_000_000_000))
+        pub_grasps.publish(PoseArray(header=h, poses=[matrix_to_pose(np.eye(4))]))
+        pub_widths.publish(Float32MultiArray(data=[0.05]))
+
+    try:
+        (old,) = sim.episode.cloud_stamps
+        sim.reset()
+        (new,) = sim.episode.cloud_stamps
+        send(old)
+        assert spin_until(ex, lambda: sim.stale_batches == 1, timeout=5)
+        assert sim.batches == 0 and not sim.episode.executed
+        send(new)
+        assert spin_until(ex, lambda: sim.batches == 1, timeout=5)
+        assert len(sim.episode.executed) == 1 and sim.stale_batches == 1
+        sim.set_parameters([Parameter("match_cloud_stamp", value=False)])
+        send(old)
+        assert spin_until(ex, lambda: sim.batches == 2, timeout=5)
+    finally:
+        ex.shutdown()
+        user.destroy_node()
+        sim.destroy_node()
