@@ -13,6 +13,7 @@ regions: 32                 # random target regions per object
 steps: 3000
 episodes: 32                # episodes per step
 queries: 128                # query grasps per episode
+flow_queries: 0             # flow samples per object as the queries (0: other verified grasps)
 max_context: 16             # K ~ U{1..16} context grasps per episode
 hidden: 256
 embed: 64

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from icgrasp_ros.bench.plan import successes_store
 from icgrasp_ros.evaluation.context import RegionTask, make_region_tasks
 from icgrasp_ros.evaluation.cross_instance import make_instance_tasks, make_stretch_tasks
+from icgrasp_ros.model.context_scorer import ContextScorer
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.planner import GraspPlanner
 
@@ -54,13 +55,23 @@ def region_tasks(
 
 
 def _run(
-    policy, task: RegionTask, size: int, mode: str, grasps: int, view: bool, settings: dict
+    policy,
+    task: RegionTask,
+    size: int,
+    mode: str,
+    grasps: int,
+    view: bool,
+    settings: dict,
+    steering: ContextScorer | None = None,
 ) -> tuple[float, list]:
     """Hit rate and per-grasp success of one plan with ``size`` context entries in ``mode``, on
     full clouds or (``view``) single camera views of the scene and of every context entry;
-    ``settings``: more ``GraspPlanner`` keyword arguments."""
+    ``settings``: more ``GraspPlanner`` keyword arguments; ``steering``: the learned mode's
+    scorer if not the shipped one."""
     store = successes_store(*task.context(size, view), capacity=64)
     planner = GraspPlanner(policy, store, **MODES[mode], **settings)
+    if mode == "learned" and steering is not None:
+        planner.steering = steering
     if mode == "learned" and size and planner.steering is None:
         raise ValueError("no learned steering ships for this checkpoint")
     cloud = task.world_cloud(view)
@@ -82,12 +93,14 @@ def bench_steering(
     modes: tuple[str, ...] = tuple(MODES),
     views: bool = False,
     settings: dict | None = None,
+    steering: str | Path | None = None,
 ) -> dict:
     """Hit rates (with standard errors) and success by set, mode and context size (keys
     ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once); ``views``:
     single camera views instead of full clouds; ``settings``: planner keyword arguments every
-    mode plans with (the learned steering's ``steer_rounds``, ...). ValueError for an unknown
-    mode."""
+    mode plans with (the learned steering's ``steer_rounds``, ...); ``steering``: a scorer file
+    the learned mode uses instead of the shipped one. ValueError for an unknown mode, or a
+    scorer not trained on ``policy``'s ϕ."""
     unknown = set(modes) - set(MODES)
     if unknown or not modes:
         raise ValueError(f"steering modes must be among {tuple(MODES)}, got {modes}")
@@ -99,15 +112,19 @@ def bench_steering(
         "context_from": context_from,
         "clouds": "partial" if views else "full",
         "settings": settings or {},
+        "steering": str(steering) if steering else "shipped",
         "sets": {},
     }
+    scorer = ContextScorer.load(steering) if steering else None
+    if scorer is not None:
+        scorer.check(policy)
     for name, objects in sets.items():
         todo = region_tasks(context_from, objects, tasks, seed, dataset, max(sizes))
         hits = {f"{m}_{k}": [] for m in modes for k in sizes}
         success = {key: [] for key in hits}
         for task in tqdm(todo, desc=f"steering {name}", disable=not progress):
             for k in sizes:
-                run = lambda m: _run(policy, task, k, m, grasps, views, settings or {})
+                run = lambda m: _run(policy, task, k, m, grasps, views, settings or {}, scorer)
                 once = run(modes[0]) if not k else None
                 for m in modes:
                     hit, ok = once or run(m)

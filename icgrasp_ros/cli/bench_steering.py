@@ -38,6 +38,7 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
             "steer_restart_t": args.steer_restart_t,
             "steer_seeds": args.steer_seeds,
         },
+        args.steering,
     )
     fmt = lambda v: "–" if v is None or v != v else f"{v:.3f}"
     lines = [
@@ -122,6 +123,12 @@ def add_steering_parser(bench_sub) -> None:
     bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
     bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")
     bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
+    bst.add_argument(
+        "--steering",
+        default=None,
+        help="learned mode: a context scorer file (icgrasp train-steering --out) instead of "
+        "the shipped one",
+    )
     for name, kind in (("steer_rounds", int), ("steer_restart_t", float), ("steer_seeds", int)):
         bst.add_argument(
             "--" + name.replace("_", "-"),

@@ -4,10 +4,12 @@ An episode (the in-context setting of paper §III-B, with ϕ frozen): a training
 bank (``steering_bank``), one of its random target regions with at least MIN_HITS hitting
 grasps, K ~ U{1..max_context} of those grasps as context, both jaw twins, on cloud B (or the
 single view V, with probability VIEW_FRACTION), and ``queries`` other grasps on cloud A
-(A and B swapped at random, each query in a random twin), labelled hit or not. The loss is the
-binary cross-entropy of the scorer's logits; Adam on a cosine schedule, every draw seeded.
-The report has the mean loss of the last steps and the held-out AUROC (queries: the other
-grasps on A; context: K grasps of the region on B) for K = 2 and 8 on each held-out set.
+(A and B swapped at random, each query in a random twin), labelled hit or not; with the bank's
+flow samples (``flow_queries`` > 0) the queries are those instead, the grasps the planner ranks.
+The loss is the binary cross-entropy of the scorer's logits; Adam on a cosine schedule, every
+draw seeded. The report has the mean loss of the last steps and the held-out AUROC (queries: the
+other grasps on A; context: K grasps of the region on B) for K = 2 and 8 on each held-out set,
+and on HELD_OUT_FLOW flow samples per object their AUROC and the hit share of the TOP best-scored.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ VIEW_FRACTION = 0.3
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "config" / "train_steering.yaml"
 EVAL_MIN_HITS = 10  # held-out regions with fewer hitting grasps are not scored
 EVAL_REGIONS = 4  # per held-out object and context size
+HELD_OUT_FLOW = 128  # flow samples per held-out object, whatever the training queries
+TOP = 16  # flow samples whose hit share the report gives (a plan's published count)
 
 
 def auroc(scores: np.ndarray, labels: np.ndarray) -> float:
@@ -49,17 +53,23 @@ def draw_episodes(bank: Bank, count: int, queries: int, max_context: int, rng) -
         pos = np.flatnonzero(bank.hits[o, r])
         k = int(min(rng.integers(1, max_context + 1), len(pos) - 2))
         ctx = rng.choice(pos, k, replace=False)
-        rest = np.setdiff1d(np.arange(G), ctx)
-        q = rng.choice(rest, queries, replace=len(rest) < queries)
         fq, fc = (bank.fB, bank.fA) if rng.random() < 0.5 else (bank.fA, bank.fB)
         if bank.has_view[o] and rng.random() < VIEW_FRACTION:
             fc = bank.fV
-        EQ.append(fq[o][rng.integers(0, 2, queries), q])
+        if bank.fF is None:
+            rest = np.setdiff1d(np.arange(G), ctx)
+            q = rng.choice(rest, queries, replace=len(rest) < queries)
+            EQ.append(fq[o][rng.integers(0, 2, queries), q])
+            Y.append(bank.hits[o, r, q])
+        else:  # the flow's samples (on A), so the context comes from B or V
+            fc = bank.fB if fc is bank.fA else fc
+            q = rng.choice(bank.fF.shape[2], queries, replace=bank.fF.shape[2] < queries)
+            EQ.append(bank.fF[o][rng.integers(0, 2, queries), q])
+            Y.append(bank.hitsF[o, r, q])
         c = np.zeros((2 * max_context, D), np.float16)
         c[: 2 * k] = fc[o][:, ctx].reshape(-1, D)
         EC.append(c)
         CM.append(np.arange(2 * max_context) < 2 * k)
-        Y.append(bank.hits[o, r, q])
     as_t = lambda xs, dt: torch.as_tensor(np.stack(xs), dtype=dt)
     return (
         as_t(EQ, torch.float32),
@@ -95,12 +105,14 @@ def fit(bank: Bank, fingerprint: str, cfg: dict, seed: int, steps: int, progress
 
 
 def held_out_auroc(scorer: ContextScorer, bank: Bank, seed: int) -> dict:
-    """Mean per-task AUROC on ``bank`` for K = 2 and 8 (module docstring), and the task count."""
+    """Mean per-task AUROC on ``bank`` for K = 2 and 8 (module docstring), and the task count;
+    with flow samples also ``flow``: their AUROC, the hit share of the TOP best-scored and of
+    all of them, per K (tasks where they have hits and misses)."""
     rng = np.random.default_rng(seed)
     G = bank.fA.shape[2]
-    out = {}
+    out, flow = {}, {}
     for k in (2, 8):
-        vals = []
+        vals, fv = [], []
         for o in range(len(bank.names)):
             nh = bank.hits[o].sum(-1)
             ok = np.flatnonzero((nh >= EVAL_MIN_HITS) & (nh < G))
@@ -108,11 +120,23 @@ def held_out_auroc(scorer: ContextScorer, bank: Bank, seed: int) -> dict:
                 lab = bank.hits[o, r]
                 ctx = rng.choice(np.flatnonzero(lab), k, replace=False)
                 keep = np.setdiff1d(np.arange(G), ctx)
-                s = scorer.scores(bank.fA[o, 0, keep], bank.fB[o][:, ctx].transpose(1, 0, 2))
-                vals.append(auroc(s, lab[keep]))
+                context = bank.fB[o][:, ctx].transpose(1, 0, 2)
+                vals.append(auroc(scorer.scores(bank.fA[o, 0, keep], context), lab[keep]))
+                if bank.fF is not None and 0 < bank.hitsF[o, r].sum() < bank.hitsF.shape[2]:
+                    fv.append(_flow_scores(scorer, bank.fF[o], bank.hitsF[o, r], context))
         out[f"K{k}"] = round(float(np.nanmean(vals)), 4) if vals else None
         out["tasks"] = len(vals)
-    return out
+        if fv:
+            a, top, share = (round(float(x), 4) for x in np.nanmean(fv, axis=0))
+            flow[f"K{k}"] = {"auroc": a, f"top{TOP}": top, "all": share}
+    return out | ({"flow": flow} if flow else {})
+
+
+def _flow_scores(scorer, features: np.ndarray, hits: np.ndarray, context: np.ndarray) -> tuple:
+    """AUROC, TOP hit share and overall hit share of flow samples with features (2, F, D), as
+    the planner scores them (both twins, their mean)."""
+    s = scorer.scores(features.reshape(-1, features.shape[-1]), context).reshape(2, -1).mean(0)
+    return auroc(s, hits), float(hits[np.argsort(-s, kind="stable")[:TOP]].mean()), hits.mean()
 
 
 def train_steering(
@@ -131,10 +155,10 @@ def train_steering(
     cfg = {**load_config(DEFAULT_CONFIG), **(cfg or {})}
     say = print if progress else None
     t0 = time.perf_counter()
-    build = lambda names, s: build_bank(
-        policy, dataset, names, s, cfg["grasps"], cfg["regions"], progress
+    build = lambda names, s, flow: build_bank(
+        policy, dataset, names, s, cfg["grasps"], cfg["regions"], progress, flow
     )
-    bank = build(objects["train"], seed)
+    bank = build(objects["train"], seed, cfg["flow_queries"])
     fingerprint = phi_fingerprint(policy)
     scorer, losses = fit(bank, fingerprint, cfg, seed, steps, say)
     report = {
@@ -142,10 +166,11 @@ def train_steering(
         "seed": seed,
         "train_objects": len(bank.names),
         "train_loss": round(float(np.mean(losses[-100:])), 4),
+        "flow_queries": cfg["flow_queries"],
         "fingerprint": fingerprint,
     }
     for i, (name, names) in enumerate(objects["held_out"].items()):
-        held = build(names, seed + 1 + i)
+        held = build(names, seed + 1 + i, HELD_OUT_FLOW)
         report[name] = {"objects": len(held.names), **held_out_auroc(scorer, held, seed + 100)}
     report["seconds"] = round(time.perf_counter() - t0, 1)
     scorer.save(out_path, report)
@@ -180,7 +205,7 @@ def run(args) -> dict:
 
     torch.set_num_threads(args.threads)
     cfg = load_config(args.config)
-    for key in ("steps", "seed"):
+    for key in ("steps", "seed", "flow_queries"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     policy = GraspPolicy.load(args.checkpoint)
@@ -205,6 +230,13 @@ def add_arguments(p) -> None:
     p.add_argument("--out", required=True, help="scorer file to write (.pt)")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: config)")
     p.add_argument("--seed", type=int, default=None, help="seed (default: config)")
+    p.add_argument(
+        "--flow-queries",
+        type=int,
+        default=None,
+        help="flow samples per object the scorer learns to rank, 0: verified grasps (default: "
+        "config)",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument(

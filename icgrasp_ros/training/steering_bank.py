@@ -4,7 +4,10 @@ Per object: up to ``grasps`` verified dataset grasps, their ϕ features at t = 1
 own frame (``GraspPolicy.grasp_queries``) as stored and half-turned, on three clouds of the
 object (A, B: independent full-surface samplings; V: one simulated camera view, or none), and
 the hit labels (``regions.grasp_hits``, on cloud A) of ``regions`` random target regions
-(``regions.sample_region``). The bank depends only on the ϕ weights, the object names and the
+(``regions.sample_region``). With ``flow`` > 0 it also holds that many of the flow's own samples
+on cloud A, the grasps the planner's scorer ranks: half from the prior, half restarted at the
+resampling rounds' ``steer_restart_t`` on the paths to FLOW_ANCHORS verified grasps, with their
+features and hit labels alike. The bank depends only on the ϕ weights, the object names and the
 settings, so it is cached (never in the repository) under a key of all of them.
 """
 
@@ -21,6 +24,7 @@ import torch
 
 from icgrasp_ros.model.context_encoder import raw_descriptors
 from icgrasp_ros.model.context_scorer import phi_fingerprint
+from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_affinity import HALF_TURN
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
 from icgrasp_ros.sim.dataset import file_for, load_object_grasps
@@ -30,13 +34,19 @@ from icgrasp_ros.sim.regions import HIT_MAJORITY, enclosed_points, sample_region
 
 SURFACE_POINTS = 2048
 MIN_VIEW_POINTS = 128
+FLOW_ANCHORS = 8  # verified grasps the restarted half of the flow samples is drawn near
 CACHE_DIR = Path(os.environ.get("ICGRASP_STEERING_CACHE", "/tmp/icgrasp_steering"))
+
+
+KEYS = ("fA", "fB", "fV", "has_view", "hits")
+FLOW_KEYS = ("fF", "hitsF")
 
 
 @dataclass
 class Bank:
     """O objects of G grasps: features (O, 2, G, D) per cloud (float16; twin 0 as stored,
-    twin 1 half-turned), whether a view exists (O,), hits (O, R, G)."""
+    twin 1 half-turned), whether a view exists (O,), hits (O, R, G); with flow samples, their
+    features on cloud A (O, 2, F, D) and hits (O, R, F), else None."""
 
     names: list[str]
     fA: np.ndarray
@@ -44,6 +54,8 @@ class Bank:
     fV: np.ndarray
     has_view: np.ndarray
     hits: np.ndarray
+    fF: np.ndarray | None = None
+    hitsF: np.ndarray | None = None
 
 
 def hit_matrix(enclosed: list[np.ndarray], regions: np.ndarray) -> np.ndarray:
@@ -58,11 +70,12 @@ def hit_matrix(enclosed: list[np.ndarray], regions: np.ndarray) -> np.ndarray:
 
 
 def cloud_features(
-    policy, cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int
+    policy, cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int, encoded=None
 ) -> np.ndarray:
     """(2, G, D) float16 ϕ features of grasps (G, 4, 4) in the frame of ``cloud``, as given and
-    half-turned, each in its own grasp frame."""
-    encoded = policy.encode_cloud(cloud, seed)
+    half-turned, each in its own grasp frame; ``encoded``: ``policy.encode_cloud(cloud, seed)``
+    if the caller has it."""
+    encoded = encoded or policy.encode_cloud(cloud, seed)
     both = np.concatenate([poses, poses @ HALF_TURN])
     q = policy.grasp_queries(encoded, both, np.concatenate([widths, widths]))
     return raw_descriptors(q).astype(np.float16).reshape(2, len(widths), -1)
@@ -77,7 +90,34 @@ def _view(obj, rng: np.random.Generator) -> np.ndarray | None:
     return None
 
 
-def object_entry(policy, dataset: Path, name: str, grasps: int, regions: int, rng) -> dict | None:
+def flow_entry(
+    policy, cloud: np.ndarray, seed: int, anchors: tuple, masks: np.ndarray, count: int, rng
+) -> dict:
+    """Features (2, count, D) and hits (R, count) of ``count`` flow samples on ``cloud`` (module
+    docstring); ``anchors``: (poses, widths) of verified grasps to draw FLOW_ANCHORS from."""
+    encoded = policy.encode_cloud(cloud, seed)
+    pick = rng.choice(len(anchors[1]), FLOW_ANCHORS, replace=len(anchors[1]) < FLOW_ANCHORS)
+    s = rng.integers(1 << 30, size=2)
+    plain = policy.plan(cloud, count - count // 2, seed=int(s[0]), encoded=encoded)
+    near = policy.plan(
+        cloud,
+        count // 2,
+        seed=int(s[1]),
+        encoded=encoded,
+        start=(anchors[0][pick], anchors[1][pick]),
+        start_t=DEFAULTS.steer_restart_t,
+    )
+    poses, widths = np.concatenate([plain[0], near[0]]), np.concatenate([plain[1], near[1]])
+    enclosed = [np.flatnonzero(enclosed_points(cloud, T, float(w))) for T, w in zip(poses, widths)]
+    return {
+        "fF": cloud_features(policy, cloud, poses, widths, seed, encoded),
+        "hitsF": hit_matrix(enclosed, masks),
+    }
+
+
+def object_entry(
+    policy, dataset: Path, name: str, grasps: int, regions: int, rng, flow: int = 0
+) -> dict | None:
     """One object's bank rows (module docstring), None without enough dataset grasps."""
     path = file_for(dataset, name)
     if not path.exists():
@@ -96,13 +136,16 @@ def object_entry(policy, dataset: Path, name: str, grasps: int, regions: int, rn
     fV = np.zeros_like(fA) if view is None else cloud_features(policy, view, poses, widths, 2)
     enclosed = [np.flatnonzero(enclosed_points(A, T, float(w))) for T, w in zip(poses, widths)]
     masks = np.stack([sample_region(A, rng) for _ in range(regions)])
-    return {
+    row = {
         "fA": fA,
         "fB": cloud_features(policy, B, poses, widths, int(seeds[1])),
         "fV": fV,
         "has_view": view is not None,
         "hits": hit_matrix(enclosed, masks),
     }
+    if flow:
+        row |= flow_entry(policy, A, int(seeds[0]), (poses, widths), masks, flow, rng)
+    return row
 
 
 def build_bank(
@@ -113,26 +156,32 @@ def build_bank(
     grasps: int = 128,
     regions: int = 32,
     progress: bool = True,
+    flow: int = 0,
 ) -> Bank:
-    """The bank of ``names`` (those with dataset grasps), cached under CACHE_DIR."""
+    """The bank of ``names`` (those with dataset grasps), with ``flow`` flow samples per object
+    (0: none), cached under CACHE_DIR."""
     from tqdm import tqdm
 
-    key = json.dumps([phi_fingerprint(policy), names, seed, grasps, regions, SURFACE_POINTS])
+    settings = [phi_fingerprint(policy), names, seed, grasps, regions, SURFACE_POINTS]
+    if flow:  # banks without flow samples keep their earlier keys
+        settings += [flow, FLOW_ANCHORS, DEFAULTS.steer_restart_t]
+    key = json.dumps(settings)
     path = CACHE_DIR / f"bank_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
+    keys = KEYS + (FLOW_KEYS if flow else ())
     if path.exists():
         with np.load(path) as z:
-            return Bank(list(z["names"]), *(z[k] for k in ("fA", "fB", "fV", "has_view", "hits")))
+            return Bank(list(z["names"]), *(z[k] for k in keys))
     rng = np.random.default_rng(seed)
     rows, kept = [], []
     with torch.inference_mode():
         for name in tqdm(names, desc="steering bank", unit="obj", disable=not progress):
-            row = object_entry(policy, Path(dataset), name, grasps, regions, rng)
+            row = object_entry(policy, Path(dataset), name, grasps, regions, rng, flow)
             if row is not None:
                 rows.append(row)
                 kept.append(name)
-    stack = {k: np.stack([r[k] for r in rows]) for k in ("fA", "fB", "fV", "has_view", "hits")}
+    stack = {k: np.stack([r[k] for r in rows]) for k in keys}
     CACHE_DIR.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, names=np.array(kept), **stack)
     tmp.replace(path)
-    return Bank(kept, *(stack[k] for k in ("fA", "fB", "fV", "has_view", "hits")))
+    return Bank(kept, *(stack[k] for k in keys))

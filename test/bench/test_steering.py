@@ -1,9 +1,14 @@
-"""``bench.steering``: the planner settings it is given reach every mode's planner."""
+"""``bench.steering``: the planner settings and the scorer file it is given reach every mode's
+planner."""
 
 from pathlib import Path
 
+import pytest
+
 from icgrasp_ros.bench import steering
+from icgrasp_ros.model.context_scorer import ContextScorer
 from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.planning.learned_steering import SHIPPED
 from icgrasp_ros.planning.planner import GraspPlanner
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"
@@ -33,3 +38,34 @@ def test_planner_settings_reach_every_mode(monkeypatch):
     assert len(made) == 3  # context 0 once, context 2 in both modes
     assert all(kw["steer_rounds"] == 2 and kw["steer_seeds"] == 3 for kw in made)
     assert result["settings"] == {"steer_rounds": 2, "steer_seeds": 3}
+
+
+def test_a_scorer_file_replaces_the_shipped_one_in_learned_mode(monkeypatch, tmp_path):
+    candidate = ContextScorer.load(SHIPPED)
+    candidate.save(tmp_path / "candidate.pt", {"name": "candidate"})
+    used = []
+
+    class Recording(GraspPlanner):
+        def plan(self, *args, **kwargs):
+            used.append(None if self.steering is None else self.steering.meta.get("name"))
+            return super().plan(*args, **kwargs)
+
+    monkeypatch.setattr(steering, "GraspPlanner", Recording)
+    policy = GraspPolicy.load("incontext")
+    run = lambda path: steering.bench_steering(
+        policy,
+        {"ood": ["rand/0800"]},
+        1,
+        (2,),
+        0,
+        DATASET,
+        grasps=4,
+        progress=False,
+        modes=("off", "learned"),
+        steering=path,
+    )
+    result = run(tmp_path / "candidate.pt")
+    assert used == [None, "candidate"] and result["steering"].endswith("candidate.pt")
+    ContextScorer(candidate.dim, fingerprint="other weights").save(tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="trained on ϕ weights"):
+        run(tmp_path / "other.pt")

@@ -151,11 +151,16 @@ def test_train_steering_tiny(tmp_path, monkeypatch):
             str(tmp_path / "s.yaml"),
             "--out",
             str(tmp_path / "steer.pt"),
+            "--flow-queries",
+            "8",
             "--no-progress",
             "--json",
         )
     )
     assert (tmp_path / "steer.pt").exists() and result["out"].endswith("steer.pt")
+    assert result["flow_queries"] == 8
+    held = [v for k, v in result.items() if k.startswith("rand/")]
+    assert held and all(set(h.get("flow", {})) <= {"K2", "K8"} for h in held)
 
 
 def test_eval_tiny():
