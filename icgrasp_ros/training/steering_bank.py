@@ -144,7 +144,9 @@ def object_entry(
         "hits": hit_matrix(enclosed, masks),
     }
     if flow:
-        row |= flow_entry(policy, A, int(seeds[0]), (poses, widths), masks, flow, rng)
+        # its own generator, so the verified rows of every object are those of a bank without
+        flow_rng = np.random.default_rng([int(seeds[2]), 1])
+        row |= flow_entry(policy, A, int(seeds[0]), (poses, widths), masks, flow, flow_rng)
     return row
 
 
@@ -162,8 +164,10 @@ def build_bank(
     (0: none), cached under CACHE_DIR."""
     from tqdm import tqdm
 
+    if flow == 1 or flow < 0:
+        raise ValueError(f"flow samples per object must be 0 or at least 2, got {flow}")
     settings = [phi_fingerprint(policy), names, seed, grasps, regions, SURFACE_POINTS]
-    if flow:  # banks without flow samples keep their earlier keys
+    if flow:  # the flow settings enter the key only when there are flow samples
         settings += [flow, FLOW_ANCHORS, DEFAULTS.steer_restart_t]
     key = json.dumps(settings)
     path = CACHE_DIR / f"bank_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"

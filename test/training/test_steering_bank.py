@@ -25,7 +25,8 @@ def test_flow_samples_are_featured_and_labelled_as_the_verified_grasps(monkeypat
     grasps = load_object_grasps(file_for(DATASET, NAME)).grasps
     # object_entry's first draw: the verified grasps of the bank
     idx = np.random.default_rng(4).choice(len(grasps), 16, replace=len(grasps) < 16)
-    entry = lambda flow: object_entry(policy, DATASET, NAME, 16, 6, np.random.default_rng(4), flow)
+    rngs = [np.random.default_rng(4), np.random.default_rng(4)]
+    entry = lambda flow: object_entry(policy, DATASET, NAME, 16, 6, rngs[flow > 0], flow)
     plain = entry(0)
 
     def as_verified(points, count, seed=0, **kw):
@@ -35,7 +36,9 @@ def test_flow_samples_are_featured_and_labelled_as_the_verified_grasps(monkeypat
     monkeypatch.setattr(policy, "plan", as_verified)
     row = entry(16)
     assert row["fF"].shape == row["fA"].shape and row["hitsF"].shape == row["hits"].shape
-    np.testing.assert_array_equal(row["fA"], plain["fA"])  # the flow rows draw after the rest
+    for key in ("fA", "fB", "hits"):  # the flow rows draw from a generator of their own
+        np.testing.assert_array_equal(row[key], plain[key])
+    assert rngs[0].bit_generator.state == rngs[1].bit_generator.state  # the next object's too
     np.testing.assert_array_equal(row["fF"], row["fA"])
     np.testing.assert_array_equal(row["hitsF"], row["hits"])
 
