@@ -78,10 +78,10 @@ def steering_logits(
 ) -> np.ndarray:
     """(N,) hit logits of grasps planned on ``encoded`` against the context features (B, 2, D),
     the mean over the grasp's two jaw orientations (so a half turn does not change it)."""
-    return _logits(scorer, planned_descriptors(policy, encoded, poses, widths), context)
+    return twin_logits(scorer, planned_descriptors(policy, encoded, poses, widths), context)
 
 
-def _logits(scorer: ContextScorer, both: np.ndarray, context: np.ndarray) -> np.ndarray:
+def twin_logits(scorer: ContextScorer, both: np.ndarray, context: np.ndarray) -> np.ndarray:
     """(N,) logits of grasps with features (2, N, D) (as planned, half-turned), twin mean."""
     flat = both.astype(np.float32).reshape(-1, both.shape[-1])
     return scorer.scores(flat, context).reshape(2, -1).mean(0)
@@ -119,6 +119,6 @@ def resample(
                 np.concatenate([widths, new_widths]),
             )
             feats = np.concatenate([feats, new_feats], axis=1)
-        order = best_order(_logits(scorer, feats, context), count)
+        order = best_order(twin_logits(scorer, feats, context), count)
         poses, widths, feats = poses[order], widths[order], feats[:, order]
     return poses, widths

@@ -4,8 +4,8 @@ Everything goes through the nodes' topics as it would between two machines: the 
 publishes the cloud, the planner plans on it and publishes grasps, the sim executes the best
 ``execute_top_k`` and publishes each outcome, the planner stores it. An episode ends when the
 planner has handled all of its outcomes, so the next plan sees them in its context. Grasps
-planned on a cloud of an earlier episode (a plan slower than ``REPUBLISH_AFTER``) are dropped
-by the sim (``match_cloud_stamp``), so they never count in a later episode.
+planned on a cloud of an earlier episode (a plan that outlasted its episode's ``timeout``) are
+dropped by the sim (``match_cloud_stamp``), so they never count in a later episode.
 Demonstrations are published on ``grasp_success`` by a third node, as a user would.
 """
 

@@ -388,8 +388,8 @@ def run(args: argparse.Namespace) -> dict:
         )
     if result["late_plans"]:
         print(
-            f"warning: {result['late_plans']} plans finished after their episode and were not "
-            "executed (plans slower than the cloud's republish: run on an idle machine)",
+            f"warning: {result['late_plans']} plans finished after their episode had timed out "
+            "and were not executed (run on an idle machine or raise --timeout)",
             file=sys.stderr,
         )
     if args.plot:

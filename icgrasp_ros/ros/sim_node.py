@@ -300,7 +300,9 @@ class SimNode(Node):
         self.stale_batches += 1
         self.get_logger().warning(
             f"grasps stamped {stamp_ns(header)} ns answer no cloud of episode "
-            f"{self.episode.number} (planned for an earlier pose?): not executed"
+            f"{self.episode.number} (planned for an earlier pose?): not executed; a planner that "
+            "does not echo the cloud's stamp needs match_cloud_stamp:=false",
+            throttle_duration_sec=5.0,
         )
         return True
 

@@ -22,6 +22,7 @@ import torch
 import yaml
 
 from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
+from icgrasp_ros.planning import learned_steering
 from icgrasp_ros.training.steering_bank import Bank, build_bank
 
 MIN_HITS = 4
@@ -106,8 +107,8 @@ def fit(bank: Bank, fingerprint: str, cfg: dict, seed: int, steps: int, progress
 
 def held_out_auroc(scorer: ContextScorer, bank: Bank, seed: int) -> dict:
     """Mean per-task AUROC on ``bank`` for K = 2 and 8 (module docstring), and the task count;
-    with flow samples also ``flow``: their AUROC, the hit share of the TOP best-scored and of
-    all of them, per K (tasks where they have hits and misses)."""
+    with flow samples also ``flow``: their AUROC (over tasks where they have hits and misses),
+    the hit share of the TOP best-scored and of all of them, per K."""
     rng = np.random.default_rng(seed)
     G = bank.fA.shape[2]
     out, flow = {}, {}
@@ -122,7 +123,7 @@ def held_out_auroc(scorer: ContextScorer, bank: Bank, seed: int) -> dict:
                 keep = np.setdiff1d(np.arange(G), ctx)
                 context = bank.fB[o][:, ctx].transpose(1, 0, 2)
                 vals.append(auroc(scorer.scores(bank.fA[o, 0, keep], context), lab[keep]))
-                if bank.fF is not None and 0 < bank.hitsF[o, r].sum() < bank.hitsF.shape[2]:
+                if bank.fF is not None:
                     fv.append(_flow_scores(scorer, bank.fF[o], bank.hitsF[o, r], context))
         out[f"K{k}"] = round(float(np.nanmean(vals)), 4) if vals else None
         out["tasks"] = len(vals)
@@ -133,10 +134,10 @@ def held_out_auroc(scorer: ContextScorer, bank: Bank, seed: int) -> dict:
 
 
 def _flow_scores(scorer, features: np.ndarray, hits: np.ndarray, context: np.ndarray) -> tuple:
-    """AUROC, TOP hit share and overall hit share of flow samples with features (2, F, D), as
-    the planner scores them (both twins, their mean)."""
-    s = scorer.scores(features.reshape(-1, features.shape[-1]), context).reshape(2, -1).mean(0)
-    return auroc(s, hits), float(hits[np.argsort(-s, kind="stable")[:TOP]].mean()), hits.mean()
+    """AUROC (NaN without both hits and misses), TOP hit share and overall hit share of flow
+    samples with features (2, F, D), ranked as the planner ranks them (``learned_steering``)."""
+    logits = learned_steering.twin_logits(scorer, features, context)
+    return auroc(logits, hits), hits[learned_steering.best_order(logits, TOP)].mean(), hits.mean()
 
 
 def train_steering(

@@ -160,7 +160,7 @@ def test_train_steering_tiny(tmp_path, monkeypatch):
     assert (tmp_path / "steer.pt").exists() and result["out"].endswith("steer.pt")
     assert result["flow_queries"] == 8
     held = [v for k, v in result.items() if k.startswith("rand/")]
-    assert held and all(set(h.get("flow", {})) <= {"K2", "K8"} for h in held)
+    assert held and all(set(h["flow"]) == {"K2", "K8"} for h in held)
 
 
 def test_eval_tiny():

@@ -358,6 +358,10 @@ def test_sim_drops_grasps_planned_for_a_cloud_of_an_earlier_episode(context):
         pub_widths.publish(Float32MultiArray(data=[0.05]))
 
     try:
+        matched = lambda: (
+            pub_grasps.get_subscription_count() and pub_widths.get_subscription_count()
+        )
+        assert spin_until(ex, matched, timeout=10)  # discovery takes a moment
         (old,) = sim.episode.cloud_stamps
         sim.reset()
         (new,) = sim.episode.cloud_stamps

@@ -78,11 +78,22 @@ def test_episodes_query_the_flow_samples_when_the_bank_has_them():
     assert set(q[..., 1].long().flatten().tolist()) <= {0, 1}  # verified grasps on A or B
 
 
-def test_held_out_report_gives_the_flow_samples_figures():
+class FirstIsBest:
+    """A stand-in scorer that ranks samples by their index, the lowest first."""
+
+    def scores(self, query_features, context_features):
+        return -np.asarray(query_features, np.float32)[:, 2]
+
+
+def test_held_out_report_ranks_the_flow_samples_as_the_planner_does():
     bank = synthetic_bank(flow=True)
-    scorer = ContextScorer(3, 16, 8, "")
-    out = held_out_auroc(scorer, bank, 0)
+    bank.hitsF[:] = False
+    bank.hitsF[..., :8] = True  # the 8 lowest-index samples hit under every region
+    out = held_out_auroc(FirstIsBest(), bank, 0)
     assert set(out["flow"]) == {"K2", "K8"}
     for v in out["flow"].values():
-        assert 0.0 <= v["auroc"] <= 1.0 and 0.0 <= v[f"top{TOP}"] <= 1.0
-    assert "flow" not in held_out_auroc(scorer, synthetic_bank(flow=False), 0)
+        assert v["auroc"] == 1.0 and v[f"top{TOP}"] == 0.5 and v["all"] == 0.4
+    bank.hitsF[:] = ~bank.hitsF  # now the 8 best-ranked miss, the other 12 hit
+    for v in held_out_auroc(FirstIsBest(), bank, 0)["flow"].values():
+        assert v["auroc"] == 0.0 and v[f"top{TOP}"] == 0.5 and v["all"] == 0.6
+    assert "flow" not in held_out_auroc(ContextScorer(3, 16, 8, ""), synthetic_bank(False), 0)
