@@ -170,11 +170,36 @@ def train_steering(
         "flow_queries": cfg["flow_queries"],
         "fingerprint": fingerprint,
     }
-    for i, (name, names) in enumerate(objects["held_out"].items()):
-        held = build(names, seed + 1 + i, HELD_OUT_FLOW)
-        report[name] = {"objects": len(held.names), **held_out_auroc(scorer, held, seed + 100)}
+    report |= held_out_report(scorer, policy, dataset, objects["held_out"], seed, cfg, progress)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     scorer.save(out_path, report)
+    return report
+
+
+def held_out_report(
+    scorer: ContextScorer,
+    policy,
+    dataset: str | Path,
+    held_out: dict,
+    seed: int,
+    cfg: dict,
+    progress: bool = True,
+) -> dict:
+    """``held_out_auroc`` of ``scorer`` on each held-out set ({name: object names}), its bank
+    built with HELD_OUT_FLOW flow samples and seed ``seed`` + 1 + its index."""
+    report = {}
+    for i, (name, names) in enumerate(held_out.items()):
+        held = build_bank(
+            policy,
+            dataset,
+            names,
+            seed + 1 + i,
+            cfg["grasps"],
+            cfg["regions"],
+            progress,
+            HELD_OUT_FLOW,
+        )
+        report[name] = {"objects": len(held.names), **held_out_auroc(scorer, held, seed + 100)}
     return report
 
 
@@ -201,7 +226,8 @@ def resolve_sets(cfg: dict) -> dict:
 
 
 def run(args) -> dict:
-    """``icgrasp train-steering``: train on a checkpoint's ϕ, write the scorer and the report."""
+    """``icgrasp train-steering``: train on a checkpoint's ϕ, write the scorer and the report;
+    with ``--evaluate``, only the held-out report of a scorer file."""
     from icgrasp_ros.model.policy import GraspPolicy
 
     torch.set_num_threads(args.threads)
@@ -210,6 +236,14 @@ def run(args) -> dict:
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     policy = GraspPolicy.load(args.checkpoint)
+    if args.evaluate:
+        scorer = ContextScorer.load(args.evaluate)
+        scorer.check(policy)
+        sets = resolve_sets(cfg)["held_out"]
+        report = held_out_report(
+            scorer, policy, cfg["dataset"], sets, cfg["seed"], cfg, not args.no_progress
+        )
+        return {"checkpoint": str(args.checkpoint), "evaluated": str(args.evaluate), **report}
     report = train_steering(
         policy,
         cfg["dataset"],
@@ -228,7 +262,13 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--checkpoint", default="incontext", help="policy whose frozen ϕ the scorer reads"
     )
-    p.add_argument("--out", required=True, help="scorer file to write (.pt)")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--out", help="scorer file to write (.pt)")
+    what.add_argument(
+        "--evaluate",
+        metavar="SCORER",
+        help="no training: the held-out report of this scorer file on the config's sets",
+    )
     p.add_argument("--steps", type=int, default=None, help="training steps (default: config)")
     p.add_argument("--seed", type=int, default=None, help="seed (default: config)")
     p.add_argument(

@@ -161,6 +161,20 @@ def test_train_steering_tiny(tmp_path, monkeypatch):
     assert result["flow_queries"] == 8
     held = [v for k, v in result.items() if k.startswith("rand/")]
     assert held and all(set(h["flow"]) == {"K2", "K8"} for h in held)
+    again = last_json(
+        icgrasp(
+            "train-steering",
+            "--config",
+            str(tmp_path / "s.yaml"),
+            "--evaluate",
+            str(tmp_path / "steer.pt"),
+            "--no-progress",
+            "--json",
+        )
+    )
+    assert {k: again[k] for k in result if k.startswith("rand/")} == {
+        k: v for k, v in result.items() if k.startswith("rand/")
+    }  # the same held-out report without training
 
 
 def test_eval_tiny():
