@@ -8,5 +8,6 @@
     camera_views: 1         # camera viewpoints merged into the cloud (1 = one depth camera)
     noise_std: 0.001        # depth noise of the camera (m)
     republish_after: 0.0    # s without grasps before the cloud is published again (0: never)
+    planner_cloud_topic: /icgrasp_planner/planned_cloud  # the planner's echo of each cloud: no republish once it has one of this episode
     match_cloud_stamp: true # execute only grasps stamped with a cloud of this episode (false: any)
     task_region: ""         # task mode: handle, head, ..., sphere:x,y,z,r or halfspace:nx,ny,nz,d (object frame); "" = plain

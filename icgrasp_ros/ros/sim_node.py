@@ -53,6 +53,7 @@ class Episode:
     task_region: str = ""
     # stamps (ns) of the clouds published for this episode: grasps answer one of them
     cloud_stamps: set[int] = field(default_factory=set)
+    planner_has_cloud: bool = False  # the planner echoed one of them: its grasps are coming
 
     @property
     def success_rate(self) -> float:
@@ -129,6 +130,16 @@ class SimNode(Node):
             ),
         )
         self.declare_parameter(
+            "planner_cloud_topic",
+            "/icgrasp_planner/planned_cloud",
+            ParameterDescriptor(
+                description="where the planner echoes each cloud it received; once it echoed "
+                "one of this episode, the cloud is not published again however long the plan "
+                "takes (empty: republish_after alone decides)",
+                read_only=True,
+            ),
+        )
+        self.declare_parameter(
             "match_cloud_stamp",
             True,
             ParameterDescriptor(
@@ -141,6 +152,13 @@ class SimNode(Node):
         self.pub_failure = self.create_publisher(PoseStamped, "grasp_failure", 10)
         self.create_subscription(PoseArray, "grasps", self._on_grasps, 10)
         self.create_subscription(Float32MultiArray, "grasps/widths", self._on_widths, 10)
+        if self.get_parameter("planner_cloud_topic").value:
+            self.create_subscription(
+                PointCloud2,
+                self.get_parameter("planner_cloud_topic").value,
+                self._on_planner_cloud,
+                10,
+            )
         self.create_service(Trigger, "~/reset", self._srv_reset)
         self.create_service(Trigger, "~/next_object", self._srv_next)
         self.object_index = 0
@@ -223,10 +241,18 @@ class SimNode(Node):
         self.published_at = time.monotonic()
         self._batches_at_publish = self.batches
 
+    def _on_planner_cloud(self, msg: PointCloud2) -> None:
+        if self.episode is not None and stamp_ns(msg.header) in self.episode.cloud_stamps:
+            self.episode.planner_has_cloud = True
+
     def _republish(self) -> None:
-        """The episode's cloud again while no grasps answered it for ``republish_after``."""
+        """The episode's cloud again while no grasps answered it for ``republish_after`` and
+        the planner has not echoed it (a second cloud during a slow plan would be planned and
+        executed too)."""
         after = self.get_parameter("republish_after").value
         if after <= 0 or self.episode is None or self.batches != self._batches_at_publish:
+            return
+        if self.episode.planner_has_cloud:
             return
         if time.monotonic() - self.published_at > after:
             self.get_logger().info("no grasps for the cloud: publishing it again")

@@ -219,6 +219,39 @@ def _latched(c: Cell, topic: str, kind):
     return got[-1]
 
 
+def test_the_sim_does_not_send_its_cloud_again_to_a_planner_that_has_it(context):
+    """A slow plan must not get a second cloud of its episode: once the planner echoed one, the
+    sim stops republishing, however long no grasps come."""
+    import time
+
+    from icgrasp_ros.ros.sim_node import SimNode
+
+    sim = SimNode(context=context, parameter_overrides=[Parameter("republish_after", value=0.2)])
+    probe = rclpy.create_node("slow_planner", context=context)
+    clouds: list = []
+    probe.create_subscription(PointCloud2, "points", clouds.append, 10)
+    echo = probe.create_publisher(PointCloud2, "/icgrasp_planner/planned_cloud", 10)
+    ex = SingleThreadedExecutor(context=context)
+    for n in (sim, probe):
+        ex.add_node(n)
+    try:
+        assert spin_until(ex, lambda: len(clouds) >= 2, timeout=10)  # republishing, no echo
+        echo.publish(clouds[-1])  # the planner has this episode's cloud
+        assert spin_until(ex, lambda: sim.episode.planner_has_cloud, timeout=10)
+        seen = len(clouds)
+        spin_until(ex, lambda: False, timeout=1.0)
+        assert len(clouds) == seen
+        sim.reset()  # a new episode: the echo of the old cloud no longer counts
+        assert not sim.episode.planner_has_cloud
+        end = time.monotonic() + 1.0
+        spin_until(ex, lambda: time.monotonic() > end, timeout=2.0)
+        assert len(clouds) >= seen + 2
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        sim.destroy_node()
+
+
 def test_the_sim_sends_its_cloud_again_to_a_planner_that_came_late(context):
     from icgrasp_ros.ros.sim_node import SimNode
 
