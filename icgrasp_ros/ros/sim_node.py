@@ -236,6 +236,12 @@ class SimNode(Node):
 
     def publish_cloud(self) -> None:
         header = Header(frame_id=FRAME, stamp=self.get_clock().now().to_msg())
+        if not stamp_ns(header) and self.get_parameter("match_cloud_stamp").value:
+            self.get_logger().warning(
+                "the clock reads 0 (use_sim_time without /clock?): every cloud has the same "
+                "stamp, so grasps of an earlier episode cannot be told apart",
+                throttle_duration_sec=60.0,
+            )
         self.episode.cloud_stamps.add(stamp_ns(header))
         self.pub_points.publish(xyz_to_cloud(self.cloud, header))
         self.published_at = time.monotonic()
