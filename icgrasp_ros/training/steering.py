@@ -5,7 +5,7 @@ bank (``steering_bank``), one of its random target regions with at least MIN_HIT
 grasps, K ~ U{1..max_context} of those grasps as context, both jaw twins, on cloud B (or the
 single view V, with probability VIEW_FRACTION), and ``queries`` other grasps on cloud A
 (A and B swapped at random, each query in a random twin), labelled hit or not; with the bank's
-flow samples (``flow_queries`` > 0) the queries are those instead, the grasps the planner ranks.
+flow samples (``flow_queries`` > 0) the queries are those instead, nearer what the planner ranks.
 The loss is the binary cross-entropy of the scorer's logits; Adam on a cosine schedule, every
 draw seeded. The report has the mean loss of the last steps and the held-out AUROC (queries: the
 other grasps on A; context: K grasps of the region on B) for K = 2 and 8 on each held-out set,

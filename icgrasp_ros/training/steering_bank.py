@@ -5,10 +5,11 @@ own frame (``GraspPolicy.grasp_queries``) as stored and half-turned, on three cl
 object (A, B: independent full-surface samplings; V: one simulated camera view, or none), and
 the hit labels (``regions.grasp_hits``, on cloud A) of ``regions`` random target regions
 (``regions.sample_region``). With ``flow`` > 0 it also holds that many of the flow's own samples
-on cloud A, the grasps the planner's scorer ranks: half from the prior, half restarted at the
-resampling rounds' ``steer_restart_t`` on the paths to FLOW_ANCHORS verified grasps, with their
-features and hit labels alike. The bank depends only on the ϕ weights, the object names and the
-settings, so it is cached (never in the repository) under a key of all of them.
+on cloud A (without context or table, so close to what the planner's scorer ranks): half from
+the prior, half restarted at the resampling rounds' ``steer_restart_t`` on the paths to
+FLOW_ANCHORS verified grasps, with their features and hit labels alike. The bank depends only
+on the ϕ weights, the object names and the settings, so it is cached (never in the repository)
+under a key of all of them.
 """
 
 from __future__ import annotations
