@@ -156,10 +156,16 @@ def train_steering(
     cfg = {**load_config(DEFAULT_CONFIG), **(cfg or {})}
     say = print if progress else None
     t0 = time.perf_counter()
-    build = lambda names, s, flow: build_bank(
-        policy, dataset, names, s, cfg["grasps"], cfg["regions"], progress, flow
+    bank = build_bank(
+        policy,
+        dataset,
+        objects["train"],
+        seed,
+        cfg["grasps"],
+        cfg["regions"],
+        progress,
+        cfg["flow_queries"],
     )
-    bank = build(objects["train"], seed, cfg["flow_queries"])
     fingerprint = phi_fingerprint(policy)
     scorer, losses = fit(bank, fingerprint, cfg, seed, steps, say)
     report = {

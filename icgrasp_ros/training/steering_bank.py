@@ -71,12 +71,15 @@ def hit_matrix(enclosed: list[np.ndarray], regions: np.ndarray) -> np.ndarray:
 
 
 def cloud_features(
-    policy, cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int, encoded=None
+    policy, cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, seed: int
 ) -> np.ndarray:
     """(2, G, D) float16 ϕ features of grasps (G, 4, 4) in the frame of ``cloud``, as given and
-    half-turned, each in its own grasp frame; ``encoded``: ``policy.encode_cloud(cloud, seed)``
-    if the caller has it."""
-    encoded = encoded or policy.encode_cloud(cloud, seed)
+    half-turned, each in its own grasp frame."""
+    return encoded_features(policy, policy.encode_cloud(cloud, seed), poses, widths)
+
+
+def encoded_features(policy, encoded, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """``cloud_features`` on a cloud already through ``policy.encode_cloud``."""
     both = np.concatenate([poses, poses @ HALF_TURN])
     q = policy.grasp_queries(encoded, both, np.concatenate([widths, widths]))
     return raw_descriptors(q).astype(np.float16).reshape(2, len(widths), -1)
@@ -92,11 +95,11 @@ def _view(obj, rng: np.random.Generator) -> np.ndarray | None:
 
 
 def flow_entry(
-    policy, cloud: np.ndarray, seed: int, anchors: tuple, masks: np.ndarray, count: int, rng
+    policy, cloud: np.ndarray, encoded, anchors: tuple, masks: np.ndarray, count: int, rng
 ) -> dict:
     """Features (2, count, D) and hits (R, count) of ``count`` flow samples on ``cloud`` (module
-    docstring); ``anchors``: (poses, widths) of verified grasps to draw FLOW_ANCHORS from."""
-    encoded = policy.encode_cloud(cloud, seed)
+    docstring), ``encoded`` by ``policy.encode_cloud``; ``anchors``: (poses, widths) of verified
+    grasps to draw FLOW_ANCHORS from."""
     pick = rng.choice(len(anchors[1]), FLOW_ANCHORS, replace=len(anchors[1]) < FLOW_ANCHORS)
     s = rng.integers(1 << 30, size=2)
     plain = policy.plan(cloud, count - count // 2, seed=int(s[0]), encoded=encoded)
@@ -111,7 +114,7 @@ def flow_entry(
     poses, widths = np.concatenate([plain[0], near[0]]), np.concatenate([plain[1], near[1]])
     enclosed = [np.flatnonzero(enclosed_points(cloud, T, float(w))) for T, w in zip(poses, widths)]
     return {
-        "fF": cloud_features(policy, cloud, poses, widths, seed, encoded),
+        "fF": encoded_features(policy, encoded, poses, widths),
         "hitsF": hit_matrix(enclosed, masks),
     }
 
@@ -133,7 +136,8 @@ def object_entry(
     B, _ = obj.sample_surface(SURFACE_POINTS, rng)
     view = _view(obj, rng)
     seeds = rng.integers(1 << 30, size=3)
-    fA = cloud_features(policy, A, poses, widths, int(seeds[0]))
+    encoded_A = policy.encode_cloud(A, int(seeds[0]))  # the verified and the flow rows share it
+    fA = encoded_features(policy, encoded_A, poses, widths)
     fV = np.zeros_like(fA) if view is None else cloud_features(policy, view, poses, widths, 2)
     enclosed = [np.flatnonzero(enclosed_points(A, T, float(w))) for T, w in zip(poses, widths)]
     masks = np.stack([sample_region(A, rng) for _ in range(regions)])
@@ -145,9 +149,10 @@ def object_entry(
         "hits": hit_matrix(enclosed, masks),
     }
     if flow:
-        # its own generator, so the verified rows of every object are those of a bank without
+        # a generator of its own, so every object's verified rows are those of a bank without
+        # flow samples
         flow_rng = np.random.default_rng([int(seeds[2]), 1])
-        row |= flow_entry(policy, A, int(seeds[0]), (poses, widths), masks, flow, flow_rng)
+        row |= flow_entry(policy, A, encoded_A, (poses, widths), masks, flow, flow_rng)
     return row
 
 
