@@ -237,9 +237,10 @@ def random_urdf_name(index: int) -> str:
 def resolve_objects(spec: str) -> list[str]:
     """Object names from a comma-separated selection.
 
-    Tokens: ``id`` (procedural + random_urdfs 0000–0799), ``ood`` (0800–0899), ``proc``,
-    ``rand``, ``rand/A-B`` (inclusive range), ``proc:N`` (N per family), ``proc:A-B`` (indices A
-    to B of each family), or names and paths."""
+    Tokens: ``id`` (procedural + random_urdfs 0000–0799), ``ood`` (0800–0899), ``proc`` (the
+    training families), ``household`` (the household families, in no training set), ``rand``,
+    ``rand/A-B`` (inclusive range), ``proc:N`` (N per family), ``proc:A-B`` (indices A to B of
+    each training family), or names and paths."""
     names: list[str] = []
     for tok in filter(None, (t.strip() for t in spec.split(","))):
         names.extend(_resolve_token(tok))
@@ -258,6 +259,12 @@ def _resolve_token(tok: str) -> list[str]:
         return [random_urdf_name(i) for i in OOD_RANGE]
     if tok == "proc":
         return proc_all
+    if tok == "household":
+        return [
+            procedural.procedural_name(f, i)
+            for f in procedural.HOUSEHOLD_FAMILIES
+            for i in range(PROC_PER_FAMILY)
+        ]
     if tok == "rand":
         return [random_urdf_name(i) for i in (*ID_RANGE, *OOD_RANGE)]
     if tok.startswith("proc:"):  # proc:N (indices 0..N-1) or proc:A-B (A..B) of every family

@@ -17,12 +17,10 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-Parts = list[trimesh.Trimesh]
-Builder = Callable[[np.random.Generator], Parts]
-# Builds one ring piece, given the half angle of the arc it covers.
-Segment = Callable[[float], trimesh.Trimesh]
+from icgrasp_ros.sim import household
+from icgrasp_ros.sim.shapes import SECTIONS, Parts, box_at, cover, frustum, ring, rod, x_rod, z_rod
 
-_SECTIONS = 24  # circle resolution of cylinders, cones and frusta
+Builder = Callable[[np.random.Generator], Parts]
 _NAME_RE = re.compile(r"^proc/([a-z_]+)_(\d+)$")
 
 # Fixed part counts keep part indices (and so named regions) stable within a family.
@@ -30,87 +28,6 @@ _TORUS_SEGMENTS = 16
 _MUG_WALL_SEGMENTS = 20
 _MUG_HANDLE_SEGMENTS = 7
 _BOWL_WALL_SEGMENTS = 20
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-def _transformed(
-    mesh: trimesh.Trimesh, rotation: np.ndarray, translation: np.ndarray
-) -> trimesh.Trimesh:
-    """Apply a rigid transform to ``mesh`` in place and return it."""
-    matrix = np.eye(4)
-    matrix[:3, :3] = rotation
-    matrix[:3, 3] = translation
-    return mesh.apply_transform(matrix)
-
-
-def _rod(radius: float, start: np.ndarray, end: np.ndarray) -> trimesh.Trimesh:
-    """Cylinder of ``radius`` whose axis runs from ``start`` to ``end``."""
-    segment = np.array([start, end], dtype=float)
-    return trimesh.creation.cylinder(radius=radius, segment=segment, sections=_SECTIONS)
-
-
-def _box_at(extents: np.ndarray, center: np.ndarray) -> trimesh.Trimesh:
-    """Axis-aligned box of ``extents`` centred at ``center``."""
-    translation = trimesh.transformations.translation_matrix(center)
-    return trimesh.creation.box(extents=extents, transform=translation)
-
-
-def _x_rod(radius: float, length: float) -> trimesh.Trimesh:
-    """Cylinder centred at the origin along x."""
-    return _rod(radius, np.array([-length / 2, 0.0, 0.0]), np.array([length / 2, 0.0, 0.0]))
-
-
-def _z_rod(radius: float, z0: float, z1: float) -> trimesh.Trimesh:
-    """Cylinder along z between heights ``z0`` and ``z1``."""
-    return _rod(radius, np.array([0.0, 0.0, z0]), np.array([0.0, 0.0, z1]))
-
-
-def _frustum(r0: float, r1: float, z0: float, z1: float) -> trimesh.Trimesh:
-    """Truncated cone along z: radius ``r0`` at ``z0``, ``r1`` at ``z1``."""
-    angles = np.linspace(0.0, 2 * np.pi, _SECTIONS, endpoint=False)
-    circle = np.column_stack([np.cos(angles), np.sin(angles)])
-    points = np.vstack(
-        [
-            np.column_stack([r0 * circle, np.full(_SECTIONS, z0)]),
-            np.column_stack([r1 * circle, np.full(_SECTIONS, z1)]),
-        ]
-    )
-    return trimesh.Trimesh(vertices=points).convex_hull
-
-
-def _cover(outer_radius: float, half_angle: float) -> float:
-    """Tangential length that closes the gaps of a ring piece out to ``outer_radius``."""
-    return 2.0 * outer_radius * np.tan(half_angle)
-
-
-def _ring(
-    radius: float,
-    count: int,
-    segment: Segment,
-    *,
-    start: float = 0.0,
-    stop: float = 2 * np.pi,
-    frame: np.ndarray = np.eye(3),
-    center: np.ndarray = np.zeros(3),
-) -> Parts:
-    """Place ``count`` pieces evenly along a circular arc of ``radius``.
-
-    ``segment(half_angle)`` builds one piece in a local frame whose x axis is the
-    arc tangent, y the outward radial direction and z the ring normal. The columns
-    of ``frame`` are the two in-plane axes and the normal of the ring plane.
-    """
-    step = (stop - start) / count
-    parts = []
-    for k in range(count):
-        theta = start + (k + 0.5) * step
-        radial = np.array([np.cos(theta), np.sin(theta), 0.0])
-        tangent = np.array([-np.sin(theta), np.cos(theta), 0.0])
-        local = np.column_stack([tangent, radial, [0.0, 0.0, 1.0]])
-        position = center + frame @ (radius * radial)
-        parts.append(_transformed(segment(step / 2), frame @ local, position))
-    return parts
 
 
 Layout = Callable[[float, float, float], tuple[tuple[float, float], tuple[float, float]]]
@@ -125,8 +42,8 @@ def _bars(rng: np.random.Generator, layout: Layout) -> Parts:
     x_length, y_length = rng.uniform(0.07, 0.16, size=2)
     x_center, y_center = layout(x_length, y_length, width)
     return [
-        _box_at(np.array([x_length, width, depth]), np.array([*x_center, 0.0])),
-        _box_at(np.array([width, y_length, depth]), np.array([*y_center, 0.0])),
+        box_at(np.array([x_length, width, depth]), np.array([*x_center, 0.0])),
+        box_at(np.array([width, y_length, depth]), np.array([*y_center, 0.0])),
     ]
 
 
@@ -140,7 +57,7 @@ def _box(rng: np.random.Generator) -> Parts:
 
 def _cylinder(rng: np.random.Generator) -> Parts:
     height = rng.uniform(0.04, 0.18)
-    return [_z_rod(rng.uniform(0.015, 0.032), -height / 2, height / 2)]
+    return [z_rod(rng.uniform(0.015, 0.032), -height / 2, height / 2)]
 
 
 def _capsule(rng: np.random.Generator) -> Parts:
@@ -151,7 +68,7 @@ def _capsule(rng: np.random.Generator) -> Parts:
 
 def _cone(rng: np.random.Generator) -> Parts:
     radius, height = rng.uniform(0.02, 0.032), rng.uniform(0.05, 0.14)
-    return [trimesh.creation.cone(radius=radius, height=height, sections=_SECTIONS)]
+    return [trimesh.creation.cone(radius=radius, height=height, sections=SECTIONS)]
 
 
 def _ellipsoid(rng: np.random.Generator) -> Parts:
@@ -169,7 +86,7 @@ def _prism(rng: np.random.Generator) -> Parts:
 
 def _torus(rng: np.random.Generator) -> Parts:
     major, tube = rng.uniform(0.035, 0.07), rng.uniform(0.015, 0.022)
-    return _ring(major, _TORUS_SEGMENTS, lambda half: _x_rod(tube, _cover(major + tube, half)))
+    return ring(major, _TORUS_SEGMENTS, lambda half: x_rod(tube, cover(major + tube, half)))
 
 
 def _mug(rng: np.random.Generator) -> Parts:
@@ -177,20 +94,20 @@ def _mug(rng: np.random.Generator) -> Parts:
     outer, height = rng.uniform(0.03, 0.045), rng.uniform(0.07, 0.12)
     wall = rng.uniform(0.004, 0.007)
     arc, tube = rng.uniform(0.02, min(0.032, height / 2 - 0.008)), rng.uniform(0.004, 0.007)
-    body = _ring(
+    body = ring(
         outer - wall / 2,
         _MUG_WALL_SEGMENTS,
-        lambda half: trimesh.creation.box(extents=(_cover(outer, half), wall, height)),
+        lambda half: trimesh.creation.box(extents=(cover(outer, half), wall, height)),
         center=np.array([0.0, 0.0, height / 2]),
     )
-    bottom = _z_rod(outer - wall / 2, 0.0, wall)
+    bottom = z_rod(outer - wall / 2, 0.0, wall)
     # Handle in the xz plane, from the bottom attachment around +x to the top one,
     # centred in the wall so its end pieces sink into it.
     xz_plane = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-    handle = _ring(
+    handle = ring(
         arc,
         _MUG_HANDLE_SEGMENTS,
-        lambda half: _x_rod(tube, _cover(arc + tube, half)),
+        lambda half: x_rod(tube, cover(arc + tube, half)),
         start=-np.pi / 2,
         stop=np.pi / 2,
         frame=xz_plane,
@@ -210,13 +127,13 @@ def _bowl(rng: np.random.Generator) -> Parts:
     slant = np.hypot(top - bottom, height)
 
     def piece(half: float) -> trimesh.Trimesh:
-        extents = (_cover(top + wall, half), wall, slant)
+        extents = (cover(top + wall, half), wall, slant)
         return trimesh.creation.box(extents=extents, transform=tilt)
 
-    wall_parts = _ring(
+    wall_parts = ring(
         (top + bottom) / 2, _BOWL_WALL_SEGMENTS, piece, center=np.array([0.0, 0.0, height / 2])
     )
-    return [*wall_parts, _z_rod(bottom, 0.0, wall)]
+    return [*wall_parts, z_rod(bottom, 0.0, wall)]
 
 
 def _bottle(rng: np.random.Generator) -> Parts:
@@ -226,9 +143,9 @@ def _bottle(rng: np.random.Generator) -> Parts:
     shoulder_h = rng.uniform(0.015, 0.03)
     neck_z = body_h + shoulder_h
     return [
-        _z_rod(body_r, 0.0, body_h),
-        _frustum(body_r, neck_r, body_h, neck_z),
-        _z_rod(neck_r, neck_z - 0.002, neck_z + neck_h),
+        z_rod(body_r, 0.0, body_h),
+        frustum(body_r, neck_r, body_h, neck_z),
+        z_rod(neck_r, neck_z - 0.002, neck_z + neck_h),
     ]
 
 
@@ -248,8 +165,8 @@ def _hammer(rng: np.random.Generator) -> Parts:
     """Handle cylinder along x, then a head box across its +x end (along y)."""
     handle_r, handle_l = rng.uniform(0.01, 0.018), rng.uniform(0.12, 0.18)
     head = np.array([rng.uniform(0.025, 0.04), rng.uniform(0.07, 0.12), rng.uniform(0.03, 0.045)])
-    handle = _rod(handle_r, np.zeros(3), np.array([handle_l, 0.0, 0.0]))
-    return [handle, _box_at(head, np.array([handle_l - head[0] / 2, 0.0, 0.0]))]
+    handle = rod(handle_r, np.zeros(3), np.array([handle_l, 0.0, 0.0]))
+    return [handle, box_at(head, np.array([handle_l - head[0] / 2, 0.0, 0.0]))]
 
 
 def _dumbbell(rng: np.random.Generator) -> Parts:
@@ -260,10 +177,10 @@ def _dumbbell(rng: np.random.Generator) -> Parts:
         trimesh.creation.icosphere(subdivisions=2, radius=end_r).apply_translation([x, 0, 0])
         for x in (-bar_l / 2, bar_l / 2)
     ]
-    return [_x_rod(bar_r, bar_l), *ends]
+    return [x_rod(bar_r, bar_l), *ends]
 
 
-_BUILDERS: dict[str, Builder] = {
+_TRAINING_BUILDERS: dict[str, Builder] = {
     "box": _box,
     "cylinder": _cylinder,
     "capsule": _capsule,
@@ -281,7 +198,11 @@ _BUILDERS: dict[str, Builder] = {
     "dumbbell": _dumbbell,
 }
 
-FAMILIES: tuple[str, ...] = tuple(_BUILDERS)
+# the training families; the household ones (sim.household) are built alike, kept apart
+FAMILIES: tuple[str, ...] = tuple(_TRAINING_BUILDERS)
+HOUSEHOLD_FAMILIES: tuple[str, ...] = tuple(household.BUILDERS)
+ALL_FAMILIES: tuple[str, ...] = FAMILIES + HOUSEHOLD_FAMILIES
+_BUILDERS: dict[str, Builder] = _TRAINING_BUILDERS | household.BUILDERS
 
 _MUG_BODY_PARTS = _MUG_WALL_SEGMENTS + 1  # wall pieces and bottom disc
 _REGIONS: dict[str, dict[str, list[int]]] = {
@@ -292,7 +213,7 @@ _REGIONS: dict[str, dict[str, list[int]]] = {
     "hammer": {"handle": [0], "head": [1]},
     "bottle": {"body": [0], "shoulder": [1], "neck": [2]},
     "dumbbell": {"handle": [0], "ends": [1, 2]},
-}
+} | household.REGIONS
 
 
 # --------------------------------------------------------------------------- public API
@@ -300,7 +221,7 @@ _REGIONS: dict[str, dict[str, list[int]]] = {
 
 def _check_family(family: str) -> None:
     if family not in _BUILDERS:
-        raise ValueError(f"unknown procedural family {family!r}; expected one of {FAMILIES}")
+        raise ValueError(f"unknown procedural family {family!r}; expected one of {ALL_FAMILIES}")
 
 
 def _check_key(family: str, index: int) -> None:

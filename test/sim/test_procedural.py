@@ -5,8 +5,11 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
+from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.sim.procedural import (
+    ALL_FAMILIES,
     FAMILIES,
+    HOUSEHOLD_FAMILIES,
     make_procedural,
     named_region_parts,
     parse_procedural_name,
@@ -14,7 +17,7 @@ from icgrasp_ros.sim.procedural import (
 )
 
 INDICES = range(5)
-CASES = [(family, index) for family in FAMILIES for index in INDICES]
+CASES = [(family, index) for family in ALL_FAMILIES for index in INDICES]
 
 
 @lru_cache(maxsize=None)
@@ -68,7 +71,7 @@ def test_size_centring_and_graspability(family, index):
     assert min(part.extents.min() for part in parts) < 0.07
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", ALL_FAMILIES)
 def test_deterministic_and_index_dependent(family):
     again = make_procedural(family, 0)
     first = _parts(family, 0)
@@ -79,7 +82,7 @@ def test_deterministic_and_index_dependent(family):
     assert not np.allclose(_extents(_parts(family, 1)), _extents(first))
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", ALL_FAMILIES)
 def test_name_round_trip(family):
     for index in (0, 17, 1234):
         name = procedural_name(family, index)
@@ -115,8 +118,25 @@ def test_unknown_family_and_bad_index_raise():
         make_procedural("mug", -1)
 
 
+def test_household_families_stay_out_of_the_training_sets():
+    assert len(HOUSEHOLD_FAMILIES) >= 6 and not set(HOUSEHOLD_FAMILIES) & set(FAMILIES)
+    household = resolve_objects("household")
+    assert len(household) == 10 * len(HOUSEHOLD_FAMILIES)
+    assert all(parse_procedural_name(n)[0] in HOUSEHOLD_FAMILIES for n in household)
+    assert not set(household) & (set(resolve_objects("id")) | set(resolve_objects("proc")))
+
+
 @pytest.mark.parametrize(
-    "family,required", [("mug", {"handle", "body"}), ("hammer", {"head", "handle"})]
+    "family,required",
+    [
+        ("mug", {"handle", "body"}),
+        ("hammer", {"head", "handle"}),
+        ("pan", {"body", "handle"}),
+        ("spatula", {"handle", "blade"}),
+        ("ladle", {"handle", "bowl"}),
+        ("spray_bottle", {"body", "head"}),
+        ("jar", {"body", "lid"}),
+    ],
 )
 def test_region_maps(family, required):
     regions = named_region_parts(family)
@@ -134,6 +154,13 @@ def test_mug_handle_sticks_out_of_body():
     body_max_x = max(parts[i].bounds[1, 0] for i in regions["body"])
     handle_max_x = max(parts[i].bounds[1, 0] for i in regions["handle"])
     assert handle_max_x > body_max_x + 0.01
+
+
+def test_pan_handle_sticks_out_of_the_pan():
+    parts = _parts("pan", 0)
+    regions = named_region_parts("pan")
+    rim = max(parts[i].bounds[1, 0] for i in regions["body"])
+    assert parts[regions["handle"][0]].bounds[1, 0] > rim + 0.05
 
 
 def test_families_without_regions_give_empty_map():
