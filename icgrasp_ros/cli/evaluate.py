@@ -53,7 +53,7 @@ def _eval_base(policy, args: argparse.Namespace, kinds: tuple[str, ...], result:
         for kind, r in result["sets"][spec]["clouds"].items():
             print(
                 f"{spec:>8s} {kind:>7s}: "
-                + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if v is not None),
+                + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if isinstance(v, float)),
                 file=sys.stderr,
             )
 

@@ -20,7 +20,7 @@ from icgrasp_ros.geometry.gripper import tcp_positions
 from icgrasp_ros.model.policy import EncodedCloud
 from icgrasp_ros.sim.antipodal import sample_antipodal
 from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
-from icgrasp_ros.sim.executor import GraspExecutor, GraspResult, Protocol, Scene
+from icgrasp_ros.sim.executor import REASONS, GraspExecutor, GraspResult, Protocol, Scene
 from icgrasp_ros.sim.objects import BrokenMeshError, GraspObject, load_object
 
 COVERAGE_RADIUS = 0.02  # m between fingertip centres for a reference grasp to count as covered
@@ -117,6 +117,12 @@ def antipodal_baseline(scene: EvalScene, num_grasps: int) -> tuple[np.ndarray, n
     return scene.pose @ cand.poses[idx], cand.widths[idx]
 
 
+def reason_shares(reasons: list[str], kinds: tuple[str, ...]) -> dict[str, float]:
+    """Share of each of ``kinds`` among ``reasons`` (all zero where there are none)."""
+    n = max(1, len(reasons))
+    return {k: reasons.count(k) / n for k in kinds}
+
+
 def success_rate(results: list[GraspResult]) -> float:
     return float(np.mean([r.success for r in results])) if results else 0.0
 
@@ -160,6 +166,7 @@ def evaluate_base(
     scenes = make_scenes(names, num_scenes, seed, protocol)
     keys = (
         "raw",
+        "raw_reason",
         "refined",
         "clear",
         "clear_success",
@@ -184,13 +191,15 @@ def evaluate_base(
                 acc[kind]["skipped"].append(1)
                 continue
             poses, widths = policy.plan(cloud, num_grasps, seed=scene.seed, encoded=encoded)
-            raw_ok = np.array([r.success for r in ex.execute_many(poses, widths)], bool)
+            raw = ex.execute_many(poses, widths)
+            raw_ok = np.array([r.success for r in raw], bool)
             ranked, ranked_widths, scores, clear = rank_against_cloud(
                 cloud, poses, widths, scene.seed, success_of=scorer_of(policy, encoded)
             )
             ok = np.array([r.success for r in ex.execute_many(ranked, ranked_widths)], bool)
             a = acc[kind]
             a["raw"] += list(raw_ok)
+            a["raw_reason"] += [r.reason for r in raw]
             a["refined"] += list(ok)
             a["clear"] += list(clear)
             a["clear_success"] += list(ok[clear])
@@ -206,6 +215,7 @@ def evaluate_base(
         out[kind] = {
             "success": mean(a["refined"]),
             "raw_success": mean(a["raw"]),
+            "raw_reasons": reason_shares(a["raw_reason"], REASONS),
             "clear_fraction": mean(a["clear"]),
             "clear_success": mean(a["clear_success"]),
             f"top{top_k}_success": mean(a["top_k"]),

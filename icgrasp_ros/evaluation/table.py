@@ -24,12 +24,14 @@ from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.sim.antipodal import sample_antipodal
 from icgrasp_ros.sim.camera import RobotView
-from icgrasp_ros.sim.executor import TABLE_PLANE, GraspExecutor, settle_on_table
+from icgrasp_ros.sim.executor import REASONS, TABLE_PLANE, GraspExecutor, settle_on_table
 
-from .base import EvalScene, encode_or_skip, load_objects
+from .base import EvalScene, encode_or_skip, load_objects, reason_shares
 
 PLANE = np.asarray(TABLE_PLANE)
 TABLE = "table"  # the cloud kind of these scenes (``icgrasp eval --clouds table``)
+# how a raw sample ends: through the table top, or the executor's reasons (sim.executor.REASONS)
+RAW_REASONS = ("table", *REASONS)
 
 
 def make_table_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]:
@@ -99,13 +101,16 @@ def evaluate_table(
     with no stage but the table check.
     ``planner_options``: keyword arguments of ``GraspPlanner`` (e.g. ``topup=0`` to ablate a
     stage); ``steps``: the planner's flow steps (the raw samples take the policy's own);
-    ``view``: the camera (e.g. with edge artefacts, ``RobotView.edge_mix``). A plan
+    ``view``: the camera (e.g. with edge artefacts, ``RobotView.edge_mix``);
+    ``raw_reasons``: how the raw samples end (``RAW_REASONS``, shares summing to 1). A plan
     that publishes nothing counts as a failed first grasp (``empty`` counts them); a view the
     policy cannot use skips the scene with a warning (``skipped``)."""
     from tqdm import tqdm
 
     planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
-    acc = {k: [] for k in ("raw", "raw_first", "first", "top", "published", "antipodal")}
+    acc = {
+        k: [] for k in ("raw", "raw_reason", "raw_first", "first", "top", "published", "antipodal")
+    }
     empty = skipped = 0
     for scene in tqdm(
         make_table_scenes(names, num_scenes, seed),
@@ -121,8 +126,10 @@ def evaluate_table(
             skipped += 1
             continue
         raw = policy.plan(seen, num_grasps, seed=scene.seed, encoded=encoded)
-        raw_ok = _executed(ex, *raw)
+        reasons = raw_reasons(ex, *raw)
+        raw_ok = [r == "ok" for r in reasons]
         acc["raw"] += raw_ok
+        acc["raw_reason"] += reasons
         clear = np.flatnonzero(above_plane(*raw, PLANE))
         acc["raw_first"].append(bool(len(clear)) and raw_ok[clear[0]])
         plan = planner.plan(cloud, num_grasps, steps, scene.seed, PLANE)
@@ -137,6 +144,7 @@ def evaluate_table(
         "scenes": num_scenes,
         "grasps_per_scene": num_grasps,
         "raw_success": mean(acc["raw"]),
+        "raw_reasons": reason_shares(acc["raw_reason"], RAW_REASONS),
         "raw_first_success": mean(acc["raw_first"]),
         "first_success": mean(acc["first"]),
         f"top{top_k}_success": mean(acc["top"]),
@@ -146,6 +154,16 @@ def evaluate_table(
         "empty": empty,
         "skipped": skipped,
     }
+
+
+def raw_reasons(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> list[str]:
+    """How each grasp ends on the table scene: ``"ok"`` where it holds, ``"table"`` where it
+    fails with its palm or a finger below the table top at the grasp pose, else the executor's
+    reason (a ``"collision"`` is then one with the object). Every grasp is executed, so the
+    successes are those of ``_executed``."""
+    through = ~above_plane(poses, widths, PLANE)
+    results = ex.execute_many(poses, widths)
+    return ["table" if t and not r.success else r.reason for r, t in zip(results, through)]
 
 
 def _executed(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> list[bool]:

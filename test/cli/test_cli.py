@@ -198,6 +198,8 @@ def test_eval_tiny():
     )
     assert result["sets"] and set(result["sets"]["rand/0000"]["clouds"]) == {"full"}
     assert 0.0 <= result["table"]["rand/0000"]["first_success"] <= 1.0
+    for r in (result["sets"]["rand/0000"]["clouds"]["full"], result["table"]["rand/0000"]):
+        assert abs(sum(r["raw_reasons"].values()) - 1) < 1e-9
 
 
 def test_demo_tiny():

@@ -37,6 +37,8 @@ def test_evaluate_base_reports_the_ranking_beside_the_success():
     assert out["scenes"] == 2 and out["grasps_per_scene"] == 8
     assert 0.0 <= r["top4_success"] <= r["top4_oracle"] <= 1.0
     assert r["score_auroc"] is None or 0.0 <= r["score_auroc"] <= 1.0
+    reasons = r["raw_reasons"]
+    assert abs(sum(reasons.values()) - 1) < 1e-9 and reasons["ok"] == r["raw_success"]
 
 
 def test_a_cloud_the_policy_cannot_use_is_skipped_with_a_warning():

@@ -5,12 +5,15 @@ import pytest
 import torch
 from tiny_policy import tiny_config
 
+from icgrasp_ros.evaluation.base import reason_shares
 from icgrasp_ros.evaluation.table import (
     PLANE,
+    RAW_REASONS,
     antipodal_on_table,
     evaluate_table,
     make_table_scenes,
     policy_cloud,
+    raw_reasons,
     table_cloud,
 )
 from icgrasp_ros.geometry import transform_points
@@ -58,6 +61,21 @@ def test_antipodal_reference_stays_above_the_table(scenes):
     assert 0 < len(poses) <= 8 and above_plane(poses, widths, PLANE).all()
 
 
+def test_raw_reasons_tell_the_table_from_the_object(scenes):
+    s = scenes[0]
+    ex = s.executor()
+    poses, widths = antipodal_on_table(s, 4)
+    sunk = poses.copy()
+    sunk[:, 2, 3] -= 0.3  # the same grasps pushed down through the table top
+    reasons = raw_reasons(ex, np.concatenate([poses, sunk]), np.concatenate([widths, widths]))
+    held = [r.success for r in ex.execute_many(poses, widths)]
+    assert reasons[:4] == [("ok" if h else reasons[k]) for k, h in enumerate(held)]
+    assert "table" not in reasons[:4] and reasons[4:] == ["table"] * 4
+    shares = reason_shares(reasons, RAW_REASONS)
+    assert set(shares) == set(RAW_REASONS) and shares["table"] == 0.5
+    assert shares["ok"] == sum(held) / 8 and abs(sum(shares.values()) - 1) < 1e-9
+
+
 def test_evaluate_table_reports_raw_first_and_published():
     torch.manual_seed(0)
     policy = GraspPolicy(tiny_config(flow_steps=4)).eval()
@@ -67,3 +85,5 @@ def test_evaluate_table_reports_raw_first_and_published():
         assert 0.0 <= out[key] <= 1.0
     assert out["antipodal_success"] > 0.5  # the executor lifts this box off the table
     assert 0 < out["published_per_scene"] <= 8
+    reasons = out["raw_reasons"]
+    assert abs(sum(reasons.values()) - 1) < 1e-9 and reasons["ok"] == out["raw_success"]
