@@ -1,68 +1,115 @@
-"""Quality against speed by the flow's sampler and step count (``icgrasp bench sampler``).
+"""Quality against speed by checkpoint, points, sampler and steps (``icgrasp bench sampler``).
 
-For each (sampler, steps) setting, on the same seeded scenes: the raw success of the flow's
-samples on full clouds of floating objects (``evaluation.base``), and on objects at rest on the
-table seen once by a robot camera (``evaluation.table``) the success of the first grasp and of
-all the planner publishes, with the planner's wall time. Settings alternate scene by scene, so
-their latency ratios see the same machine.
+For each setting (a checkpoint, the points its encoder takes, the flow's integrator and step
+count), on the same seeded scenes: the raw success of the flow's samples on full clouds of
+floating objects (``evaluation.base``), and on objects at rest on the table seen once by a robot
+camera (``evaluation.table``) the raw success of the flow's samples, the success of the
+planner's first grasp and of all it publishes, with the planner's wall time. Settings alternate
+scene by scene, so their latency ratios see the same machine.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from tqdm import tqdm
 
 from icgrasp_ros.evaluation.base import make_scenes
-from icgrasp_ros.evaluation.table import PLANE, make_table_scenes, table_cloud
+from icgrasp_ros.evaluation.table import PLANE, make_table_scenes, policy_cloud, table_cloud
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.planner import GraspPlanner
 
-SETTINGS = (("euler", 20), ("euler", 10), ("euler", 5), ("heun", 10), ("heun", 5), ("heun", 3))
+SAMPLER_STEPS = (
+    ("euler", 20),
+    ("euler", 10),
+    ("euler", 5),
+    ("heun", 10),
+    ("heun", 5),
+    ("heun", 3),
+)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One row of the trade-off: ``checkpoint`` names a policy of the run, ``points`` the
+    encoder's subset size (0: the checkpoint's own ``num_points``)."""
+
+    checkpoint: str
+    sampler: str
+    steps: int
+    points: int = 0
+
+
+def with_points(policy, points: int):
+    """``policy`` encoding ``points`` points instead of its own ``num_points`` (the weights are
+    shared, not copied; 0 returns ``policy``)."""
+    if not points or points == policy.config.num_points:
+        return policy
+    other = copy.copy(policy)
+    other.config = dataclasses.replace(policy.config, num_points=points)
+    return other
+
+
+def evaluations(steps: int, sampler: str) -> int:
+    """Network evaluations of a plan: one per Euler step, two per Heun step but the last."""
+    return steps if sampler == "euler" else 2 * steps - 1
 
 
 def bench_sampler(
-    policy,
+    policies: dict,
     names: list[str],
     num_scenes: int,
     num_grasps: int = DEFAULTS.num_grasps,
     seed: int = 0,
-    settings: tuple[tuple[str, int], ...] = SETTINGS,
+    settings: tuple[Setting, ...] = tuple(Setting("base", *s) for s in SAMPLER_STEPS),
     progress: bool = True,
 ) -> dict:
-    """One row per setting (module docstring): ``raw_success`` (full clouds), ``first_success``
-    and ``published_success`` (table), ``p50_ms`` of the table plans and ``speedup``, the first
-    setting's p50 over this one's."""
+    """One row per setting (module docstring): ``raw_success`` (full clouds), ``raw_table``,
+    ``first_success`` and ``published_success`` (table), ``p50_ms`` of the table plans and
+    ``speedup``, the first setting's p50 over this one's. ``policies`` maps each setting's
+    ``checkpoint`` to its loaded policy."""
+    posed = {s: with_points(policies[s.checkpoint], s.points) for s in settings}
     raw = {s: [] for s in settings}
     for scene in tqdm(make_scenes(names, num_scenes, seed), "full", disable=not progress):
         ex = scene.executor()
         cloud = scene.cloud("full", ex)
-        encoded = policy.encode_cloud(cloud, scene.seed)
-        for sampler, steps in settings:
-            poses, widths = policy.plan(
-                cloud, num_grasps, scene.seed, steps, encoded=encoded, sampler=sampler
-            )
-            raw[sampler, steps] += [r.success for r in ex.execute_many(poses, widths)]
-    planners = {s: GraspPlanner(policy, ContextStore(None), sampler=s[0]) for s in settings}
-    first, published, times = ({s: [] for s in settings} for _ in range(3))
+        for s, policy in posed.items():
+            poses, widths = policy.plan(cloud, num_grasps, scene.seed, s.steps, sampler=s.sampler)
+            raw[s] += [r.success for r in ex.execute_many(poses, widths)]
+    planners = {
+        s: GraspPlanner(p, ContextStore(None), sampler=s.sampler) for s, p in posed.items()
+    }
+    raw_table, first, published, times = ({s: [] for s in settings} for _ in range(4))
     for scene in tqdm(make_table_scenes(names, num_scenes, seed), "table", disable=not progress):
         ex = scene.executor()
         cloud = table_cloud(scene, ex)
-        for setting, planner in planners.items():
+        for s, planner in planners.items():
+            seen = policy_cloud(posed[s], cloud, scene.seed)
+            poses, widths = posed[s].plan(seen, num_grasps, scene.seed, s.steps, sampler=s.sampler)
+            raw_table[s] += [r.success for r in ex.execute_many(poses, widths)]
             start = time.perf_counter()
-            plan = planner.plan(cloud, num_grasps, setting[1], scene.seed, PLANE)
-            times[setting].append(1000 * (time.perf_counter() - start))
+            plan = planner.plan(cloud, num_grasps, s.steps, scene.seed, PLANE)
+            times[s].append(1000 * (time.perf_counter() - start))
             ok = [r.success for r in ex.execute_many(plan.poses, plan.widths)]
-            first[setting].append(bool(ok and ok[0]))
-            published[setting] += ok
+            first[s].append(bool(ok and ok[0]))
+            published[s] += ok
     p50 = {s: float(np.median(times[s])) for s in settings}
     rows = [
         {
-            "sampler": s[0],
-            "steps": s[1],
+            "checkpoint": s.checkpoint,
+            "channels": posed[s].config.channels,
+            "points": posed[s].config.num_points,
+            "scorer": posed[s].success_scorer is not None,
+            "sampler": s.sampler,
+            "steps": s.steps,
+            "evaluations": evaluations(s.steps, s.sampler),
             "raw_success": float(np.mean(raw[s])),
+            "raw_table": float(np.mean(raw_table[s])),
             "first_success": float(np.mean(first[s])),
             "published_success": float(np.mean(published[s])) if published[s] else 0.0,
             "p50_ms": p50[s],
@@ -76,13 +123,14 @@ def bench_sampler(
 def markdown(result: dict) -> str:
     """The rows as a Markdown table."""
     lines = [
-        "| sampler | steps | raw success (full) | first grasp (table) | published (table) "
-        "| p50 ms | speed-up |",
-        "|---|---|---|---|---|---|---|",
+        "| checkpoint | channels | points | sampler | steps | raw (full) | raw (table) "
+        "| first grasp (table) | published (table) | p50 ms | speed-up |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         lines.append(
-            f"| {r['sampler']} | {r['steps']} | {r['raw_success']:.3f} | "
+            f"| {r['checkpoint']} | {r['channels']} | {r['points']} | {r['sampler']} | "
+            f"{r['steps']} | {r['raw_success']:.3f} | {r['raw_table']:.3f} | "
             f"{r['first_success']:.3f} | {r['published_success']:.3f} | {r['p50_ms']:.0f} | "
             f"{r['speedup']:.2f}x |"
         )

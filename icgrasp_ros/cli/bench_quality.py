@@ -9,15 +9,19 @@ from icgrasp_ros.planning.config import DEFAULTS
 
 
 def _cmd_bench_sampler(args: argparse.Namespace) -> int:
-    from icgrasp_ros.bench.sampler import bench_sampler, markdown
+    from icgrasp_ros.bench.sampler import Setting, bench_sampler, markdown
     from icgrasp_ros.sim.objects import resolve_objects
 
-    policy = load_policy(args.checkpoint, args.threads)
+    checkpoints = args.checkpoint.split(",")
+    policies = {c: load_policy(c, args.threads) for c in checkpoints}
     settings = tuple(
-        (name, int(steps)) for name, steps in (s.split(":") for s in args.settings.split(","))
+        Setting(c, name, int(steps), int(points))
+        for c in checkpoints
+        for points in args.points.split(",")
+        for name, steps in (s.split(":") for s in args.settings.split(","))
     )
     result = bench_sampler(
-        policy,
+        policies,
         resolve_objects(args.objects),
         args.scenes,
         args.grasps,
@@ -53,16 +57,24 @@ def add_quality_parsers(bench_sub: argparse._SubParsersAction) -> None:
     """The ``sampler`` and ``stages`` benchmarks under ``icgrasp bench``."""
     bsa = bench_sub.add_parser(
         "sampler",
-        help="raw, first-grasp and published success and plan latency by flow sampler and steps",
+        help="raw, first-grasp and published success and plan latency by checkpoint, points, "
+        "flow sampler and steps",
     )
     bsa.add_argument("--objects", default="id", help="object selection (as in dataset build)")
     bsa.add_argument("--scenes", type=int, default=40, help="scenes, floating and on the table")
     bsa.add_argument(
         "--settings",
         default="euler:20,euler:10,euler:5,heun:10,heun:5,heun:3",
-        help="comma-separated sampler:steps; the first is the reference of the speed-ups",
+        help="comma-separated sampler:steps; the first setting is the reference of the speed-ups",
     )
-    bsa.add_argument("--checkpoint", default="base", help="shipped name or path")
+    bsa.add_argument(
+        "--checkpoint", default="base", help="comma-separated shipped names or paths, each a row"
+    )
+    bsa.add_argument(
+        "--points",
+        default="0",
+        help="comma-separated points the encoder takes (0: each checkpoint's own num_points)",
+    )
     bsa.add_argument("--grasps", type=int, default=32, help="grasps planned per scene")
     bsa.add_argument("--threads", type=int, default=2, help="torch threads")
     bsa.add_argument("--seed", type=int, default=0)
