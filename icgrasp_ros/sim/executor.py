@@ -219,14 +219,20 @@ class GraspExecutor:
         hand = make_pose(d.xmat[self.hand_body].reshape(3, 3), d.xpos[self.hand_body])
         return (pose_inverse(hand) @ np.append(d.xpos[self.obj_body], 1.0))[:3]
 
+    def collides(self, grasp_pose: np.ndarray, width: float) -> bool:
+        """Step 2 of the protocol alone: whether palm or fingers, opened as ``execute`` opens
+        them for ``width`` (m), penetrate the object or the table at ``grasp_pose`` (4x4, world).
+        Leaves the scene reset at that pose, as ``execute`` continues from it."""
+        opening = float(np.clip(width + self.protocol.open_margin, 0.0, gripper.MAX_WIDTH))
+        self._reset(grasp_pose, opening)
+        return self._in_collision()
+
     def execute(self, grasp_pose: np.ndarray, width: float) -> GraspResult:
         """Run the protocol for one grasp (4x4 gripper-base pose in the world, width in m)."""
         p, d = self.protocol, self.data
         if not (np.all(np.isfinite(grasp_pose)) and np.isfinite(width)):
             return GraspResult(False, "collision", 0.0, 0.0)
-        opening = float(np.clip(width + p.open_margin, 0.0, gripper.MAX_WIDTH))
-        self._reset(grasp_pose, opening)
-        if self._in_collision():
+        if self.collides(grasp_pose, width):
             return GraspResult(False, "collision", 0.0, 0.0)
         floating = not self.scene.table
         if floating:

@@ -3,6 +3,8 @@ verified grasps from the dataset, centred and scaled like ``GraspPolicy.prepare`
 
 from __future__ import annotations
 
+import hashlib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -10,6 +12,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from icgrasp_ros.geometry import gripper
 from icgrasp_ros.geometry.support import with_support
 from icgrasp_ros.model.flow_matching import FlowState
 from icgrasp_ros.sim.camera import DepthCamera, RobotView, capture_cloud
@@ -22,6 +25,9 @@ from icgrasp_ros.training.table_views import TableView, table_views
 SURFACE_POINTS = 2048
 VIEWS_PER_OBJECT = 4
 MIN_GRASPS = 8
+FREE_STEP = 0.01  # m between the openings ``free_widths`` checks
+# free widths take about a second per object, so they are computed once per dataset file
+FREE_CACHE = Path(os.environ.get("ICGRASP_FREE_WIDTH_CACHE", "/tmp/icgrasp_free_widths"))
 
 
 @dataclass
@@ -45,6 +51,39 @@ class ObjectSamples:
         )
 
 
+def free_widths(
+    ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray, step: float = FREE_STEP
+) -> np.ndarray:
+    """Per grasp (poses (G, 4, 4) in ``ex``'s world, widths (G,) m), the widest width up to
+    ``MAX_WIDTH - open_margin`` such that every opening from the grasp's own width to it, in
+    steps of ``step``, is free of collision (``GraspExecutor.collides``): the fingers sweep
+    them all while closing, so the grasp holds as before and tolerates more error across the
+    jaws. A grasp already in collision keeps its width."""
+    top = gripper.MAX_WIDTH - ex.protocol.open_margin
+    out = np.asarray(widths, dtype=float).copy()
+    for k, T in enumerate(poses):
+        w = out[k] + step
+        while w <= top + 1e-9 and not ex.collides(T, w):
+            out[k] = w
+            w += step
+    return out
+
+
+def cached_free_widths(path: Path, ex: GraspExecutor, poses, widths) -> np.ndarray:
+    """``free_widths`` of the grasps of dataset file ``path``, cached under FREE_CACHE by the
+    file's content, FREE_STEP and the executor's protocol (never in the repository)."""
+    key = hashlib.sha1(path.read_bytes() + repr((FREE_STEP, ex.protocol)).encode()).hexdigest()
+    cache = FREE_CACHE / f"{path.stem}_{key[:16]}.npy"
+    if cache.exists():
+        return np.load(cache)
+    out = free_widths(ex, poses, widths)
+    FREE_CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = cache.with_suffix(f".{os.getpid()}.tmp.npy")
+    np.save(tmp, out)
+    tmp.replace(cache)  # atomic: parallel runs may fill the same cache
+    return out
+
+
 def load_samples(
     dataset_dir: Path,
     names: list[str],
@@ -52,13 +91,17 @@ def load_samples(
     progress: bool = True,
     table: int = 0,
     edge_mix: float = 0.0,
+    free_width: bool = False,
 ) -> list[ObjectSamples]:
     """Objects of ``names`` with at least MIN_GRASPS verified grasps, with their clouds.
 
     Partial views come from the simulated camera around the floating object (any direction,
     as the object may rest in any pose in front of a real camera); with ``table`` > 0 also that
     many views of it resting on a table (``table_views``, on their own seeded generator, so
-    the other clouds do not change), their camera with ``edge_mix`` (``RobotView``)."""
+    the other clouds do not change), their camera with ``edge_mix`` (``RobotView``). With
+    ``free_width`` the grasps' widths are their ``free_widths`` on the floating object (the
+    table views then allow only grasps whose wider opening stays above the table; the enclosed
+    points keep the contact width, so regions and hits do not change)."""
     rng = np.random.default_rng(seed)
     out = []
     for name in tqdm(names, desc="clouds", unit="obj", disable=not progress):
@@ -78,13 +121,16 @@ def load_samples(
         enclosed = [
             np.flatnonzero(enclosed_points(surface, T, w)) for T, w in zip(poses, og.grasps.widths)
         ]
+        widths = og.grasps.widths
+        if free_width:
+            widths = cached_free_widths(path, ex, poses, widths)
         sample = ObjectSamples(
-            name, surface, views, poses[:, :3, 3], poses[:, :3, :3], og.grasps.widths, enclosed
+            name, surface, views, poses[:, :3, 3], poses[:, :3, :3], widths, enclosed
         )
         if table:
             table_rng = np.random.default_rng([seed, len(out), 7])
             camera = RobotView(edge_mix=edge_mix)
-            sample.table = table_views(obj, poses, og.grasps.widths, table, table_rng, camera)
+            sample.table = table_views(obj, poses, widths, table, table_rng, camera)
         out.append(sample)
     return out
 

@@ -37,8 +37,10 @@ from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
 from icgrasp_ros.training.devices import on_cpu, training_device
 from icgrasp_ros.training.plots import plot_losses
+from icgrasp_ros.training.run_state import save_state, truncate_log
 
 TARGETS = ("sample", "posterior")
+WIDTH_TARGETS = ("contact", "free")
 DEVICES = ("cpu", "cuda")
 AMP = ("off", "bf16")
 
@@ -60,6 +62,9 @@ class TrainConfig:
     # flow-matching target: "sample" (the displacement to the drawn grasp) or "posterior" (its
     # mean over the scene's grasps given x_t, model.posterior_target: same optimum, less noise)
     target: str = "sample"
+    # the grasps' width: "contact" (the dataset's, the distance between the contacts) or "free"
+    # (the widest opening the fingers sweep without collision, training.data.free_widths)
+    width_target: str = "contact"
     # views per object resting on the table (training.table_views), and the share of the
     # scenes without context that show one
     table_views: int = 0
@@ -90,7 +95,12 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"{path}: unknown training config keys {sorted(unknown)}")
         cfg = cls(**data)
-        for key, allowed in (("target", TARGETS), ("device", DEVICES), ("amp", AMP)):
+        for key, allowed in (
+            ("target", TARGETS),
+            ("width_target", WIDTH_TARGETS),
+            ("device", DEVICES),
+            ("amp", AMP),
+        ):
             if getattr(cfg, key) not in allowed:
                 raise ValueError(
                     f"{path}: {key} must be one of {allowed}, got {getattr(cfg, key)!r}"
@@ -227,6 +237,8 @@ def train(
         step, gen_state = state["step"], state["generator"]
         rng.bit_generator.state = state["rng"]
         gen.set_state(gen_state)
+        if rank == 0:
+            truncate_log(log_path, step)
     model = Objective(policy, cfg.target, cfg.amp == "bf16")
     if world > 1:
         model = torch.nn.parallel.DistributedDataParallel(model)
@@ -237,6 +249,7 @@ def train(
         progress and rank == 0,
         cfg.table_views,
         cfg.table_edge_mix,
+        cfg.width_target == "free",
     )
     if not samples:
         raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")
@@ -288,7 +301,7 @@ def train(
         with log_path.open("a") as f:
             f.write(json.dumps(row) + "\n")
         if step % cfg.checkpoint_every == 0 or step == end:
-            _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path)
+            save_state(policy, opt, step, rng, gen, asdict(cfg), ckpt_path, state_path)
             plot_losses(log_path, out_dir / "loss.png")
     bar.close()
     if world > 1:
@@ -302,22 +315,6 @@ def _param_groups(policy: GraspPolicy, context_scale: float) -> list[dict]:
     ids = {id(p) for p in ctx}
     groups = [{"params": [p for p in policy.parameters() if id(p) not in ids], "scale": 1.0}]
     return groups + ([{"params": ctx, "scale": context_scale}] if ctx else [])
-
-
-def _checkpoint(policy, opt, step, rng, gen, cfg, ckpt_path, state_path) -> None:
-    policy.save(ckpt_path, meta={"step": step, "train_config": asdict(cfg)})
-    tmp = state_path.with_suffix(".tmp")
-    torch.save(
-        {
-            "optimizer": opt.state_dict(),
-            "step": step,
-            "rng": rng.bit_generator.state,
-            "generator": gen.get_state(),
-            "device": gen.device.type,
-        },
-        tmp,
-    )
-    tmp.replace(state_path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -97,6 +97,8 @@ def test_train_resume_continues_the_same_run(one_object, tmp_path):
     part = tmp_path / "part"
     # an interrupted run
     train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)
+    with (part / "log.jsonl").open("a") as f:  # a step logged after the checkpoint, then killed
+        f.write(json.dumps({"step": 4, "loss": 0.0}) + "\n")
     train(TrainConfig.from_file(cfg_path), part, resume=True, progress=False)
     a, b = GraspPolicy.load(full / "last.pt"), GraspPolicy.load(part / "last.pt")
     for (name, pa), pb in zip(a.state_dict().items(), b.state_dict().values()):
@@ -117,6 +119,8 @@ def test_table_scenes_train_resume_exactly_and_validate_on_the_table(one_object,
     full, part = tmp_path / "full", tmp_path / "part"
     train(TrainConfig.from_file(cfg_path), full, progress=False)
     train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)
+    with (part / "log.jsonl").open("a") as f:  # a step logged after the checkpoint, then killed
+        f.write(json.dumps({"step": 4, "loss": 0.0}) + "\n")
     train(TrainConfig.from_file(cfg_path), part, resume=True, progress=False)
     logs = [
         [json.loads(l) for l in (d / "log.jsonl").read_text().splitlines()] for d in (full, part)
