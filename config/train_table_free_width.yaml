@@ -1,4 +1,4 @@
-# The table checkpoint's policy trained on for 3000 steps with the grasps' width as the
+# The former table checkpoint's policy trained on for 3000 steps with the grasps' width as the
 # widest opening the fingers sweep without collision (width_target: free,
 # training/data.py free_widths); config/train_table_contact_width.yaml is its control
 # (docs/results/training_campaign.md).
@@ -30,6 +30,6 @@ val_grasps: 8
 val_table_scenes: 24
 threads: 1
 seed: 6
-init_from: table            # the shipped table checkpoint's policy
+init_from: campaigns/base-table-2-posterior/table.pt  # the former table checkpoint
 table_views: 4              # resting poses per object, one camera view each
 table_fraction: 0.6         # share of the scenes that show one

@@ -130,6 +130,13 @@ def test_train_scorer_tiny(tmp_path):
     assert (tmp_path / "s.pt").exists()
 
 
+def _leaves(tree) -> dict:
+    """The numbers of a nested report, keyed by their path."""
+    if not isinstance(tree, dict):
+        return {(): tree}
+    return {(k, *p): v for k, sub in tree.items() for p, v in _leaves(sub).items()}
+
+
 def test_train_steering_tiny(tmp_path, monkeypatch):
     cfg = yaml.safe_load((REPO / "config" / "train_steering.yaml").read_text())
     cfg |= dict(
@@ -172,9 +179,10 @@ def test_train_steering_tiny(tmp_path, monkeypatch):
             "--json",
         )
     )
-    assert {k: again[k] for k in result if k.startswith("rand/")} == {
-        k: v for k, v in result.items() if k.startswith("rand/")
-    }  # the same held-out report without training
+    # the same held-out report without training (up to float rounding: the scorer and the
+    # banks come from their files there, from memory here)
+    for k in (k for k in result if k.startswith("rand/")):
+        assert _leaves(again[k]) == pytest.approx(_leaves(result[k]), abs=2e-4)
 
 
 def test_eval_tiny():
