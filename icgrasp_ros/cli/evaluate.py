@@ -53,7 +53,7 @@ def _eval_base(policy, args: argparse.Namespace, kinds: tuple[str, ...], result:
         for kind, r in result["sets"][spec]["clouds"].items():
             print(
                 f"{spec:>8s} {kind:>7s}: "
-                + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if isinstance(v, float)),
+                + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if _is_figure(v)),
                 file=sys.stderr,
             )
 
@@ -80,7 +80,7 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
         result["table"][spec] = r
         print(
             f"{spec:>8s}   table: "
-            + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if isinstance(v, float)),
+            + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if _is_figure(v)),
             file=sys.stderr,
         )
 
@@ -120,3 +120,8 @@ def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
             [(max(sizes), args.transfer_t)] if args.transfer_t > 0 else []
         )
         plot_examples(policy, tasks[:3], columns, args.grasps, args.examples)
+
+
+def _is_figure(value) -> bool:
+    """A number to print in a summary line (not a flag, a dict or a missing figure)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)

@@ -54,7 +54,7 @@ def _tumbler(rng: np.random.Generator) -> Parts:
 
 
 def _spatula(rng: np.random.Generator) -> Parts:
-    """Turner: a flat blade on the table plane and a round handle rising from its -x edge."""
+    """Turner: a thin flat blade and a round handle rising from its -x edge at 25-35°."""
     blade = np.array(
         [rng.uniform(0.06, 0.085), rng.uniform(0.05, 0.07), rng.uniform(0.003, 0.005)]
     )

@@ -247,12 +247,13 @@ def resolve_objects(spec: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def _catalogue(families: tuple[str, ...]) -> list[str]:
+    """The catalogue's PROC_PER_FAMILY objects of each of ``families``."""
+    return [procedural.procedural_name(f, i) for f in families for i in range(PROC_PER_FAMILY)]
+
+
 def _resolve_token(tok: str) -> list[str]:
-    proc_all = [
-        procedural.procedural_name(f, i)
-        for f in procedural.FAMILIES
-        for i in range(PROC_PER_FAMILY)
-    ]
+    proc_all = _catalogue(procedural.FAMILIES)
     if tok == "id":
         return proc_all + [random_urdf_name(i) for i in ID_RANGE]
     if tok == "ood":
@@ -260,11 +261,7 @@ def _resolve_token(tok: str) -> list[str]:
     if tok == "proc":
         return proc_all
     if tok == "household":
-        return [
-            procedural.procedural_name(f, i)
-            for f in procedural.HOUSEHOLD_FAMILIES
-            for i in range(PROC_PER_FAMILY)
-        ]
+        return _catalogue(procedural.HOUSEHOLD_FAMILIES)
     if tok == "rand":
         return [random_urdf_name(i) for i in (*ID_RANGE, *OOD_RANGE)]
     if tok.startswith("proc:"):  # proc:N (indices 0..N-1) or proc:A-B (A..B) of every family

@@ -62,6 +62,8 @@ def free_widths(
     top = gripper.MAX_WIDTH - ex.protocol.open_margin
     out = np.asarray(widths, dtype=float).copy()
     for k, T in enumerate(poses):
+        if ex.collides(T, out[k]):
+            continue
         w = out[k] + step
         while w <= top + 1e-9 and not ex.collides(T, w):
             out[k] = w
@@ -71,8 +73,11 @@ def free_widths(
 
 def cached_free_widths(path: Path, ex: GraspExecutor, poses, widths) -> np.ndarray:
     """``free_widths`` of the grasps of dataset file ``path``, cached under FREE_CACHE by the
-    file's content, FREE_STEP and the executor's protocol (never in the repository)."""
-    key = hashlib.sha1(path.read_bytes() + repr((FREE_STEP, ex.protocol)).encode()).hexdigest()
+    file's content, the object's parts, FREE_STEP and the executor's protocol (never in the
+    repository)."""
+    parts = b"".join(np.ascontiguousarray(p).tobytes() for p in ex.scene.obj.parts)
+    settings = repr((FREE_STEP, ex.protocol, gripper.MAX_WIDTH)).encode()
+    key = hashlib.sha1(path.read_bytes() + parts + settings).hexdigest()
     cache = FREE_CACHE / f"{path.stem}_{key[:16]}.npy"
     if cache.exists():
         return np.load(cache)

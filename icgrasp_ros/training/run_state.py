@@ -31,11 +31,20 @@ def save_state(
 
 
 def truncate_log(log_path: Path, step: int) -> None:
-    """Drop the log rows after ``step``: a run stopped between checkpoints logged steps that
-    its resumption runs again."""
+    """Drop the log rows after ``step``, and a last row cut short: a run stopped between
+    checkpoints logged steps that its resumption runs again. Rewritten atomically."""
     if not log_path.exists():
         return
     rows = log_path.read_text().splitlines(keepends=True)
-    kept = [r for r in rows if json.loads(r)["step"] <= step]
+    kept = [r for r in rows if _logged_step(r) is not None and _logged_step(r) <= step]
     if len(kept) < len(rows):
-        log_path.write_text("".join(kept))
+        tmp = log_path.with_suffix(".tmp")
+        tmp.write_text("".join(kept))
+        tmp.replace(log_path)
+
+
+def _logged_step(row: str) -> int | None:
+    try:
+        return int(json.loads(row)["step"])
+    except (ValueError, KeyError, TypeError):
+        return None

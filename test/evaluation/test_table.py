@@ -66,14 +66,18 @@ def test_raw_reasons_tell_the_table_from_the_object(scenes):
     ex = s.executor()
     poses, widths = antipodal_on_table(s, 4)
     sunk = poses.copy()
-    sunk[:, 2, 3] -= 0.3  # the same grasps pushed down through the table top
+    sunk[:, 2, 3] = 0.1  # the fingertips (10.3 cm ahead of the base) 2 cm into the table top
+    sunk[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # approaching straight down
+    sunk[:, :2, 3] = 0.3  # beside the object
     reasons = raw_reasons(ex, np.concatenate([poses, sunk]), np.concatenate([widths, widths]))
-    held = [r.success for r in ex.execute_many(poses, widths)]
-    assert reasons[:4] == [("ok" if h else reasons[k]) for k, h in enumerate(held)]
-    assert "table" not in reasons[:4] and reasons[4:] == ["table"] * 4
+    held = ex.execute_many(poses, widths)
+    assert reasons[:4] == [r.reason for r in held] and "table" not in reasons[:4]
+    assert [r.reason for r in ex.execute_many(sunk, widths)] == ["collision"] * 4
+    assert reasons[4:] == ["table"] * 4
     shares = reason_shares(reasons, RAW_REASONS)
     assert set(shares) == set(RAW_REASONS) and shares["table"] == 0.5
-    assert shares["ok"] == sum(held) / 8 and abs(sum(shares.values()) - 1) < 1e-9
+    assert shares["ok"] == sum(r.success for r in held) / 8
+    assert abs(sum(shares.values()) - 1) < 1e-9
 
 
 def test_evaluate_table_reports_raw_first_and_published():

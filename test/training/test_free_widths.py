@@ -32,15 +32,18 @@ def test_free_widths_open_as_far_as_the_sweep_stays_clear(mug):
     free = free_widths(ex, grasps.poses, grasps.widths)
     top = gripper.MAX_WIDTH - ex.protocol.open_margin
     assert np.all(free >= grasps.widths) and np.all(free <= top + 1e-9)
-    assert np.any(free > grasps.widths + 0.02)  # most grasps gain room
+    assert np.mean(free > grasps.widths + 0.02) > 0.5  # most grasps gain room
     for T, w, f in zip(grasps.poses, grasps.widths, free):
         sweep = np.arange(w, f + 1e-9, FREE_STEP)
         assert not any(ex.collides(T, o) for o in sweep)  # every opening on the way is clear
         assert f + FREE_STEP > top + 1e-9 or ex.collides(T, f + FREE_STEP)  # and one more is not
-    inside = grasps.poses[:1].copy()
-    inside[0, :3, 3] = 0.0  # the palm at the mug's centre: in collision already
-    assert ex.collides(inside[0], 0.01)
-    assert free_widths(ex, inside, np.array([0.01]))[0] == 0.01
+    pushed = grasps.poses.copy()
+    pushed[:, :3, 3] += 0.04 * pushed[:, :3, 2]  # 4 cm further along the approach: into the mug
+    inside = [k for k in range(len(pushed)) if ex.collides(pushed[k], grasps.widths[k])]
+    assert inside  # a grasp in collision keeps its width
+    np.testing.assert_array_equal(
+        free_widths(ex, pushed[inside], grasps.widths[inside]), grasps.widths[inside]
+    )
 
 
 def test_free_widths_are_cached_by_file(mug, tmp_path, monkeypatch):

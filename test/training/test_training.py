@@ -98,7 +98,7 @@ def test_train_resume_continues_the_same_run(one_object, tmp_path):
     # an interrupted run
     train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)
     with (part / "log.jsonl").open("a") as f:  # a step logged after the checkpoint, then killed
-        f.write(json.dumps({"step": 4, "loss": 0.0}) + "\n")
+        f.write(json.dumps({"step": 4, "loss": 0.0}) + "\n" + '{"step": 5, "lo')  # cut short
     train(TrainConfig.from_file(cfg_path), part, resume=True, progress=False)
     a, b = GraspPolicy.load(full / "last.pt"), GraspPolicy.load(part / "last.pt")
     for (name, pa), pb in zip(a.state_dict().items(), b.state_dict().values()):
@@ -120,7 +120,7 @@ def test_table_scenes_train_resume_exactly_and_validate_on_the_table(one_object,
     train(TrainConfig.from_file(cfg_path), full, progress=False)
     train(TrainConfig.from_file(cfg_path), part, progress=False, stop_after=3)
     with (part / "log.jsonl").open("a") as f:  # a step logged after the checkpoint, then killed
-        f.write(json.dumps({"step": 4, "loss": 0.0}) + "\n")
+        f.write(json.dumps({"step": 4, "loss": 0.0}) + "\n" + '{"step": 5, "lo')  # cut short
     train(TrainConfig.from_file(cfg_path), part, resume=True, progress=False)
     logs = [
         [json.loads(l) for l in (d / "log.jsonl").read_text().splitlines()] for d in (full, part)
