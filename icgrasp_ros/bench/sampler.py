@@ -73,13 +73,24 @@ def bench_sampler(
     ``first_success`` and ``published_success`` (table), ``p50_ms`` of the table plans and
     ``speedup``, the first setting's p50 over this one's. ``policies`` maps each setting's
     ``checkpoint`` to its loaded policy."""
-    posed = {s: with_points(policies[s.checkpoint], s.points) for s in settings}
+    encoders = {(s.checkpoint, s.points) for s in settings}
+    policy_of = {k: with_points(policies[k[0]], k[1]) for k in encoders}
+    posed = {s: policy_of[s.checkpoint, s.points] for s in settings}
     raw = {s: [] for s in settings}
     for scene in tqdm(make_scenes(names, num_scenes, seed), "full", disable=not progress):
         ex = scene.executor()
         cloud = scene.cloud("full", ex)
+        # one encoding per (checkpoint, points), shared by the settings that differ in sampler
+        encoded = {k: p.encode_cloud(cloud, scene.seed) for k, p in policy_of.items()}
         for s, policy in posed.items():
-            poses, widths = policy.plan(cloud, num_grasps, scene.seed, s.steps, sampler=s.sampler)
+            poses, widths = policy.plan(
+                cloud,
+                num_grasps,
+                scene.seed,
+                s.steps,
+                encoded=encoded[s.checkpoint, s.points],
+                sampler=s.sampler,
+            )
             raw[s] += [r.success for r in ex.execute_many(poses, widths)]
     planners = {
         s: GraspPlanner(p, ContextStore(None), sampler=s.sampler) for s, p in posed.items()
@@ -88,9 +99,13 @@ def bench_sampler(
     for scene in tqdm(make_table_scenes(names, num_scenes, seed), "table", disable=not progress):
         ex = scene.executor()
         cloud = table_cloud(scene, ex)
+        seen = {k: policy_cloud(p, cloud, scene.seed) for k, p in policy_of.items()}
+        encoded = {k: policy_of[k].encode_cloud(c, scene.seed) for k, c in seen.items()}
         for s, planner in planners.items():
-            seen = policy_cloud(posed[s], cloud, scene.seed)
-            poses, widths = posed[s].plan(seen, num_grasps, scene.seed, s.steps, sampler=s.sampler)
+            key = s.checkpoint, s.points
+            poses, widths = posed[s].plan(
+                seen[key], num_grasps, scene.seed, s.steps, encoded=encoded[key], sampler=s.sampler
+            )
             raw_table[s] += [r.success for r in ex.execute_many(poses, widths)]
             start = time.perf_counter()
             plan = planner.plan(cloud, num_grasps, s.steps, scene.seed, PLANE)

@@ -36,7 +36,7 @@ def truncate_log(log_path: Path, step: int) -> None:
     if not log_path.exists():
         return
     rows = log_path.read_text().splitlines(keepends=True)
-    kept = [r for r in rows if _logged_step(r) is not None and _logged_step(r) <= step]
+    kept = [r for r in rows if (logged := _logged_step(r)) is not None and logged <= step]
     if len(kept) < len(rows):
         tmp = log_path.with_suffix(".tmp")
         tmp.write_text("".join(kept))
