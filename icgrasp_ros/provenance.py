@@ -68,10 +68,23 @@ def provenance(argv: list[str] | None = None) -> dict:
         "versions": {p: _version(p) for p in PACKAGES} | {"python": platform.python_version()},
         "machine": {
             "cpus": os.cpu_count(),
+            "cpu": _cpu_model(),
             "platform": platform.platform(),
             "torch_threads": _torch_threads(),
         },
     }
+
+
+def _cpu_model() -> str:
+    """The processor's model name: float kernels differ between CPU families, and a closed loop
+    (the demo) can amplify a last-bit difference into another grasp."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _torch_threads() -> int | None:

@@ -23,6 +23,7 @@ def test_emitted_json_records_command_commit_date_and_versions(tmp_path, capsys)
     assert set(block["versions"]) >= {"torch", "mujoco", "numpy", "icgrasp_ros"}
     assert re.match(r"\d{4}-\d\d-\d\dT", block["date"])
     assert "commit" in block
+    assert block["machine"]["cpu"]  # the processor: closed-loop figures can differ between CPUs
 
 
 def test_provenance_names_the_given_command():

@@ -13,6 +13,7 @@ from icgrasp_ros.cli.common import (
     registration_bench_args,
     report,
 )
+from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
 
 
 def _cmd_bench_sim(args: argparse.Namespace) -> int:
@@ -234,7 +235,9 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bl.set_defaults(func=_cmd_bench_layers)
     bp = bench_sub.add_parser("plan", help="planning latency p50/p95, cloud in to grasps out")
     bp.add_argument(
-        "--checkpoint", default="incontext", help="shipped name (incontext, base, table) or path"
+        "--checkpoint",
+        default=DEFAULT_CHECKPOINT,
+        help="shipped name (incontext, base, table) or path",
     )
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
@@ -286,7 +289,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
         "grasps' "
         "hit rate, success and distinct count (e.g. 0.95,0.975,1)",
     )
-    bt.add_argument("--checkpoint", default="incontext", help="policy for --start-times")
+    bt.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="policy for --start-times")
     bt.add_argument(
         "--grasps", type=int, default=16, help="grasps planned per scene for --start-times"
     )
@@ -326,7 +329,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
         "on the same region batches: does the context inform the velocity?",
     )
     bc.add_argument(
-        "--checkpoints", default="incontext", help="comma-separated shipped names or paths"
+        "--checkpoints", default=DEFAULT_CHECKPOINT, help="comma-separated shipped names or paths"
     )
     bc.add_argument(
         "--objects", default="rand/0000-0039", help="object selection (see dataset build)"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from icgrasp_ros.cli.common import load_policy, registration_bench_args, report
+from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
 from icgrasp_ros.planning.config import DEFAULTS
 
 
@@ -85,7 +86,7 @@ def add_steering_parser(bench_sub) -> None:
     raw.add_argument("--objects", default="rand/0700-0799", help="object selection")
     raw.add_argument("--scenes", type=int, default=30, help="region tasks")
     raw.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
-    raw.add_argument("--checkpoint", default="incontext", help="shipped name or path")
+    raw.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="shipped name or path")
     raw.add_argument("--grasps", type=int, default=32, help="raw samples per task")
     registration_bench_args(raw, seed=0)
     raw.set_defaults(func=_cmd_bench_raw_steering)
@@ -121,7 +122,7 @@ def add_steering_parser(bench_sub) -> None:
     )
     bst.add_argument("--scenes", type=int, default=30, help="region tasks per set")
     bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
-    bst.add_argument("--checkpoint", default="incontext", help="shipped name or path")
+    bst.add_argument("--checkpoint", default=DEFAULT_CHECKPOINT, help="shipped name or path")
     bst.add_argument("--grasps", type=int, default=32, help="grasps published per task")
     bst.add_argument(
         "--steering",

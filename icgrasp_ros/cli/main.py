@@ -11,6 +11,7 @@ from icgrasp_ros.allocator import keep_freed_memory
 from icgrasp_ros.cli.bench import add_bench_parser
 from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json
 from icgrasp_ros.cli.evaluate import run_eval
+from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
 from icgrasp_ros.provenance import record_start
 
 
@@ -196,7 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
         "the paper's Tables I and II by context size",
     )
     ev.add_argument(
-        "--checkpoint", default="incontext", help="shipped name (incontext, base, table) or path"
+        "--checkpoint",
+        default=DEFAULT_CHECKPOINT,
+        help="shipped name (incontext, base, table) or path",
     )
     ev.add_argument(
         "--objects",

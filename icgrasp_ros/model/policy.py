@@ -40,6 +40,7 @@ from icgrasp_ros.model.success_scorer import SuccessScorer, feature_dim, grasp_f
 
 FORMAT_VERSION = 1
 CHECKPOINT_DIR = Path(__file__).parents[1] / "checkpoints"
+DEFAULT_CHECKPOINT = "incontext"  # the shipped policy the planner, the demo and the CLI use
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from icgrasp_ros.geometry import end_effector, gripper
-from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT, GraspPolicy
 from icgrasp_ros.planning import scene
 from icgrasp_ros.planning.config import FIELDS, check
 from icgrasp_ros.planning.context_store import ContextStore
@@ -49,7 +49,6 @@ from icgrasp_ros.ros.frames import FrameResolver
 from icgrasp_ros.ros.outcomes import OutcomeInputs, PlanHistory
 from icgrasp_ros.ros.plan_message import plan_to_cloud
 
-DEFAULT_CHECKPOINT = "incontext"
 WARN_EVERY = 5.0  # s between repeats of one kind of warning
 
 

@@ -200,15 +200,16 @@ def draw_batch(
     """Clouds (centred, scaled) and target grasps, grouped by scene. With ``max_context`` > 0
     (paper §III-B): a random target region per scene (``regions.sample_region``), targets
     drawn from the grasps that hit it, and 0..max_context other hitting grasps as context,
-    seen in another cloud of the same object (another view or point sampling). Without a
-    context, ``table_fraction`` of the scenes show the object on the table (one of its
-    ``table`` views), their targets drawn from the grasps that stay above the table there, and
-    with ``support_margin`` > 0 the table under it in the cloud (``geometry.support``)."""
+    seen in another cloud of the same object (another view or point sampling).
+    ``table_fraction`` of the scenes show the object on the table (one of its ``table`` views),
+    their targets drawn from the grasps that stay above the table there, and with
+    ``support_margin`` > 0 the table under it in the cloud (``geometry.support``). A context
+    scene on the table whose region has no grasp above the table keeps no context."""
     clouds, R, p, w = [], [], [], []
     ctx_clouds, cR, cp, cw, mask, pools = [], [], [], [], [], []
     for i in rng.choice(len(samples), num_scenes):
         s = samples[i]
-        view = None if max_context else _table_view(s, table_fraction, rng)
+        view = _table_view(s, table_fraction, rng)
         if view is None:
             cloud = _cloud(s, num_points, partial_fraction, rng)
         else:
@@ -220,7 +221,10 @@ def draw_batch(
         clouds.append((cloud - c) / pos_scale)
         pool = np.arange(len(s.widths)) if view is None else np.flatnonzero(view.allowed)
         if max_context:
-            pool, ctx = _region_pool(s, rng, max_context)
+            region, ctx = _region_pool(s, rng, max_context)
+            # on the table only the region's grasps above it are targets
+            seen_region = region if view is None else np.intersect1d(region, pool)
+            pool, ctx = (seen_region, ctx) if len(seen_region) else (pool, ctx[:0])
             other = _cloud(s, num_points, partial_fraction, rng)
             oc = other.mean(0)
             ctx_clouds.append((other - oc) / pos_scale)

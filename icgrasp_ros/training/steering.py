@@ -22,6 +22,7 @@ import torch
 import yaml
 
 from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
+from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
 from icgrasp_ros.planning import learned_steering
 from icgrasp_ros.training.steering_bank import Bank, build_bank
 
@@ -266,7 +267,7 @@ def run(args) -> dict:
 def add_arguments(p) -> None:
     p.add_argument("--config", default=str(DEFAULT_CONFIG), help="settings (YAML)")
     p.add_argument(
-        "--checkpoint", default="incontext", help="policy whose frozen ϕ the scorer reads"
+        "--checkpoint", default=DEFAULT_CHECKPOINT, help="policy whose frozen ϕ the scorer reads"
     )
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--out", help="scorer file to write (.pt)")

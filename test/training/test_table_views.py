@@ -52,6 +52,24 @@ def test_no_target_grasp_goes_through_the_table(samples):
         assert not through[index].any()
 
 
+def test_context_scenes_on_the_table_target_only_grasps_above_it(samples):
+    s = samples[0]
+    poses = np.tile(np.eye(4), (len(s.widths), 1, 1))
+    poses[:, :3, :3], poses[:, :3, 3] = s.rotations, s.positions
+    rng = np.random.default_rng(0)
+    for view in s.table:
+        through = ~above_plane(view.pose @ poses, s.widths, np.asarray(TABLE_PLANE))
+        batch = draw_batch(
+            [replace(s, table=[view])], 6, 8, 10**6, POS_SCALE, 0.5, rng, 16, table_fraction=1.0
+        )
+        assert batch.context_mask.any()  # context was drawn: the scenes are region scenes
+        centre = view.cloud.mean(0)
+        targets = batch.x1.p.numpy() * POS_SCALE + centre
+        index = [np.argmin(np.linalg.norm(s.positions - q, axis=1)) for q in targets]
+        np.testing.assert_allclose(s.positions[index], targets, atol=1e-5)
+        assert not through[index].any()
+
+
 def test_without_table_scenes_the_batches_are_unchanged():
     plain = load_samples(DATASET, [OBJECT], seed=0, progress=False)
     with_table = load_samples(DATASET, [OBJECT], seed=0, progress=False, table=2)
