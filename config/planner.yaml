@@ -19,6 +19,7 @@
     plan_on_cloud: true
     plane_topup: 3  # 0..16
     explore_factor: 4  # 1..16
+    sample_factor: 1  # 1..16
     learned_steering: true
     steer_factor: 4  # 1..16
     steer_rounds: 5  # 1..16

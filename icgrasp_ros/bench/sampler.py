@@ -1,11 +1,11 @@
 """Quality against speed by checkpoint, points, sampler and steps (``icgrasp bench sampler``).
 
 For each setting (a checkpoint, the points its encoder takes, the flow's integrator and step
-count), on the same seeded scenes: the raw success of the flow's samples on full clouds of
-floating objects (``evaluation.base``), and on objects at rest on the table seen once by a robot
-camera (``evaluation.table``) the raw success of the flow's samples, the success of the
-planner's first grasp and of all it publishes, with the planner's wall time. Settings alternate
-scene by scene, so their latency ratios see the same machine.
+count, and the planner's ``sample_factor``), on the same seeded scenes: the raw success of the
+flow's samples on full clouds of floating objects (``evaluation.base``), and on objects at rest
+on the table seen once by a robot camera (``evaluation.table``) the raw success of the flow's
+samples, the success of the planner's first grasp and of all it publishes, with the planner's
+wall time. Settings alternate scene by scene, so their latency ratios see the same machine.
 """
 
 from __future__ import annotations
@@ -37,12 +37,14 @@ SAMPLER_STEPS = (
 @dataclass(frozen=True)
 class Setting:
     """One row of the trade-off: ``checkpoint`` names a policy of the run, ``points`` the
-    encoder's subset size (0: the checkpoint's own ``num_points``)."""
+    encoder's subset size (0: the checkpoint's own ``num_points``), ``sample_factor`` the
+    planner's (the raw samples are ``num_grasps`` either way)."""
 
     checkpoint: str
     sampler: str
     steps: int
     points: int = 0
+    sample_factor: int = DEFAULTS.sample_factor
 
 
 def with_points(policy, points: int):
@@ -93,7 +95,8 @@ def bench_sampler(
             )
             raw[s] += [r.success for r in ex.execute_many(poses, widths)]
     planners = {
-        s: GraspPlanner(p, ContextStore(None), sampler=s.sampler) for s, p in posed.items()
+        s: GraspPlanner(p, ContextStore(None), sampler=s.sampler, sample_factor=s.sample_factor)
+        for s, p in posed.items()
     }
     raw_table, first, published, times = ({s: [] for s in settings} for _ in range(4))
     for scene in tqdm(make_table_scenes(names, num_scenes, seed), "table", disable=not progress):
@@ -122,6 +125,7 @@ def bench_sampler(
             "scorer": posed[s].success_scorer is not None,
             "sampler": s.sampler,
             "steps": s.steps,
+            "sample_factor": s.sample_factor,
             "evaluations": evaluations(s.steps, s.sampler),
             "raw_success": float(np.mean(raw[s])),
             "raw_table": float(np.mean(raw_table[s])),
@@ -138,15 +142,16 @@ def bench_sampler(
 def markdown(result: dict) -> str:
     """The rows as a Markdown table."""
     lines = [
-        "| checkpoint | channels | points | sampler | steps | raw (full) | raw (table) "
-        "| first grasp (table) | published (table) | p50 ms | speed-up |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| checkpoint | channels | points | sampler | steps | sample factor | raw (full) "
+        "| raw (table) | first grasp (table) | published (table) | p50 ms | speed-up |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         lines.append(
             f"| {r['checkpoint']} | {r['channels']} | {r['points']} | {r['sampler']} | "
-            f"{r['steps']} | {r['raw_success']:.3f} | {r['raw_table']:.3f} | "
-            f"{r['first_success']:.3f} | {r['published_success']:.3f} | {r['p50_ms']:.0f} | "
+            f"{r['steps']} | {r['sample_factor']} | {r['raw_success']:.3f} | "
+            f"{r['raw_table']:.3f} | {r['first_success']:.3f} | "
+            f"{r['published_success']:.3f} | {r['p50_ms']:.0f} | "
             f"{r['speedup']:.2f}x |"
         )
     return "\n".join(lines)

@@ -15,10 +15,10 @@ def _cmd_bench_sampler(args: argparse.Namespace) -> int:
     checkpoints = args.checkpoint.split(",")
     policies = {c: load_policy(c, args.threads) for c in checkpoints}
     settings = tuple(
-        Setting(c, name, int(steps), int(points))
+        Setting(c, name, int(steps), int(points), int(factor[0]) if factor else 1)
         for c in checkpoints
         for points in args.points.split(",")
-        for name, steps in (s.split(":") for s in args.settings.split(","))
+        for name, steps, *factor in (s.split(":") for s in args.settings.split(","))
     )
     result = bench_sampler(
         policies,
@@ -65,7 +65,8 @@ def add_quality_parsers(bench_sub: argparse._SubParsersAction) -> None:
     bsa.add_argument(
         "--settings",
         default="euler:20,euler:10,euler:5,heun:10,heun:5,heun:3",
-        help="comma-separated sampler:steps; the first setting is the reference of the speed-ups",
+        help="comma-separated sampler:steps[:sample_factor] (factor default 1); the first "
+        "setting is the reference of the speed-ups",
     )
     bsa.add_argument(
         "--checkpoint", default="base", help="comma-separated shipped names or paths, each a row"

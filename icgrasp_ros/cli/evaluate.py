@@ -74,6 +74,7 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
             args.grasps,
             args.seed,
             progress=not args.no_progress,
+            planner_options={"sample_factor": args.sample_factor},
             steps=args.flow_steps,
             view=RobotView(edge_mix=args.edge_mix),
         )

@@ -258,6 +258,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="flow steps of the planner in the table evaluation (default: the planner's)",
     )
     ev.add_argument(
+        "--sample-factor",
+        type=int,
+        default=DEFAULTS.sample_factor,
+        help="planner sample_factor in the table evaluation (default: the planner's)",
+    )
+    ev.add_argument(
         "--edge-mix",
         type=float,
         default=0.0,

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import yaml
+
 from icgrasp_ros.geometry.end_effector import EE_FRAMES
 from icgrasp_ros.geometry.segmentation import SEGMENTATIONS
 from icgrasp_ros.model.flow_matching import SAMPLERS
@@ -134,10 +136,18 @@ class PlannerConfig:
         lo=1,
         hi=16,
     )
+    sample_factor: int = param(
+        1,
+        "the flow samples this many times num_grasps and the ranking publishes the best "
+        "num_grasps of them, so the success scorer picks among more (while exploring, the "
+        "larger of this and explore_factor); 1: as many as asked (fastest)",
+        lo=1,
+        hi=16,
+    )
     learned_steering: bool = param(
         True,
         "with context_transfer 0, steer by the learned context steering "
-        "(checkpoints/steering.pt, used only if it was trained on the policy's ϕ): the flow "
+        "(the shipped checkpoints/steering*.pt trained on the policy's ϕ, if any): the flow "
         "samples steer_factor times num_grasps and the grasps the learned comparison with the "
         "context ranks best are kept",
     )
@@ -271,6 +281,26 @@ def check(name: str, value: Any) -> None:
             or (hi is not None and value > hi)
         ):
             raise ValueError(f"{name} must lie in [{lo}, {hi}], got {value}")
+
+
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` (as ``ros2 run ... -p`` takes it) -> (name, value of the parameter's type),
+    checked (``check``); ValueError for an unknown name, a value of another type or out of
+    range."""
+    name, sep, raw = text.partition("=")
+    if not sep or name not in FIELDS:
+        raise ValueError(f"expected NAME=VALUE with a planner parameter's name, got {text!r}")
+    kind = FIELDS[name].type
+    value = raw if kind == "str" else yaml.safe_load(raw)
+    if kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    elif kind.startswith("tuple") and isinstance(value, list):
+        value = tuple(float(v) for v in value)
+    expected = {"bool": bool, "int": int, "float": float, "str": str}.get(kind, tuple)
+    if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
+        raise ValueError(f"{name} takes {kind} values, got {raw!r}")
+    check(name, value)
+    return name, value
 
 
 def _check_tuple(name: str, value: tuple, length: int) -> None:

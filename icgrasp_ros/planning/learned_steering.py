@@ -32,14 +32,20 @@ SHIPPED = CHECKPOINT_DIR / "steering.pt"
 STEER_SEED_STRIDE = 7919  # noise seed offset of each resampling round
 
 
-def shipped_steering(policy, path: str | Path = SHIPPED) -> ContextScorer | None:
-    """The shipped scorer if the file exists and was trained on ``policy``'s ϕ, else None
-    (also without a policy)."""
-    path = Path(path)
-    if policy is None or not path.exists():
+def shipped_steering(policy, path: str | Path | None = None) -> ContextScorer | None:
+    """The scorer in ``path`` (default: the first shipped ``checkpoints/steering*.pt``) that was
+    trained on ``policy``'s ϕ, else None (also without a policy): each shipped context
+    checkpoint has its own."""
+    if policy is None:
         return None
-    scorer = ContextScorer.load(path)
-    return scorer if scorer.fingerprint == phi_fingerprint(policy) else None
+    paths = [Path(path)] if path is not None else sorted(CHECKPOINT_DIR.glob("steering*.pt"))
+    fingerprint = phi_fingerprint(policy)
+    for candidate in paths:
+        if candidate.exists():
+            scorer = ContextScorer.load(candidate)
+            if scorer.fingerprint == fingerprint:
+                return scorer
+    return None
 
 
 def entry_features(policy, entries: list[ContextEntry]) -> np.ndarray:

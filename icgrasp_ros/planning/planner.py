@@ -89,11 +89,12 @@ class GraspPlanner:
     (``context_transfer``; 0: from pure noise); ``topup``: the most flow batches added while a
     support plane leaves too few (``sample_above_plane``); ``explore_factor``: how many times
     the asked number of grasps the flow samples while the planner explores (module docstring);
-    ``learned_steering``: start with the shipped ``steering`` scorer if it fits the policy, and
-    ``steer_factor``: how many times the asked number the flow samples for it to choose from,
-    ``steer_rounds``, ``steer_restart_t``, ``steer_seeds``: its resampling rounds, the flow time
-    each further round restarts at and on the paths to how many of the best grasps so far
-    (``learned_steering.resample``);
+    ``sample_factor``: how many times the asked number it samples always, for the ranking to
+    choose from; ``learned_steering``: start with the shipped ``steering`` scorer if it fits
+    the policy, and ``steer_factor``: how many times the asked number the flow samples for it
+    to choose from, ``steer_rounds``, ``steer_restart_t``, ``steer_seeds``: its resampling
+    rounds, the flow time each further round restarts at and on the paths to how many of the
+    best grasps so far (``learned_steering.resample``);
     ``sampler``: the flow's integrator (``flow_matching.SAMPLERS``); ``turn``: turn grasps
     through the support plane off it (False: drop them, the stage's ablation); ``refine``:
     publish the grasps as the clearance step moved them (False: as the flow made them, ranked
@@ -110,6 +111,7 @@ class GraspPlanner:
         transfer_t: float = DEFAULTS.context_transfer,
         topup: int = DEFAULTS.plane_topup,
         explore_factor: int = DEFAULTS.explore_factor,
+        sample_factor: int = DEFAULTS.sample_factor,
         steer_factor: int = DEFAULTS.steer_factor,
         steer_rounds: int = DEFAULTS.steer_rounds,
         steer_restart_t: float = DEFAULTS.steer_restart_t,
@@ -132,6 +134,7 @@ class GraspPlanner:
         self.transfer_t = transfer_t
         self.topup = topup
         self.explore_factor = explore_factor
+        self.sample_factor = sample_factor
         self.store = store
         self.context_size = context_size
         self.selection = selection
@@ -166,7 +169,8 @@ class GraspPlanner:
         through the support plane (if given) about their jaw axis or drop those no turn clears
         (``sample_above_plane``, which samples more while too few are left), rank by the success
         scorer, or consensus and contact (with a context: and affinity to it), and return the best
-        ``num_grasps`` (of ``explore_factor`` times as many sampled while exploring; with
+        ``num_grasps`` (of ``sample_factor`` times as many, or ``explore_factor`` times while
+        exploring if more; with
         learned steering, of the ``num_grasps`` the scorer ranks best of ``steer_factor`` times
         as many and ``steer_rounds`` − 1 batches more restarted near the best,
         ``learned_steering.resample``)."""
@@ -180,7 +184,7 @@ class GraspPlanner:
         start_grasps, start_t = transfer_start(pts, chosen, seed, self.transfer_t, support_plane)
         exploring = self._exploring(chosen)
         steering = self._active_steering(chosen)
-        sampled = num_grasps * (self.explore_factor if exploring else 1)
+        sampled = num_grasps * max(self.sample_factor, self.explore_factor if exploring else 1)
         sampled *= self.steer_factor if steering is not None else 1
 
         flow = partial(self._flow, pts, seen, encoded, steer, sampled, steps, support_plane)

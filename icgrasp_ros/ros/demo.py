@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict
 
+from icgrasp_ros.planning.config import parse_assignment
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
 HEADER = (
@@ -54,6 +55,22 @@ def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise"
     )
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        type=_planner_parameter,
+        metavar="NAME=VALUE",
+        help="a planner parameter (docs/configuration.md), as ros2 run's -p; repeatable",
+    )
+
+
+def _planner_parameter(text: str) -> tuple:
+    try:
+        return parse_assignment(text)
+    except ValueError as err:  # argparse shows an ArgumentTypeError's own message
+        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def sim_parameters(args: argparse.Namespace, object_name: str) -> dict:
@@ -80,6 +97,7 @@ def run_demo(args: argparse.Namespace) -> list[dict]:
         "context_db": args.context_db,
         "num_grasps": args.num_grasps,
         "seed": args.seed,
+        **dict(args.param),
     }
     sim = sim_parameters(args, args.object)
     rows = []

@@ -15,6 +15,7 @@ PLANNER_ATTRIBUTES = {
     "context_transfer": "transfer_t",
     "plane_topup": "topup",
     "explore_factor": "explore_factor",
+    "sample_factor": "sample_factor",
     "steer_factor": "steer_factor",
     "steer_rounds": "steer_rounds",
     "steer_restart_t": "steer_restart_t",

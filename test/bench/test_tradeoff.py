@@ -26,12 +26,13 @@ def test_with_points_changes_the_encoder_subset_and_shares_the_weights():
 
 def test_rows_follow_the_settings_and_the_first_is_the_reference():
     policies = {"a": _policy(), "b": _policy(channels=4)}
-    settings = (Setting("a", "euler", 2), Setting("b", "heun", 2, points=64))
+    settings = (Setting("a", "euler", 2), Setting("b", "heun", 2, points=64, sample_factor=2))
     out = bench_sampler(policies, ["proc/box_005"], 1, 4, 0, settings, progress=False)
     first, second = out["rows"]
     assert (first["checkpoint"], first["channels"], first["points"]) == ("a", 8, 128)
     assert (second["checkpoint"], second["channels"], second["points"]) == ("b", 4, 64)
     assert second["evaluations"] == evaluations(2, "heun") == 3 and first["evaluations"] == 2
+    assert (first["sample_factor"], second["sample_factor"]) == (1, 2)
     assert first["speedup"] == 1.0 and second["p50_ms"] > 0
     for key in ("raw_success", "raw_table", "first_success", "published_success"):
         assert 0.0 <= first[key] <= 1.0 and 0.0 <= second[key] <= 1.0

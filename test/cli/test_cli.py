@@ -211,8 +211,10 @@ def test_eval_tiny():
 
 
 def test_demo_tiny():
-    out = icgrasp("demo", "--episodes", "1", "--num-grasps", "4", "--execute-top-k", "1").stdout
-    assert "1 episodes, 1 grasps executed" in out
+    args = ["--episodes", "1", "--num-grasps", "4", "--execute-top-k", "1", "-p", "checkpoint=base"]
+    run = icgrasp("demo", *args)
+    assert "1 episodes, 1 grasps executed" in run.stdout
+    assert "ready: checkpoint base" in run.stdout + run.stderr  # -p reached the planner node
 
 
 def test_experiment_tiny():
@@ -298,7 +300,7 @@ def test_experiment_tiny():
             "--grasps",
             "4",
             "--settings",
-            "euler:4,heun:2",
+            "euler:4,heun:2:2",
             "--threads",
             "1",
             "--no-progress",

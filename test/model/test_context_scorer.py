@@ -10,6 +10,7 @@ from icgrasp_ros.geometry import make_pose, random_rotations
 from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
 from icgrasp_ros.model.irreps import num_components
 from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.planning import learned_steering
 from icgrasp_ros.planning.context_affinity import raw_descriptors
 from icgrasp_ros.planning.context_store import ContextEntry
 from icgrasp_ros.planning.learned_steering import entry_features, shipped_steering
@@ -126,3 +127,17 @@ def test_save_load_round_trip_and_a_mismatched_policy_is_refused(policy, scorer,
     (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable context scorer"):
         ContextScorer.load(tmp_path / "bad.pt")
+
+
+def test_each_shipped_policy_finds_its_own_steering_file(policy, scorer, tmp_path, monkeypatch):
+    torch.manual_seed(5)
+    other_policy = GraspPolicy(TINY).eval()
+    mark = phi_fingerprint(other_policy)
+    other = ContextScorer(scorer.dim, hidden=32, embed=16, fingerprint=mark)
+    other.save(tmp_path / "steering.pt", {"for": "other"})
+    scorer.save(tmp_path / "steering_table.pt", {"for": "policy"})
+    monkeypatch.setattr(learned_steering, "CHECKPOINT_DIR", tmp_path)
+    assert shipped_steering(policy).meta == {"for": "policy"}
+    assert shipped_steering(other_policy).meta == {"for": "other"}
+    (tmp_path / "steering_table.pt").unlink()
+    assert shipped_steering(policy) is None

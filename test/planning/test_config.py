@@ -78,3 +78,21 @@ def test_a_point_not_given_and_an_open_box_are_allowed():
     check("target_point", (float("nan"),) * 3)
     check("crop_box", (0.0,) * 6)
     check("crop_box", (-0.5, 0.5, -0.5, 0.5, 0.0, 0.4))
+
+
+def test_assignments_parse_to_each_parameters_type():
+    parse = config.parse_assignment
+    assert parse("sample_factor=4") == ("sample_factor", 4)
+    assert parse("context_transfer=0") == ("context_transfer", 0.0)  # an int where floats go
+    assert parse("checkpoint=table") == ("checkpoint", "table")
+    assert parse("learned_steering=false") == ("learned_steering", False)
+    assert parse("support_plane=[0, 0, 1, 0]") == ("support_plane", (0.0, 0.0, 1.0, 0.0))
+    for bad, why in (
+        ("sample_factor", "NAME=VALUE"),
+        ("no_such=1", "NAME=VALUE"),
+        ("flow_steps=2.5", "int"),
+        ("flow_steps=true", "int"),
+        ("sample_factor=0", r"\[1, 16\]"),
+    ):
+        with pytest.raises(ValueError, match=why):
+            parse(bad)

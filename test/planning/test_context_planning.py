@@ -166,6 +166,22 @@ def test_an_exploring_planner_samples_more_and_publishes_as_many_as_asked(
     assert len(with_success.plan(cloud, 8, steps=2, seed=0).poses) == 8 and asked == [24, 8]
 
 
+def test_sample_factor_samples_more_and_publishes_as_many_as_asked(policy, cloud, monkeypatch):
+    asked = []
+    original = policy.plan
+    monkeypatch.setattr(
+        policy, "plan", lambda pts, n, **kw: asked.append(n) or original(pts, n, **kw)
+    )
+    one = stored_planner(policy, cloud, 0).plan(cloud, 8, steps=2, seed=0)
+    wide = stored_planner(policy, cloud, 0, sample_factor=3).plan(cloud, 8, steps=2, seed=0)
+    assert asked == [8, 24] and len(one.poses) == len(wide.poses) == 8
+    assert np.all(np.diff(wide.scores) <= 0)
+    assert not np.allclose(one.poses, wide.poses)  # chosen among others
+    exploring = stored_planner(policy, cloud, 0, failures=3, explore_factor=2, sample_factor=3)
+    exploring.plan(cloud, 8, steps=2, seed=0)
+    assert asked[-1] == 24  # the larger of the two factors
+
+
 def test_descriptors_are_invariant_and_know_the_jaw_symmetry(policy, cloud):
     poses = np.stack([grasp_near(cloud, i) for i in (3, 50, 90)])
     widths = np.full(3, 0.05)
