@@ -96,3 +96,11 @@ def test_assignments_parse_to_each_parameters_type():
     ):
         with pytest.raises(ValueError, match=why):
             parse(bad)
+
+
+def test_the_table_preset_sets_known_parameters_to_allowed_values():
+    preset = yaml.safe_load((config.YAML_PATH.parent / "planner_table.yaml").read_text())
+    values = preset["/**"]["ros__parameters"]
+    assert values["checkpoint"] == "table" and values["sample_factor"] > 1
+    for name, value in values.items():
+        assert config.parse_assignment(f"{name}={value}") == (name, value)
