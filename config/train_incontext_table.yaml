@@ -1,5 +1,5 @@
-# The `incontext` policy for what a robot's camera sees: the `table` checkpoint's weights
-# (free widths, table views with the table's margin in the cloud) plus a new context encoder
+# The shipped `table` checkpoint's policy: the free-width policy of the table campaign (free
+# widths, table views with the table's margin in the cloud) plus a new context encoder
 # (paper eqs. 1-5), trained end to end on region-steering batches (paper §III-B) of which
 # table_fraction show the object resting on the table, their targets the region's grasps
 # above the table (training/data.py draw_batch).
@@ -33,7 +33,7 @@ val_grasps: 8
 val_table_scenes: 24
 threads: 1
 seed: 7
-init_from: icgrasp_ros/checkpoints/table.pt
+init_from: campaigns/table-free-width/table.pt  # the free-width policy
 context_lr_scale: 10        # the new context encoder learns 10x faster than the pre-trained rest
 table_views: 4              # resting poses per object, one camera view each
 table_fraction: 0.6         # share of the scenes that show one

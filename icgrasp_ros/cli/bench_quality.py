@@ -15,10 +15,10 @@ def _cmd_bench_sampler(args: argparse.Namespace) -> int:
     checkpoints = args.checkpoint.split(",")
     policies = {c: load_policy(c, args.threads) for c in checkpoints}
     settings = tuple(
-        Setting(c, name, int(steps), int(points), int(factor[0]) if factor else 1)
+        Setting(c, sampler, steps, int(points), factor)
         for c in checkpoints
         for points in args.points.split(",")
-        for name, steps, *factor in (s.split(":") for s in args.settings.split(","))
+        for sampler, steps, factor in map(_setting, args.settings.split(","))
     )
     result = bench_sampler(
         policies,
@@ -30,6 +30,23 @@ def _cmd_bench_sampler(args: argparse.Namespace) -> int:
         not args.no_progress,
     )
     return report(result, args.json, markdown(result))
+
+
+def _setting(text: str) -> tuple[str, int, int]:
+    """``sampler:steps[:sample_factor]`` -> (sampler, steps, sample factor), checked."""
+    from icgrasp_ros.planning.config import check
+
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise SystemExit(f"--settings: expected sampler:steps[:sample_factor], got {text!r}")
+    name, steps = parts[0], int(parts[1])
+    factor = int(parts[2]) if len(parts) == 3 else DEFAULTS.sample_factor
+    for key, value in (("flow_sampler", name), ("flow_steps", steps), ("sample_factor", factor)):
+        try:
+            check(key, value)
+        except ValueError as err:
+            raise SystemExit(f"--settings {text!r}: {err}") from err
+    return name, steps, factor
 
 
 def _cmd_bench_stages(args: argparse.Namespace) -> int:

@@ -61,9 +61,14 @@ def _eval_base(policy, args: argparse.Namespace, kinds: tuple[str, ...], result:
 def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
     """The table evaluation (``evaluation.table``) of every object set, in ``result["table"]``."""
     from icgrasp_ros.evaluation.table import evaluate_table
+    from icgrasp_ros.planning.config import check
     from icgrasp_ros.sim.camera import RobotView
     from icgrasp_ros.sim.objects import resolve_objects
 
+    try:
+        check("sample_factor", args.sample_factor)
+    except ValueError as err:
+        raise SystemExit(f"--sample-factor: {err}") from err
     result["table"] = {}
     result["edge_mix"] = args.edge_mix
     for spec in args.objects.split(";"):

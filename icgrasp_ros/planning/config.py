@@ -17,8 +17,6 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from icgrasp_ros.geometry.end_effector import EE_FRAMES
 from icgrasp_ros.geometry.segmentation import SEGMENTATIONS
 from icgrasp_ros.model.flow_matching import SAMPLERS
@@ -123,8 +121,8 @@ class PlannerConfig:
     plane_topup: int = param(
         3,
         "more flow batches (new seeds) sampled while the support plane leaves fewer than half "
-        "of a batch (num_grasps, or explore_factor times it while exploring); 0: none (faster "
-        "on a table, fewer grasps to rank)",
+        "of a batch (num_grasps times sample_factor, or explore_factor if larger while "
+        "exploring); 0: none (faster on a table, fewer grasps to rank)",
         lo=0,
         hi=16,
     )
@@ -140,7 +138,8 @@ class PlannerConfig:
         1,
         "the flow samples this many times num_grasps and the ranking publishes the best "
         "num_grasps of them, so the success scorer picks among more (while exploring, the "
-        "larger of this and explore_factor); 1: as many as asked (fastest)",
+        "larger of this and explore_factor; with learned steering, times steer_factor too); "
+        "1: as many as asked (fastest)",
         lo=1,
         hi=16,
     )
@@ -281,26 +280,6 @@ def check(name: str, value: Any) -> None:
             or (hi is not None and value > hi)
         ):
             raise ValueError(f"{name} must lie in [{lo}, {hi}], got {value}")
-
-
-def parse_assignment(text: str) -> tuple[str, Any]:
-    """``NAME=VALUE`` (as ``ros2 run ... -p`` takes it) -> (name, value of the parameter's type),
-    checked (``check``); ValueError for an unknown name, a value of another type or out of
-    range."""
-    name, sep, raw = text.partition("=")
-    if not sep or name not in FIELDS:
-        raise ValueError(f"expected NAME=VALUE with a planner parameter's name, got {text!r}")
-    kind = FIELDS[name].type
-    value = raw if kind == "str" else yaml.safe_load(raw)
-    if kind == "float" and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    elif kind.startswith("tuple") and isinstance(value, list):
-        value = tuple(float(v) for v in value)
-    expected = {"bool": bool, "int": int, "float": float, "str": str}.get(kind, tuple)
-    if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
-        raise ValueError(f"{name} takes {kind} values, got {raw!r}")
-    check(name, value)
-    return name, value
 
 
 def _check_tuple(name: str, value: tuple, length: int) -> None:

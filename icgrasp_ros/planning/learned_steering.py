@@ -28,7 +28,6 @@ from icgrasp_ros.planning.context_affinity import HALF_TURN, planned_descriptors
 from icgrasp_ros.planning.context_cache import EntryCache
 from icgrasp_ros.planning.context_store import ContextEntry
 
-SHIPPED = CHECKPOINT_DIR / "steering.pt"
 STEER_SEED_STRIDE = 7919  # noise seed offset of each resampling round
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict
 
-from icgrasp_ros.planning.config import parse_assignment
+from icgrasp_ros.planning.assignment import parse_assignment
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
 HEADER = (
@@ -29,6 +29,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="proc/mug_000", help="catalogue name or mesh path")
     parser.add_argument(
         "--context-db", default="", help="SQLite context file (empty: memory, a fresh start)"
+    )
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        type=_planner_parameter,
+        metavar="NAME=VALUE",
+        help="a planner parameter (docs/configuration.md; NAME:=VALUE as ros2 run takes it "
+        "works too); repeatable",
     )
     add_loop_arguments(parser)
 
@@ -55,15 +65,6 @@ def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise"
     )
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
-    parser.add_argument(
-        "-p",
-        "--param",
-        action="append",
-        default=[],
-        type=_planner_parameter,
-        metavar="NAME=VALUE",
-        help="a planner parameter (docs/configuration.md), as ros2 run's -p; repeatable",
-    )
 
 
 def _planner_parameter(text: str) -> tuple:

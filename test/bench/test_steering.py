@@ -7,8 +7,7 @@ import pytest
 
 from icgrasp_ros.bench import steering
 from icgrasp_ros.model.context_scorer import ContextScorer
-from icgrasp_ros.model.policy import GraspPolicy
-from icgrasp_ros.planning.learned_steering import SHIPPED
+from icgrasp_ros.model.policy import CHECKPOINT_DIR, GraspPolicy
 from icgrasp_ros.planning.planner import GraspPlanner
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"
@@ -41,7 +40,7 @@ def test_planner_settings_reach_every_mode(monkeypatch):
 
 
 def test_a_scorer_file_replaces_the_shipped_one_in_learned_mode(monkeypatch, tmp_path):
-    candidate = ContextScorer.load(SHIPPED)
+    candidate = ContextScorer.load(CHECKPOINT_DIR / "steering.pt")
     candidate.save(tmp_path / "candidate.pt", {"name": "candidate"})
     used = []
 

@@ -211,7 +211,16 @@ def test_eval_tiny():
 
 
 def test_demo_tiny():
-    args = ["--episodes", "1", "--num-grasps", "4", "--execute-top-k", "1", "-p", "checkpoint=base"]
+    args = [
+        "--episodes",
+        "1",
+        "--num-grasps",
+        "4",
+        "--execute-top-k",
+        "1",
+        "-p",
+        "checkpoint=base",
+    ]
     run = icgrasp("demo", *args)
     assert "1 episodes, 1 grasps executed" in run.stdout
     assert "ready: checkpoint base" in run.stdout + run.stderr  # -p reached the planner node

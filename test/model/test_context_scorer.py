@@ -141,3 +141,10 @@ def test_each_shipped_policy_finds_its_own_steering_file(policy, scorer, tmp_pat
     assert shipped_steering(other_policy).meta == {"for": "other"}
     (tmp_path / "steering_table.pt").unlink()
     assert shipped_steering(policy) is None
+
+
+@pytest.mark.parametrize("name", ["incontext", "table"])
+def test_every_shipped_context_checkpoint_has_its_steering(name):
+    scorer = shipped_steering(GraspPolicy.load(name))
+    assert scorer is not None
+    scorer.check(GraspPolicy.load(name))

@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from icgrasp_ros.planning import config
+from icgrasp_ros.planning.assignment import parse_assignment
 from icgrasp_ros.planning.config import DEFAULTS, FIELDS, PlannerConfig, check
 from icgrasp_ros.planning.planner import GraspPlanner
 
@@ -81,21 +82,29 @@ def test_a_point_not_given_and_an_open_box_are_allowed():
 
 
 def test_assignments_parse_to_each_parameters_type():
-    parse = config.parse_assignment
-    assert parse("sample_factor=4") == ("sample_factor", 4)
-    assert parse("context_transfer=0") == ("context_transfer", 0.0)  # an int where floats go
-    assert parse("checkpoint=table") == ("checkpoint", "table")
-    assert parse("learned_steering=false") == ("learned_steering", False)
-    assert parse("support_plane=[0, 0, 1, 0]") == ("support_plane", (0.0, 0.0, 1.0, 0.0))
+    assert parse_assignment("sample_factor=4") == ("sample_factor", 4)
+    assert parse_assignment("sample_factor:=4") == ("sample_factor", 4)  # as ros2 run's -p
+    assert parse_assignment("context_transfer=0") == ("context_transfer", 0.0)
+    assert parse_assignment("steer_restart_t=1e-3") == ("steer_restart_t", 0.001)
+    assert parse_assignment("checkpoint=table") == ("checkpoint", "table")
+    assert parse_assignment("learned_steering=false") == ("learned_steering", False)
+    plane = parse_assignment("support_plane=[0, 0, 1, 0]")
+    assert plane == ("support_plane", (0.0, 0.0, 1.0, 0.0))
+    assert np.isnan(parse_assignment("target_point=[.nan, .nan, .nan]")[1]).all()
     for bad, why in (
         ("sample_factor", "NAME=VALUE"),
         ("no_such=1", "NAME=VALUE"),
         ("flow_steps=2.5", "int"),
         ("flow_steps=true", "int"),
+        ("learned_steering=2", "bool"),
         ("sample_factor=0", r"\[1, 16\]"),
+        ("support_plane=[0, 0, 1", "tuple"),
+        ("support_plane=[true, 0, 1, 0]", "tuple"),
+        ("support_plane=[[0], 0, 1, 0]", "tuple"),
+        ("support_plane=[0, 0, 1]", "4 numbers"),
     ):
         with pytest.raises(ValueError, match=why):
-            parse(bad)
+            parse_assignment(bad)
 
 
 def test_the_table_preset_sets_known_parameters_to_allowed_values():
@@ -103,4 +112,4 @@ def test_the_table_preset_sets_known_parameters_to_allowed_values():
     values = preset["/**"]["ros__parameters"]
     assert values["checkpoint"] == "table" and values["sample_factor"] > 1
     for name, value in values.items():
-        assert config.parse_assignment(f"{name}={value}") == (name, value)
+        assert parse_assignment(f"{name}={value}") == (name, value)

@@ -73,11 +73,16 @@ def test_context_scenes_on_the_table_target_only_grasps_above_it(samples):
 def test_without_table_scenes_the_batches_are_unchanged():
     plain = load_samples(DATASET, [OBJECT], seed=0, progress=False)
     with_table = load_samples(DATASET, [OBJECT], seed=0, progress=False, table=2)
-    a = draw_batch(plain, 3, 4, 256, POS_SCALE, 0.5, np.random.default_rng(1))
-    b = draw_batch(with_table, 3, 4, 256, POS_SCALE, 0.5, np.random.default_rng(1))
-    for x, y in zip(a.clouds, b.clouds):
-        np.testing.assert_array_equal(x, y)
-    np.testing.assert_array_equal(a.x1.p.numpy(), b.x1.p.numpy())
+    for max_context in (0, 16):  # plain and region-steering batches
+        a, b = (
+            draw_batch(s, 3, 4, 256, POS_SCALE, 0.5, np.random.default_rng(1), max_context)
+            for s in (plain, with_table)
+        )
+        for x, y in zip(a.clouds, b.clouds):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(a.x1.p.numpy(), b.x1.p.numpy())
+        if max_context:
+            np.testing.assert_array_equal(a.context_x.p.numpy(), b.context_x.p.numpy())
 
 
 def test_view_plane_is_the_table_top_in_the_object_frame(samples):
