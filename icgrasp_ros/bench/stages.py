@@ -47,11 +47,12 @@ def bench_stages(
     progress: bool = True,
     steps: int = DEFAULTS.flow_steps,
     variants: tuple[str, ...] = tuple(VARIANTS),
+    sample_factor: int = DEFAULTS.sample_factor,
 ) -> dict:
     """One row per variant (module docstring; ``variants``: keys of VARIANTS, ValueError for
     others): first-grasp, best-4 and published success and grasps published per scene; with
-    ``all``, also the flow-only row (the first grasp only). ``steps``: the planner's flow
-    steps."""
+    ``all``, also the flow-only row (the first grasp only). ``steps`` and ``sample_factor``:
+    the planner's, in every variant."""
     unknown = set(variants) - set(VARIANTS)
     if unknown:
         raise ValueError(f"stage variants must be among {tuple(VARIANTS)}, got {sorted(unknown)}")
@@ -65,7 +66,7 @@ def bench_stages(
                 num_grasps,
                 seed,
                 progress=progress,
-                planner_options=options,
+                planner_options={"sample_factor": sample_factor, **options},
                 steps=steps,
             )
         rows[name] = {
@@ -74,7 +75,12 @@ def bench_stages(
         }
         if not options and scorer:
             rows[FLOW_ONLY] = {"first_success": r["raw_first_success"]}
-    return {"scenes": num_scenes, "grasps_per_scene": num_grasps, "rows": rows}
+    return {
+        "scenes": num_scenes,
+        "grasps_per_scene": num_grasps,
+        "sample_factor": sample_factor,
+        "rows": rows,
+    }
 
 
 def markdown(result: dict) -> str:

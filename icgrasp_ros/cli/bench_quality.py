@@ -65,6 +65,7 @@ def _cmd_bench_stages(args: argparse.Namespace) -> int:
             not args.no_progress,
             args.flow_steps,
             tuple(args.variants.split(",")),
+            args.sample_factor,
         )
     text = "\n\n".join(f"{spec}:\n{markdown(r)}" for spec, r in result["sets"].items())
     return report(result, args.json, text)
@@ -111,6 +112,12 @@ def add_quality_parsers(bench_sub: argparse._SubParsersAction) -> None:
         type=int,
         default=DEFAULTS.flow_steps,
         help="the planner's flow steps (default: its own)",
+    )
+    bsg.add_argument(
+        "--sample-factor",
+        type=int,
+        default=DEFAULTS.sample_factor,
+        help="the planner's sample_factor in every variant (default: its own)",
     )
     bsg.add_argument(
         "--variants",

@@ -344,8 +344,11 @@ def test_bench_plan_times_the_whole_planner_with_a_context():
 
 def test_bench_stages_runs_the_chosen_variants_only():
     args = ["--objects", "proc/box_005", "--scenes", "1", "--grasps", "4", "--threads", "1"]
-    result = last_json(icgrasp("bench", "stages", *args, "--variants", "refine", "--json"))
+    result = last_json(
+        icgrasp("bench", "stages", *args, "--variants", "refine", "--sample-factor", "2", "--json")
+    )
     assert list(result["sets"]["proc/box_005"]["rows"]) == ["without clearance moves"]
+    assert result["sets"]["proc/box_005"]["sample_factor"] == 2
     from icgrasp_ros.bench.stages import bench_stages
 
     with pytest.raises(ValueError, match="variants"):
