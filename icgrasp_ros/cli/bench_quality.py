@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from icgrasp_ros.cli.common import JSON_HELP, load_policy, report
+from icgrasp_ros.planning.assignment import argument_type, parse_assignment
 from icgrasp_ros.planning.config import DEFAULTS
 
 
@@ -33,20 +34,17 @@ def _cmd_bench_sampler(args: argparse.Namespace) -> int:
 
 
 def _setting(text: str) -> tuple[str, int, int]:
-    """``sampler:steps[:sample_factor]`` -> (sampler, steps, sample factor), checked."""
-    from icgrasp_ros.planning.config import check
-
+    """``sampler:steps[:sample_factor]`` -> (sampler, steps, sample factor), each checked as the
+    planner parameter it sets."""
     parts = text.split(":")
     if len(parts) not in (2, 3):
         raise SystemExit(f"--settings: expected sampler:steps[:sample_factor], got {text!r}")
-    name, steps = parts[0], int(parts[1])
-    factor = int(parts[2]) if len(parts) == 3 else DEFAULTS.sample_factor
-    for key, value in (("flow_sampler", name), ("flow_steps", steps), ("sample_factor", factor)):
-        try:
-            check(key, value)
-        except ValueError as err:
-            raise SystemExit(f"--settings {text!r}: {err}") from err
-    return name, steps, factor
+    keys = ("flow_sampler", "flow_steps", "sample_factor")
+    try:
+        values = [parse_assignment(f"{k}={v}")[1] for k, v in zip(keys, parts)]
+    except ValueError as err:
+        raise SystemExit(f"--settings {text!r}: {err}") from err
+    return (*values, DEFAULTS.sample_factor)[:3]
 
 
 def _cmd_bench_stages(args: argparse.Namespace) -> int:
@@ -115,7 +113,7 @@ def add_quality_parsers(bench_sub: argparse._SubParsersAction) -> None:
     )
     bsg.add_argument(
         "--sample-factor",
-        type=int,
+        type=argument_type("sample_factor"),
         default=DEFAULTS.sample_factor,
         help="the planner's sample_factor in every variant (default: its own)",
     )

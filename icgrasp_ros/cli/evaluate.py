@@ -51,24 +51,15 @@ def _eval_base(policy, args: argparse.Namespace, kinds: tuple[str, ...], result:
             protocol=Protocol(hold_time=args.hold_time),
         )
         for kind, r in result["sets"][spec]["clouds"].items():
-            print(
-                f"{spec:>8s} {kind:>7s}: "
-                + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if _is_figure(v)),
-                file=sys.stderr,
-            )
+            _summary(f"{spec:>8s} {kind:>7s}", r)
 
 
 def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
     """The table evaluation (``evaluation.table``) of every object set, in ``result["table"]``."""
     from icgrasp_ros.evaluation.table import evaluate_table
-    from icgrasp_ros.planning.config import check
     from icgrasp_ros.sim.camera import RobotView
     from icgrasp_ros.sim.objects import resolve_objects
 
-    try:
-        check("sample_factor", args.sample_factor)
-    except ValueError as err:
-        raise SystemExit(f"--sample-factor: {err}") from err
     result["table"] = {}
     result["edge_mix"] = args.edge_mix
     for spec in args.objects.split(";"):
@@ -84,11 +75,7 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
             view=RobotView(edge_mix=args.edge_mix),
         )
         result["table"][spec] = r
-        print(
-            f"{spec:>8s}   table: "
-            + ", ".join(f"{k} {v:.3f}" for k, v in r.items() if _is_figure(v)),
-            file=sys.stderr,
-        )
+        _summary(f"{spec:>8s}   table", r)
 
 
 def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
@@ -128,6 +115,12 @@ def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:
         plot_examples(policy, tasks[:3], columns, args.grasps, args.examples)
 
 
-def _is_figure(value) -> bool:
-    """A number to print in a summary line (not a flag, a dict or a missing figure)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+def _summary(label: str, figures: dict) -> None:
+    """One stderr line: ``label`` and the numbers of ``figures`` (not flags, dicts or missing
+    figures)."""
+    numbers = (
+        f"{k} {v:.3f}"
+        for k, v in figures.items()
+        if isinstance(v, (int, float)) and not isinstance(v, bool)
+    )
+    print(f"{label}: " + ", ".join(numbers), file=sys.stderr)

@@ -189,6 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     steering_arguments(tst)
     tst.set_defaults(func=_emitting("icgrasp_ros.training.steering"))
 
+    from icgrasp_ros.planning.assignment import argument_type
     from icgrasp_ros.planning.config import DEFAULTS
 
     ev = sub.add_parser(
@@ -259,7 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument(
         "--sample-factor",
-        type=int,
+        type=argument_type("sample_factor"),
         default=DEFAULTS.sample_factor,
         help="planner sample_factor in the table evaluation (default: the planner's)",
     )

@@ -3,6 +3,8 @@ against ``PlannerConfig``."""
 
 from __future__ import annotations
 
+import argparse
+from collections.abc import Callable
 from typing import Any
 
 import yaml
@@ -27,6 +29,21 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     return name, value
 
 
+def argument_type(name: str | None = None) -> Callable[[str], Any]:
+    """An argparse ``type``: ``NAME=VALUE`` -> (name, value) with ``name`` None, else a value of
+    parameter ``name``; a bad one is argparse's one-line error."""
+
+    def parse(text: str) -> Any:
+        try:
+            if name is None:
+                return parse_assignment(text)
+            return parse_assignment(f"{name}={text}")[1]
+        except ValueError as err:  # argparse shows an ArgumentTypeError's own message
+            raise argparse.ArgumentTypeError(str(err)) from err
+
+    return parse
+
+
 def _typed(kind: str, raw: str) -> Any:
     """``raw`` as a value of the field type ``kind``, or None if it is not one."""
     if kind == "str":
@@ -35,10 +52,9 @@ def _typed(kind: str, raw: str) -> Any:
         return BOOLS.get(raw.lower())
     if kind in ("int", "float"):
         try:
-            number = int(raw) if kind == "int" else float(raw)
+            return int(raw) if kind == "int" else float(raw)
         except ValueError:
             return None
-        return number
     try:
         items = yaml.safe_load(raw)
     except yaml.YAMLError:

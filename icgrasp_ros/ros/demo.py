@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict
 
-from icgrasp_ros.planning.assignment import parse_assignment
+from icgrasp_ros.planning.assignment import argument_type
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
 HEADER = (
@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--param",
         action="append",
         default=[],
-        type=_planner_parameter,
+        type=argument_type(),
         metavar="NAME=VALUE",
         help="a planner parameter (docs/configuration.md; NAME:=VALUE as ros2 run takes it "
         "works too); repeatable",
@@ -65,13 +65,6 @@ def add_loop_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=int, default=0, help="seed of objects, poses, camera and flow noise"
     )
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds an episode may take")
-
-
-def _planner_parameter(text: str) -> tuple:
-    try:
-        return parse_assignment(text)
-    except ValueError as err:  # argparse shows an ArgumentTypeError's own message
-        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def sim_parameters(args: argparse.Namespace, object_name: str) -> dict:

@@ -1,6 +1,7 @@
 """The planner's settings have one source: the node's parameter file and the docs' parameter
 table are generated from ``PlannerConfig``, and every value is checked against its metadata."""
 
+import argparse
 import dataclasses
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 import yaml
 
 from icgrasp_ros.planning import config
-from icgrasp_ros.planning.assignment import parse_assignment
+from icgrasp_ros.planning.assignment import argument_type, parse_assignment
 from icgrasp_ros.planning.config import DEFAULTS, FIELDS, PlannerConfig, check
 from icgrasp_ros.planning.planner import GraspPlanner
 
@@ -113,3 +114,11 @@ def test_the_table_preset_sets_known_parameters_to_allowed_values():
     assert values["checkpoint"] == "table" and values["sample_factor"] > 1
     for name, value in values.items():
         assert parse_assignment(f"{name}={value}") == (name, value)
+
+
+def test_command_line_values_are_typed_and_refused_as_argparse_errors():
+    assert argument_type("sample_factor")("4") == 4
+    assert argument_type()("flow_steps=5") == ("flow_steps", 5)
+    for parse, bad in ((argument_type("sample_factor"), "0"), (argument_type(), "nope=1")):
+        with pytest.raises(argparse.ArgumentTypeError):
+            parse(bad)
