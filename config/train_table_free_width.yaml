@@ -1,6 +1,6 @@
 # The former table checkpoint's policy trained on for 3000 steps with the grasps' width as the
 # widest opening the fingers sweep without collision (width_target: free,
-# training/data.py free_widths); config/train_table_contact_width.yaml is its control
+# training/free_targets.py free_widths); config/train_table_contact_width.yaml is its control
 # (docs/results/training_campaign.md).
 # icgrasp train --config config/train_table_free_width.yaml --out campaigns/table-free-width
 dataset: data/grasps

@@ -16,7 +16,7 @@ import zlib
 
 import numpy as np
 
-from icgrasp_ros.geometry import random_rotations
+from icgrasp_ros.geometry import gripper, random_rotations
 from icgrasp_ros.geometry.support import with_support
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_store import ContextStore
@@ -32,6 +32,8 @@ PLANE = np.asarray(TABLE_PLANE)
 TABLE = "table"  # the cloud kind of these scenes (``icgrasp eval --clouds table``)
 # how a raw sample ends: through the table top, or the executor's reasons (sim.executor.REASONS)
 RAW_REASONS = ("table", *REASONS)
+# m: retreats along the approach that tell a colliding sample that went too deep
+DEPTH_PROBES = (0.01, 0.02)
 
 
 def make_table_scenes(names: list[str], num_scenes: int, seed: int) -> list[EvalScene]:
@@ -102,14 +104,25 @@ def evaluate_table(
     ``planner_options``: keyword arguments of ``GraspPlanner`` (e.g. ``topup=0`` to ablate a
     stage); ``steps``: the planner's flow steps (the raw samples take the policy's own);
     ``view``: the camera (e.g. with edge artefacts, ``RobotView.edge_mix``);
-    ``raw_reasons``: how the raw samples end (``RAW_REASONS``, shares summing to 1). A plan
+    ``raw_reasons``: how the raw samples end (``RAW_REASONS``, shares summing to 1);
+    ``raw_too_deep``: the share of raw samples that went too deep (``too_deep``). A plan
     that publishes nothing counts as a failed first grasp (``empty`` counts them); a view the
     policy cannot use skips the scene with a warning (``skipped``)."""
     from tqdm import tqdm
 
     planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
     acc = {
-        k: [] for k in ("raw", "raw_reason", "raw_first", "first", "top", "published", "antipodal")
+        k: []
+        for k in (
+            "raw",
+            "raw_reason",
+            "raw_deep",
+            "raw_first",
+            "first",
+            "top",
+            "published",
+            "antipodal",
+        )
     }
     empty = skipped = 0
     for scene in tqdm(
@@ -130,6 +143,7 @@ def evaluate_table(
         raw_ok = [r == "ok" for r in reasons]
         acc["raw"] += raw_ok
         acc["raw_reason"] += reasons
+        acc["raw_deep"] += list(too_deep(ex, *raw))
         clear = np.flatnonzero(above_plane(*raw, PLANE))
         acc["raw_first"].append(bool(len(clear)) and raw_ok[clear[0]])
         plan = planner.plan(cloud, num_grasps, steps, scene.seed, PLANE)
@@ -145,6 +159,7 @@ def evaluate_table(
         "grasps_per_scene": num_grasps,
         "raw_success": mean(acc["raw"]),
         "raw_reasons": reason_shares(acc["raw_reason"], RAW_REASONS),
+        "raw_too_deep": mean(acc["raw_deep"]),
         "raw_first_success": mean(acc["raw_first"]),
         "first_success": mean(acc["first"]),
         f"top{top_k}_success": mean(acc["top"]),
@@ -164,6 +179,18 @@ def raw_reasons(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> lis
     through = ~above_plane(poses, widths, PLANE)
     results = ex.execute_many(poses, widths)
     return ["table" if t and not r.success else r.reason for r, t in zip(results, through)]
+
+
+def too_deep(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Mask of grasps (world poses (G, 4, 4), widths (G,) m) that collide at their pose, with
+    the object or the table, and are clear of both backed off along their approach by one of
+    DEPTH_PROBES: they went too deep, and no wider opening was tried."""
+    out = np.zeros(len(poses), dtype=bool)
+    for k, (T, w) in enumerate(zip(poses, widths)):
+        if ex.collides(T, w):
+            backs = gripper.retreated(np.repeat(T[None], len(DEPTH_PROBES), 0), DEPTH_PROBES)
+            out[k] = any(not ex.collides(B, w) for B in backs)
+    return out
 
 
 def _executed(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> list[bool]:

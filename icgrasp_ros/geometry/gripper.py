@@ -29,6 +29,14 @@ def tcp_positions(poses: np.ndarray) -> np.ndarray:
     return poses[..., :3, 3] + TCP_Z * poses[..., :3, 2]
 
 
+def retreated(poses: np.ndarray, depths: np.ndarray | float) -> np.ndarray:
+    """Gripper-base poses (G, 4, 4) moved back against their approach (+z) by ``depths`` (m,
+    one or (G,)), a copy."""
+    out = np.array(poses, dtype=float)
+    out[:, :3, 3] -= np.asarray(depths, dtype=float)[..., None] * out[:, :3, 2]
+    return out
+
+
 def in_gripper_frames(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """Points (P, 3) in each gripper-base pose's frame (G, 4, 4) -> (G, P, 3)."""
     return np.einsum("gji,gpj->gpi", poses[:, :3, :3], points[None] - poses[:, None, :3, 3])

@@ -66,8 +66,7 @@ def refine_against_cloud(
             todo = np.flatnonzero(~done)
             if not len(todo):
                 break
-            backed = poses[todo].copy()
-            backed[:, :3, 3] -= retreat * backed[:, :3, 2]
+            backed = gripper.retreated(poses[todo], retreat)
             w = np.minimum(widths[todo] + extra, gripper.MAX_WIDTH - OPEN_MARGIN)
             # the hand moved back
             free, inside = _check(local[todo] + np.array([0.0, 0.0, retreat]), w)
@@ -80,10 +79,12 @@ def refine_against_cloud(
     return Refined(out_poses, out_widths, done, enclosed)
 
 
-def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:
+def above_plane(
+    poses: np.ndarray, widths: np.ndarray, plane: np.ndarray, clearance: float = 0.0
+) -> np.ndarray:
     """Mask of grasps whose palm and fingers, opened as the executor opens them, stay on the
     positive side of ``plane`` (a, b, c, d with a·x + b·y + c·z + d ≥ 0, (a, b, c) of any
-    length), e.g. a table under the object."""
+    length), e.g. a table under the object, by at least ``clearance`` (m)."""
     n, d = np.asarray(plane[:3], float), float(plane[3])
     norm = np.linalg.norm(n)
     if norm == 0 or not len(poses):
@@ -93,7 +94,7 @@ def above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.
         np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(opening))
         + poses[:, None, :3, 3]
     )
-    return np.all((corners @ n + d) / norm >= 0.0, axis=1)
+    return np.all((corners @ n + d) / norm >= clearance, axis=1)
 
 
 def turnable_above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:

@@ -3,8 +3,6 @@ verified grasps from the dataset, centred and scaled like ``GraspPolicy.prepare`
 
 from __future__ import annotations
 
-import hashlib
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,14 +18,12 @@ from icgrasp_ros.sim.dataset import file_for, load_object_grasps
 from icgrasp_ros.sim.executor import GraspExecutor, Scene
 from icgrasp_ros.sim.objects import load_object
 from icgrasp_ros.sim.regions import HIT_MAJORITY, enclosed_points, sample_region
+from icgrasp_ros.training.free_targets import cached_free_depths, cached_free_widths
 from icgrasp_ros.training.table_views import TableView, table_views
 
 SURFACE_POINTS = 2048
 VIEWS_PER_OBJECT = 4
 MIN_GRASPS = 8
-FREE_STEP = 0.01  # m between the openings ``free_widths`` checks
-# free widths take about a second per object, so they are computed once per dataset file
-FREE_CACHE = Path(os.environ.get("ICGRASP_FREE_WIDTH_CACHE", "/tmp/icgrasp_free_widths"))
 
 
 @dataclass
@@ -35,7 +31,7 @@ class ObjectSamples:
     name: str
     surface: np.ndarray  # (SURFACE_POINTS, 3) object frame
     views: list[np.ndarray]  # single-view partial clouds, object frame
-    positions: np.ndarray  # (N, 3) grasp base positions, object frame
+    positions: np.ndarray  # (N, 3) grasp base positions, object frame (retreated: free depth)
     rotations: np.ndarray  # (N, 3, 3)
     widths: np.ndarray  # (N,)
     enclosed: list[np.ndarray]  # per grasp, indices of the surface points between its fingers
@@ -51,44 +47,6 @@ class ObjectSamples:
         )
 
 
-def free_widths(
-    ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray, step: float = FREE_STEP
-) -> np.ndarray:
-    """Per grasp (poses (G, 4, 4) in ``ex``'s world, widths (G,) m), the widest width up to
-    ``MAX_WIDTH - open_margin`` such that every opening from the grasp's own width to it, in
-    steps of ``step``, is free of collision (``GraspExecutor.collides``): the fingers sweep
-    them all while closing, so the grasp holds as before and tolerates more error across the
-    jaws. A grasp already in collision keeps its width."""
-    top = gripper.MAX_WIDTH - ex.protocol.open_margin
-    out = np.asarray(widths, dtype=float).copy()
-    for k, T in enumerate(poses):
-        if ex.collides(T, out[k]):
-            continue
-        w = out[k] + step
-        while w <= top + 1e-9 and not ex.collides(T, w):
-            out[k] = w
-            w += step
-    return out
-
-
-def cached_free_widths(path: Path, ex: GraspExecutor, poses, widths) -> np.ndarray:
-    """``free_widths`` of the grasps of dataset file ``path``, cached under FREE_CACHE by the
-    file's content, the object's parts, FREE_STEP and the executor's protocol (never in the
-    repository)."""
-    parts = b"".join(np.ascontiguousarray(p).tobytes() for p in ex.scene.obj.parts)
-    settings = repr((FREE_STEP, ex.protocol, gripper.MAX_WIDTH)).encode()
-    key = hashlib.sha1(path.read_bytes() + parts + settings).hexdigest()
-    cache = FREE_CACHE / f"{path.stem}_{key[:16]}.npy"
-    if cache.exists():
-        return np.load(cache)
-    out = free_widths(ex, poses, widths)
-    FREE_CACHE.mkdir(parents=True, exist_ok=True)
-    tmp = cache.with_suffix(f".{os.getpid()}.tmp.npy")
-    np.save(tmp, out)
-    tmp.replace(cache)  # atomic: parallel runs may fill the same cache
-    return out
-
-
 def load_samples(
     dataset_dir: Path,
     names: list[str],
@@ -97,6 +55,8 @@ def load_samples(
     table: int = 0,
     edge_mix: float = 0.0,
     free_width: bool = False,
+    table_clearance: float = 0.0,
+    free_depth: bool = False,
 ) -> list[ObjectSamples]:
     """Objects of ``names`` with at least MIN_GRASPS verified grasps, with their clouds.
 
@@ -106,7 +66,11 @@ def load_samples(
     the other clouds do not change), their camera with ``edge_mix`` (``RobotView``). With
     ``free_width`` the grasps' widths are their ``free_widths`` on the floating object (the
     table views then allow only grasps whose wider opening stays above the table; the enclosed
-    points keep the contact width, so regions and hits do not change)."""
+    points keep the contact width, so regions and hits do not change). ``table_clearance`` (m):
+    how far above the table an allowed grasp's palm and fingers stay. With ``free_depth`` each
+    grasp is backed off along its approach by its ``free_depths`` first (its free width is then
+    the one of the retreated grasp); the enclosed points stay those of the verified grasp.
+    (``training.free_targets``)"""
     rng = np.random.default_rng(seed)
     out = []
     for name in tqdm(names, desc="clouds", unit="obj", disable=not progress):
@@ -127,15 +91,21 @@ def load_samples(
             np.flatnonzero(enclosed_points(surface, T, w)) for T, w in zip(poses, og.grasps.widths)
         ]
         widths = og.grasps.widths
+        moved = b""
+        if free_depth:
+            depths = cached_free_depths(path, ex, poses, widths)
+            poses, moved = gripper.retreated(poses, depths), depths.tobytes()
         if free_width:
-            widths = cached_free_widths(path, ex, poses, widths)
+            widths = cached_free_widths(path, ex, poses, widths, moved)
         sample = ObjectSamples(
             name, surface, views, poses[:, :3, 3], poses[:, :3, :3], widths, enclosed
         )
         if table:
             table_rng = np.random.default_rng([seed, len(out), 7])
             camera = RobotView(edge_mix=edge_mix)
-            sample.table = table_views(obj, poses, widths, table, table_rng, camera)
+            sample.table = table_views(
+                obj, poses, widths, table, table_rng, camera, table_clearance
+            )
         out.append(sample)
     return out
 

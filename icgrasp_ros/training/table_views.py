@@ -6,7 +6,9 @@ azimuth, 20–75° elevation, depth noise, a share of missing returns), and keep
 points: the table is cropped, the convention the planner follows after ``segmentation: plane``;
 a policy trained with ``support_margin`` sees the table again as the patch ``geometry.support``
 draws from the view's ``plane``. A grasp through the table in that pose is no target there
-(``allowed``). Clouds and planes are in the object frame, like the dataset's grasps.
+(``allowed``), nor one that comes closer to it than ``clearance`` (so that the flow's
+error of a few millimetres does not put the fingers into it). Clouds and planes are in the
+object frame, like the dataset's grasps.
 """
 
 from __future__ import annotations
@@ -44,16 +46,18 @@ def table_views(
     count: int,
     rng: np.random.Generator,
     camera: RobotView = RobotView(),
+    clearance: float = 0.0,
 ) -> list[TableView]:
     """Up to ``count`` views of ``obj`` at rest on the table through ``camera``; ``grasps``
-    (G, 4, 4) and ``widths`` (G,) in the object frame. Views with fewer than MIN_POINTS points
-    are left out."""
+    (G, 4, 4) and ``widths`` (G,) in the object frame; a grasp is allowed where its palm and
+    fingers stay ``clearance`` (m) above the table. Views with fewer than MIN_POINTS points are
+    left out."""
     views = []
     for _ in range(count):
         pose = settle_on_table(obj, random_rotations(1, rng)[0])
         seen = camera.capture(GraspExecutor(Scene(obj, pose, table=True)), rng)
         if len(seen) < MIN_POINTS:
             continue
-        allowed = above_plane(pose @ grasps, widths, np.asarray(TABLE_PLANE))
+        allowed = above_plane(pose @ grasps, widths, np.asarray(TABLE_PLANE), clearance)
         views.append(TableView(transform_points(pose_inverse(pose), seen), allowed, pose))
     return views

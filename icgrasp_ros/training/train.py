@@ -41,6 +41,7 @@ from icgrasp_ros.training.run_state import save_state, truncate_log
 
 TARGETS = ("sample", "posterior")
 WIDTH_TARGETS = ("contact", "free")
+DEPTH_TARGETS = ("verified", "free")
 DEVICES = ("cpu", "cuda")
 AMP = ("off", "bf16")
 
@@ -63,13 +64,18 @@ class TrainConfig:
     # mean over the scene's grasps given x_t, model.posterior_target: same optimum, less noise)
     target: str = "sample"
     # the grasps' width: "contact" (the dataset's, the distance between the contacts) or "free"
-    # (the widest opening the fingers sweep without collision, training.data.free_widths)
+    # (the widest opening the fingers sweep without collision, training.free_targets.free_widths)
     width_target: str = "contact"
+    # the grasps' depth: "verified" (the dataset's) or "free" (backed off along the approach as
+    # far as the grasp still holds, training.free_targets.free_depths)
+    depth_target: str = "verified"
     # views per object resting on the table (training.table_views), and the share of the
     # scenes without context that show one
     table_views: int = 0
     table_edge_mix: float = 0.0  # flying pixels in those views (sim.camera.RobotView.edge_mix)
     table_fraction: float = 0.0
+    # m the palm and fingers of a target grasp on the table stay above it (training.table_views)
+    table_clearance: float = 0.0
     # > 0: region-steering batches with up to this many context grasps
     max_context: int = 0
     # learning-rate factor of the context encoder (it starts from scratch)
@@ -98,6 +104,7 @@ class TrainConfig:
         for key, allowed in (
             ("target", TARGETS),
             ("width_target", WIDTH_TARGETS),
+            ("depth_target", DEPTH_TARGETS),
             ("device", DEVICES),
             ("amp", AMP),
         ):
@@ -250,6 +257,8 @@ def train(
         cfg.table_views,
         cfg.table_edge_mix,
         cfg.width_target == "free",
+        cfg.table_clearance,
+        cfg.depth_target == "free",
     )
     if not samples:
         raise ValueError(f"no training objects with grasps in {cfg.dataset} for '{cfg.objects}'")

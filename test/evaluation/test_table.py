@@ -15,6 +15,7 @@ from icgrasp_ros.evaluation.table import (
     policy_cloud,
     raw_reasons,
     table_cloud,
+    too_deep,
 )
 from icgrasp_ros.geometry import transform_points
 from icgrasp_ros.model.policy import GraspPolicy
@@ -80,6 +81,22 @@ def test_raw_reasons_tell_the_table_from_the_object(scenes):
     assert abs(sum(shares.values()) - 1) < 1e-9
 
 
+def test_too_deep_tells_a_grasp_that_a_short_retreat_clears(scenes):
+    s = scenes[0]
+    ex = s.executor()
+    poses, widths = antipodal_on_table(s, 4)
+    sunk = poses.copy()
+    sunk[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # straight down beside the object
+    sunk[:, :2, 3] = 0.3
+    sunk[:, 2, 3] = 0.1  # fingertips 2 cm into the table top: 2 cm back clears it
+    deeper = sunk.copy()
+    deeper[:, 2, 3] = 0.07  # 5 cm in: no probe clears it
+    mask = too_deep(ex, np.concatenate([poses, sunk, deeper]), np.tile(widths, 3))
+    held = np.array([not ex.collides(T, w) for T, w in zip(poses, widths)])
+    assert held.all()  # antipodal candidates above the table start clear
+    assert not mask[:4].any() and mask[4:8].all() and not mask[8:].any()
+
+
 def test_evaluate_table_reports_raw_first_and_published():
     torch.manual_seed(0)
     policy = GraspPolicy(tiny_config(flow_steps=4)).eval()
@@ -91,3 +108,4 @@ def test_evaluate_table_reports_raw_first_and_published():
     assert 0 < out["published_per_scene"] <= 8
     reasons = out["raw_reasons"]
     assert abs(sum(reasons.values()) - 1) < 1e-9 and reasons["ok"] == out["raw_success"]
+    assert 0.0 <= out["raw_too_deep"] <= reasons["table"] + reasons["collision"]

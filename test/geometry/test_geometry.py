@@ -267,3 +267,23 @@ def test_random_rotations_torch_uniform(dtype):
     # Same seed, same samples.
     again = g.random_rotations_torch(5000, torch.Generator().manual_seed(SEED), dtype)
     assert torch.equal(R, again)
+
+
+def test_retreated_moves_against_the_approach_only():
+    from icgrasp_ros.geometry import gripper
+
+    rng = np.random.default_rng(0)
+    poses = np.tile(np.eye(4), (5, 1, 1))
+    poses[:, :3, :3] = g.random_rotations(5, rng)
+    poses[:, :3, 3] = rng.normal(size=(5, 3))
+    depths = np.array([0.0, 0.01, 0.02, -0.01, 0.03])
+    for d in (0.01, depths):
+        back = gripper.retreated(poses, d)
+        moved = np.einsum("gi,gi->g", back[:, :3, 3] - poses[:, :3, 3], poses[:, :3, 2])
+        np.testing.assert_allclose(moved, -np.broadcast_to(d, 5), atol=1e-12)
+        np.testing.assert_allclose(
+            np.linalg.norm(back[:, :3, 3] - poses[:, :3, 3], axis=1),
+            np.abs(np.broadcast_to(d, 5)),
+            atol=1e-12,
+        )
+        np.testing.assert_array_equal(back[:, :3, :3], poses[:, :3, :3])

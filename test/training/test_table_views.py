@@ -114,3 +114,24 @@ def test_edge_artefacts_reach_the_training_views(samples):
     assert first.cloud.shape != other.cloud.shape or not np.allclose(first.cloud, other.cloud)
     world = transform_points(other.pose, other.cloud)
     assert world[:, 2].min() > -0.005  # never under the table (2 mm depth noise aside)
+
+
+def test_a_table_clearance_keeps_only_grasps_that_far_above_the_table(samples):
+    clearance = 0.01
+    (s,) = samples
+    (kept,) = load_samples(
+        DATASET, [OBJECT], seed=0, progress=False, table=4, table_clearance=clearance
+    )
+    poses = np.tile(np.eye(4), (len(s.widths), 1, 1))
+    poses[:, :3, :3], poses[:, :3, 3] = s.rotations, s.positions
+    grazing = 0
+    for view, near in zip(s.table, kept.table):
+        np.testing.assert_array_equal(view.pose, near.pose)  # the same resting pose
+        assert not (near.allowed & ~view.allowed).any()  # a subset of the grasps above it
+        grazing += (view.allowed & ~near.allowed).sum()
+        lowered = view.pose.copy()
+        lowered[2, 3] -= clearance  # the object lowered: the table raised by the clearance
+        np.testing.assert_array_equal(
+            near.allowed, above_plane(lowered @ poses, s.widths, np.asarray(TABLE_PLANE))
+        )
+    assert grazing  # the clearance rules out grasps the table alone allows
