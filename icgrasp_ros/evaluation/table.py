@@ -188,7 +188,7 @@ def too_deep(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> np.nda
     out = np.zeros(len(poses), dtype=bool)
     for k, (T, w) in enumerate(zip(poses, widths)):
         if ex.collides(T, w):
-            backs = gripper.retreated(np.repeat(T[None], len(DEPTH_PROBES), 0), DEPTH_PROBES)
+            backs = (gripper.retreated(T[None], d)[0] for d in DEPTH_PROBES)
             out[k] = any(not ex.collides(B, w) for B in backs)
     return out
 
