@@ -1,41 +1,30 @@
 """What each hand-made stage of the planner adds where users are (``icgrasp bench stages``).
 
 The table evaluation (``evaluation.table``: objects at rest, one robot-camera view) with the
-whole planner and with one stage taken out at a time, on the same seeded scenes: the top-up
-batches (``plane_topup`` 0), the turn of grasps through the table (dropped instead), the
-clearance step's moves (the flow's grasps published unmoved, ranked as cleared), the learned
-success scorer (ranking by consensus and contact instead), and the flow alone (its first sample
-above the table, no clearance, no ranking).
+whole planner and with one stage's work taken out at a time, on the same seeded scenes: the
+``flow`` stage's top-up batches (``plane_topup`` 0) and its turn of grasps through the table
+(dropped instead), the ``clear`` stage's moves (the flow's grasps published unmoved, ranked as
+cleared), the ``score`` stage's success scorer (ranking by consensus and contact instead), and
+the flow alone (its first sample above the table, no clearance, no ranking). What each stage did
+in every variant comes from the plans' own traces (``planning.trace.summarise``): the grasps in
+and out per plan, the dropped and flagged by reason, and the median ms.
 """
 
 from __future__ import annotations
 
-from contextlib import contextmanager
-
 from icgrasp_ros.evaluation.table import evaluate_table
 from icgrasp_ros.planning.config import DEFAULTS
+from icgrasp_ros.planning.trace import summarise
 
-# key -> (row name, GraspPlanner options, with the success scorer)
+# key -> (row name, GraspPlanner options that take the work out)
 VARIANTS = {
-    "all": ("planner (all stages)", {}, True),
-    "topup": ("without top-up", {"topup": 0}, True),
-    "turn": ("without table turn", {"turn": False}, True),
-    "refine": ("without clearance moves", {"refine": False}, True),
-    "scorer": ("without success scorer", {}, False),
+    "all": ("planner (all stages)", {}),
+    "topup": ("without top-up", {"topup": 0}),
+    "turn": ("without table turn", {"turn": False}),
+    "refine": ("without clearance moves", {"refine": False}),
+    "scorer": ("without success scorer", {"use_scorer": False}),
 }
 FLOW_ONLY = "flow only (first sample above the table)"
-
-
-@contextmanager
-def _scorer(policy, keep: bool):
-    """The policy with its success scorer, or without it for the block."""
-    scorer = policy.success_scorer
-    if not keep:
-        policy.success_scorer = None
-    try:
-        yield policy
-    finally:
-        policy.success_scorer = scorer
 
 
 def bench_stages(
@@ -50,30 +39,32 @@ def bench_stages(
     sample_factor: int = DEFAULTS.sample_factor,
 ) -> dict:
     """One row per variant (module docstring; ``variants``: keys of VARIANTS, ValueError for
-    others): first-grasp, best-4 and published success and grasps published per scene; with
-    ``all``, also the flow-only row (the first grasp only). ``steps`` and ``sample_factor``:
-    the planner's, in every variant."""
+    others): first-grasp, best-4 and published success, grasps published per scene and the
+    per-stage trace summary; with ``all``, also the flow-only row (the first grasp only).
+    ``steps`` and ``sample_factor``: the planner's, in every variant."""
     unknown = set(variants) - set(VARIANTS)
     if unknown:
         raise ValueError(f"stage variants must be among {tuple(VARIANTS)}, got {sorted(unknown)}")
     rows = {}
-    for name, options, scorer in (VARIANTS[v] for v in variants):
-        with _scorer(policy, scorer):
-            r = evaluate_table(
-                policy,
-                names,
-                num_scenes,
-                num_grasps,
-                seed,
-                progress=progress,
-                planner_options={"sample_factor": sample_factor, **options},
-                steps=steps,
-            )
+    for name, options in (VARIANTS[v] for v in variants):
+        traces: list = []
+        r = evaluate_table(
+            policy,
+            names,
+            num_scenes,
+            num_grasps,
+            seed,
+            progress=progress,
+            planner_options={"sample_factor": sample_factor, **options},
+            steps=steps,
+            traces=traces,
+        )
         rows[name] = {
             k: r[k]
             for k in ("first_success", "top4_success", "published_success", "published_per_scene")
         }
-        if not options and scorer:
+        rows[name]["stages"] = summarise(traces)
+        if not options:
             rows[FLOW_ONLY] = {"first_success": r["raw_first_success"]}
     return {
         "scenes": num_scenes,
@@ -93,4 +84,20 @@ def markdown(result: dict) -> str:
     ]
     for name, r in result["rows"].items():
         lines.append(f"| {name} | " + " | ".join(cell(r.get(k)) for k in keys) + " |")
+    whole = result["rows"].get(VARIANTS["all"][0])
+    if whole:
+        lines += ["", stage_markdown(whole["stages"])]
+    return "\n".join(lines)
+
+
+def stage_markdown(stages: dict[str, dict]) -> str:
+    """A ``trace.summarise`` result as a Markdown table: per stage, grasps in and out per plan,
+    the dropped by reason and the median ms."""
+    reasons = lambda d: "; ".join(f"{k}: {v:.1f}" for k, v in d.items()) or "-"
+    lines = ["| stage | in | out | dropped per plan | ms (p50) |", "|---|---|---|---|---|"]
+    for name, r in stages.items():
+        lines.append(
+            f"| {name} | {r['grasps_in']:.1f} | {r['grasps_out']:.1f} | "
+            f"{reasons(r['dropped'])} | {r['ms_p50']:.1f} |"
+        )
     return "\n".join(lines)

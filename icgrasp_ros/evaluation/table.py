@@ -97,6 +97,7 @@ def evaluate_table(
     planner_options: dict | None = None,
     steps: int = DEFAULTS.flow_steps,
     view: RobotView = RobotView(),
+    traces: list | None = None,
 ) -> dict:
     """Raw, planner and antipodal success on ``num_scenes`` table scenes (module docstring);
     ``raw_first_success``: the first raw sample that stays above the table, what the flow gives
@@ -107,7 +108,8 @@ def evaluate_table(
     ``raw_reasons``: how the raw samples end (``RAW_REASONS``, shares summing to 1);
     ``raw_too_deep``: the share of raw samples that went too deep (``too_deep``). A plan
     that publishes nothing counts as a failed first grasp (``empty`` counts them); a view the
-    policy cannot use skips the scene with a warning (``skipped``)."""
+    policy cannot use skips the scene with a warning (``skipped``). ``traces``: a list the
+    planner's trace of every plan is appended to (``planning.trace``)."""
     from tqdm import tqdm
 
     planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
@@ -147,6 +149,8 @@ def evaluate_table(
         clear = np.flatnonzero(above_plane(*raw, PLANE))
         acc["raw_first"].append(bool(len(clear)) and raw_ok[clear[0]])
         plan = planner.plan(cloud, num_grasps, steps, scene.seed, PLANE)
+        if traces is not None:
+            traces.append(plan.trace)
         ok = _executed(ex, plan.poses, plan.widths)
         empty += not ok
         acc["first"].append(ok[0] if ok else False)

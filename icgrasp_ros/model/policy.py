@@ -115,19 +115,23 @@ class GraspPolicy(nn.Module):
         )
 
     # -- scenes -----------------------------------------------------------------------
-    def prepare(self, points: np.ndarray, rng: np.random.Generator) -> PreparedScene:
-        """Validate, subsample, centre and scale one cloud, and build its graph."""
-        centred, centroid = self._normalise(points, rng)
+    def prepare(
+        self, points: np.ndarray, rng: np.random.Generator, checked: bool = False
+    ) -> PreparedScene:
+        """Validate (unless ``checked``: ``validate_cloud`` already passed it), subsample,
+        centre and scale one cloud, and build its graph."""
+        centred, centroid = self._normalise(points, rng, checked)
         return PreparedScene(
             build_scene_graph([centred], self.config.num_points, self.config.level_sizes), centroid
         )
 
     def _normalise(
-        self, points: np.ndarray, rng: np.random.Generator
+        self, points: np.ndarray, rng: np.random.Generator, checked: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """Seeded random subset (order-based, so rigid motions commute with it), centred on its
-        centroid and scaled to network units. ValueError on unusable clouds."""
-        pts = validate_cloud(points)
+        centroid and scaled to network units. ValueError on unusable clouds (not checked again
+        if ``checked``)."""
+        pts = points if checked else validate_cloud(points)
         if len(pts) > self.config.num_points:
             pts = pts[np.sort(rng.choice(len(pts), self.config.num_points, replace=False))]
         centroid = pts.mean(0)
@@ -153,9 +157,11 @@ class GraspPolicy(nn.Module):
         )
 
     @torch.inference_mode()
-    def encode_cloud(self, points: np.ndarray, seed: int = 0) -> EncodedCloud:
-        """Validate, subsample (seeded), centre and encode one cloud."""
-        prepared = self.prepare(points, np.random.default_rng(seed))
+    def encode_cloud(
+        self, points: np.ndarray, seed: int = 0, checked: bool = False
+    ) -> EncodedCloud:
+        """Validate (unless ``checked``), subsample (seeded), centre and encode one cloud."""
+        prepared = self.prepare(points, np.random.default_rng(seed), checked)
         return EncodedCloud(self.encode_scene(prepared.graph), prepared.centroid)
 
     @torch.inference_mode()

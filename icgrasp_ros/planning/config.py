@@ -43,15 +43,8 @@ def param(
     length: int | None = None,
 ) -> Any:
     """A dataclass field with the metadata a ROS parameter declaration needs."""
-    meta = dict(
-        description=description,
-        lo=lo,
-        hi=hi,
-        choices=choices,
-        unit=unit,
-        read_only=read_only,
-        length=length,
-    )
+    meta = dict(description=description, lo=lo, hi=hi, choices=choices, unit=unit)
+    meta.update(read_only=read_only, length=length)
     return field(default=default, metadata=meta)
 
 
@@ -259,6 +252,23 @@ class PlannerConfig:
 DEFAULTS = PlannerConfig()
 FIELDS = {f.name: f for f in fields(PlannerConfig)}
 POSES = ("camera_pose", "ee_offset")  # x, y, z, qx, qy, qz, qw
+# parameter -> GraspPlanner attribute: the planner is built with these and, in the node,
+# changed in place when the parameter is set
+PLANNER_ATTRIBUTES = {
+    "context_size": "context_size",
+    "context_selection": "selection",
+    "context_ranking": "rank_by_context",
+    "context_transfer": "transfer_t",
+    "plane_topup": "topup",
+    "explore_factor": "explore_factor",
+    "sample_factor": "sample_factor",
+    "steer_factor": "steer_factor",
+    "steer_rounds": "steer_rounds",
+    "steer_restart_t": "steer_restart_t",
+    "steer_seeds": "steer_seeds",
+    "flow_sampler": "sampler",
+    "max_width": "max_width",
+}
 
 
 def check(name: str, value: Any) -> None:

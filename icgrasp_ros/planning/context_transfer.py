@@ -66,10 +66,12 @@ def transfer_grasps(
     seed: int = 0,
     feasible: Feasible | None = None,
     up: np.ndarray | None = None,
+    checked: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
     ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``
-    and ``up``, as on a support) and carried (``carry_grasps``, with ``feasible`` if given).
+    and ``up``, as on a support; ``cloud`` validated unless ``checked``) and carried
+    (``carry_grasps``, with ``feasible`` if given).
     Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
     chosen = list(transferred_entries(len(entry_clouds)))
     if not chosen:
@@ -83,6 +85,7 @@ def transfer_grasps(
         np.asarray(widths)[chosen],
         feasible,
         up,
+        checked,
     )
     return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)
 
@@ -93,11 +96,13 @@ def transfer_start(
     seed: int,
     transfer_t: float,
     support_plane: np.ndarray | None = None,
+    checked: bool = False,
 ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
     """The grasps the planner's flow starts on and its start time: the chosen successes carried
     onto ``points`` (``transfer_grasps``) at ``transfer_t``, turned off the support plane
     (a, b, c, d) if given; if none can be, all of them at FALLBACK_T; None (pure noise) without
-    a context or with ``transfer_t`` 0."""
+    a context or with ``transfer_t`` 0. ``checked``: ``points`` already passed
+    ``validate_cloud``."""
     if not chosen or transfer_t <= 0:
         return None, transfer_t
     feasible = (
@@ -111,6 +116,7 @@ def transfer_start(
         seed,
         feasible,
         None if support_plane is None else support_plane[:3],
+        checked,
     )
     if support_plane is None:
         return carried, transfer_t

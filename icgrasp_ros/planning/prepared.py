@@ -90,9 +90,14 @@ def principal_frame(points: np.ndarray, rng: np.random.Generator) -> tuple[np.nd
 
 
 def prepare_target(
-    target: np.ndarray, rng: np.random.Generator, up: np.ndarray | None = None
+    target: np.ndarray,
+    rng: np.random.Generator,
+    up: np.ndarray | None = None,
+    checked: bool = False,
 ) -> Target:
-    target = validate_cloud(target)
+    """The current cloud prepared once for any number of sources (validated unless
+    ``checked``: ``validate_cloud`` already passed it)."""
+    target = target if checked else validate_cloud(target)
     c, axes = principal_frame(target, rng)
     local = (target - c) @ axes
     return Target(

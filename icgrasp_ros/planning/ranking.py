@@ -98,9 +98,6 @@ def sample_above_plane(
     return np.concatenate(kept_p), np.concatenate(kept_w), dropped
 
 
-# (poses, widths, cues) -> P(success)
-
-
 def clear_against_cloud(
     points: np.ndarray,
     poses: np.ndarray,
@@ -122,6 +119,30 @@ def scorer_of(policy, encoded: EncodedCloud) -> SuccessOf | None:
     return lambda poses, widths, cues: policy.success_probability(encoded, poses, widths, cues)
 
 
+def combined_scores(
+    refined: Refined,
+    cues: np.ndarray,
+    affinity_of: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    success_of: SuccessOf | None = None,
+    held: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N,) scores of cleared grasps (module docstring): ``success_of(poses, widths, cues)`` if
+    given, else consensus and contact; with ``affinity_of(poses, widths)`` averaged with the
+    affinity; minus 1 where not clear, plus 1 where the mask ``held`` is set and it is clear."""
+    contact, consensus = cues[:, 0], cues[:, 2]
+    success = (
+        success_of(refined.poses, refined.widths, cues)
+        if success_of is not None and len(cues)
+        else None
+    )
+    if affinity_of is not None and len(refined.poses):
+        support = success if success is not None else consensus
+        scores = 0.5 * (support + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
+    else:
+        scores = success if success is not None else 0.5 * (consensus + contact)
+    return scores - (~refined.clear) + (refined.clear & held if held is not None else 0)
+
+
 def rank_against_cloud(
     points: np.ndarray,
     poses: np.ndarray,
@@ -134,23 +155,11 @@ def rank_against_cloud(
     refine: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Clear grasps against (a seeded subset of) the cloud, above ``plane`` if given, and sort
-    them best first by score (module docstring; with ``affinity_of(poses, widths)`` of the
-    cleared grasps if given, else ``success_of`` if given; plus 1 where the mask ``held`` is set
-    and the grasp is clear). Returns poses, widths, scores and the clear mask, in that order:
-    the grasps as cleared, or with ``refine`` False as given (scored as cleared)."""
+    them best first by ``combined_scores``. Returns poses, widths, scores and the clear mask, in
+    that order: the grasps as cleared, or with ``refine`` False as given (scored as cleared).
+    The planner runs the same steps as its ``clear``, ``score`` and ``rank`` stages."""
     refined, cues = clear_against_cloud(points, poses, widths, seed, plane)
-    contact, consensus = cues[:, 0], cues[:, 2]
-    success = (
-        success_of(refined.poses, refined.widths, cues)
-        if success_of is not None and len(cues)
-        else None
-    )
-    if affinity_of is not None and len(refined.poses):
-        support = success if success is not None else consensus
-        scores = 0.5 * (support + 0.5 * (1.0 + affinity_of(refined.poses, refined.widths)))
-    else:
-        scores = success if success is not None else 0.5 * (consensus + contact)
-    scores = scores - (~refined.clear) + (refined.clear & held if held is not None else 0)
+    scores = combined_scores(refined, cues, affinity_of, success_of, held)
     order = np.argsort(-scores, kind="stable")
     out = (refined.poses, refined.widths) if refine else (poses, widths)
     return out[0][order], out[1][order], scores[order], refined.clear[order]
@@ -169,12 +178,10 @@ def held_in_place(carried: np.ndarray, stored: np.ndarray) -> np.ndarray:
     return ((shift <= HELD_TOLERANCE[0]) & (turn <= HELD_TOLERANCE[1])).any(1)
 
 
-def spread_out(
-    poses: np.ndarray, widths: np.ndarray, scores: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ranked grasps with the score of each clear one (score ≥ 0) whose fingertip centre lies
-    within SPREAD_RADIUS of a better-ranked clear grasp whose score was not halved, halved; best
-    first again: the first grasps executed lie apart."""
+def spread_out(poses: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ranked grasps' scores with that of each clear one (score ≥ 0) whose fingertip centre lies
+    within SPREAD_RADIUS of a better-ranked clear grasp whose score was not halved, halved; and
+    the order that puts them best first again: the first grasps executed lie apart."""
     tcp = gripper.tcp_positions(poses)
     leaders: list[int] = []
     scores = scores.copy()
@@ -183,5 +190,4 @@ def spread_out(
             scores[i] *= 0.5
         else:
             leaders.append(i)
-    order = np.argsort(-scores, kind="stable")
-    return poses[order], widths[order], scores[order]
+    return scores, np.argsort(-scores, kind="stable")

@@ -288,13 +288,15 @@ def register_entries(
     widths: np.ndarray | None = None,
     feasible: Feasible | None = None,
     up: np.ndarray | None = None,
+    checked: bool = False,
 ) -> list[Registration]:
-    """Each entry's cloud registered onto ``cloud`` (prepared once) with its grasp's fingertip
+    """Each entry's cloud registered onto ``cloud`` (prepared once; validated unless ``checked``)
+    with its grasp's fingertip
     centre as the focus; entry i draws its subsets from seed (seed, ``index[i]``). With
     ``feasible`` (and the grasps' ``widths``) the object rests on a support (``_register_batch``);
     with the support's normal ``up`` (all clouds in one frame, the camera above the support),
     a point one view could not have seen is no evidence against a motion (``unseen_capped``)."""
-    target = prepare_target(cloud, np.random.default_rng(seed), up)
+    target = prepare_target(cloud, np.random.default_rng(seed), up, checked)
     index = list(range(len(entry_clouds))) if index is None else index
     keeps = (
         None

@@ -4,7 +4,8 @@
 planning frame, moves it there, crops and segments it (``geometry.segmentation``) and bounds its
 size; the grasps are then planned, and published, in the planning frame. ``for_link`` and
 ``from_link`` map the planner's gripper poses onto the user's gripper link and back
-(``geometry.end_effector``), and ``within_stroke`` drops grasps wider than the gripper opens.
+(``geometry.end_effector``); the planner's ``stroke`` stage drops grasps wider than the gripper
+opens.
 """
 
 from __future__ import annotations
@@ -76,8 +77,3 @@ def for_link(poses: np.ndarray, config: PlannerConfig) -> np.ndarray:
 def from_link(pose: np.ndarray, config: PlannerConfig) -> np.ndarray:
     """A pose of the user's link (4, 4) as the planner's gripper-frame pose."""
     return end_effector.from_link(pose, link_offset(config))
-
-
-def within_stroke(widths: np.ndarray, config: PlannerConfig) -> np.ndarray:
-    """(K,) mask of the grasps the user's gripper can open to (``max_width``)."""
-    return np.asarray(widths) <= config.max_width + 1e-9

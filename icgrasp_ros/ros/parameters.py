@@ -5,23 +5,8 @@ from __future__ import annotations
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
-from icgrasp_ros.planning.config import FIELDS, PlannerConfig
-
-# parameter -> GraspPlanner attribute, changed in place when the parameter is set
-PLANNER_ATTRIBUTES = {
-    "context_size": "context_size",
-    "context_selection": "selection",
-    "context_ranking": "rank_by_context",
-    "context_transfer": "transfer_t",
-    "plane_topup": "topup",
-    "explore_factor": "explore_factor",
-    "sample_factor": "sample_factor",
-    "steer_factor": "steer_factor",
-    "steer_rounds": "steer_rounds",
-    "steer_restart_t": "steer_restart_t",
-    "steer_seeds": "steer_seeds",
-    "flow_sampler": "sampler",
-}
+# PLANNER_ATTRIBUTES is re-exported: the planner node reads parameters.PLANNER_ATTRIBUTES
+from icgrasp_ros.planning.config import FIELDS, PLANNER_ATTRIBUTES, PlannerConfig  # noqa: F401
 
 
 def descriptor(name: str) -> ParameterDescriptor:

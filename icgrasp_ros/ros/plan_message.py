@@ -6,15 +6,21 @@ in the header's frame), ``width`` the opening in metres, ``score`` the planner's
 ``id`` (uint32) the grasp's id, which ``grasp_outcome`` names. The header is the plan's:
 the planning frame and the stamp of the cloud it was planned on. RViz shows it as points at
 the grasps; ``message_filters`` and late subscribers get poses, widths, scores and ids together.
+The plan's trace goes out beside it as JSON text (``trace_json``) and in the diagnostics
+(``stage_values``).
 """
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+from diagnostic_msgs.msg import KeyValue
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Header
 
 from icgrasp_ros.geometry import make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
+from icgrasp_ros.planning.trace import PlanTrace
 
 FLOAT_FIELDS = ("x", "y", "z", "qx", "qy", "qz", "qw", "width", "score")
 DTYPE = np.dtype([(name, "<f4") for name in FLOAT_FIELDS] + [("id", "<u4")])
@@ -65,3 +71,24 @@ def cloud_to_plan(msg: PointCloud2) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     xyz = np.stack([rows[n] for n in "xyz"], axis=1).astype(float)
     poses = make_pose(quat_xyzw_to_matrix(quats), xyz) if len(rows) else np.zeros((0, 4, 4))
     return poses, rows["width"].astype(float), rows["score"].astype(float), rows["id"].copy()
+
+
+def trace_json(trace: PlanTrace, header: Header) -> str:
+    """The plan's trace as the JSON text of ``~/plan_trace``: the plan's frame and cloud stamp,
+    and per stage its name, grasps in and out, dropped and flagged by reason, and ms."""
+    stamp = header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+    return json.dumps({"frame_id": header.frame_id, "stamp_ns": stamp, "stages": trace.as_dicts()})
+
+
+def stage_values(trace: PlanTrace | None) -> list[KeyValue]:
+    """Diagnostic values of the last plan's stages, one per stage (none before a plan):
+    ``stage.NAME`` = ``in/out dropped ms``."""
+    if trace is None:
+        return []
+    return [
+        KeyValue(
+            key=f"stage.{r.name}",
+            value=f"{r.grasps_in}/{r.grasps_out} dropped {sum(r.dropped.values())} {r.ms:.1f} ms",
+        )
+        for r in trace.stages
+    ]

@@ -22,7 +22,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Float32MultiArray, Header
+from std_msgs.msg import Float32MultiArray, Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -33,6 +33,7 @@ from icgrasp_ros.planning.config import FIELDS, check
 from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.learned_steering import shipped_steering
 from icgrasp_ros.planning.planner import GraspPlanner
+from icgrasp_ros.planning.trace import PlanTrace
 from icgrasp_ros.ros import parameters
 from icgrasp_ros.ros.conversions import (
     cloud_to_xyz,
@@ -47,7 +48,7 @@ from icgrasp_ros.ros.conversions import (
 from icgrasp_ros.ros.entry import spin_node
 from icgrasp_ros.ros.frames import FrameResolver
 from icgrasp_ros.ros.outcomes import OutcomeInputs, PlanHistory
-from icgrasp_ros.ros.plan_message import plan_to_cloud
+from icgrasp_ros.ros.plan_message import plan_to_cloud, stage_values, trace_json
 
 WARN_EVERY = 5.0  # s between repeats of one kind of warning
 
@@ -63,6 +64,7 @@ class PlannerNode(Node):
         self.outcomes = 0  # outcome messages handled (stored or rejected)
         self.last_latency_ms = float("nan")
         self.last_context_size = 0
+        self.last_trace: PlanTrace | None = None
         self.last_cloud_time = time.monotonic()
         self.latest_cloud: tuple[Header, np.ndarray, np.ndarray | None] | None = None
         self.model_error = ""
@@ -99,6 +101,7 @@ class PlannerNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, "grasps/markers", 10)
         self.pub_plan = self.create_publisher(PointCloud2, "grasps/plan", latched)
         self.pub_planned_cloud = self.create_publisher(PointCloud2, "~/planned_cloud", latched)
+        self.pub_trace = self.create_publisher(String, "~/plan_trace", latched)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/plan", self._srv_plan)
         self.create_service(Trigger, "~/clear_context", self._srv_clear)
@@ -228,14 +231,15 @@ class PlannerNode(Node):
             result = self.planner.plan(
                 points, config.num_grasps, config.flow_steps, config.seed + self.plans, plane
             )
-            keep = scene.within_stroke(result.widths, config)
-            poses, widths, scores = result.poses[keep], result.widths[keep], result.scores[keep]
+            poses, widths, scores = result.poses, result.widths, result.scores
             link = scene.for_link(poses, config)
         except ValueError as err:
             self._reject("cloud", str(err))
             return f"rejected: {err}"
         self.plans += 1
         self.last_latency_ms, self.last_context_size = result.latency_ms, result.context_size
+        self.last_trace = result.trace
+        self.pub_trace.publish(String(data=trace_json(result.trace, header)))
         ids = self.history.add(stamp_ns(header), header.frame_id, poses, widths)
         self.pub_widths.publish(floats(widths))
         self.pub_scores.publish(floats(scores))
@@ -279,6 +283,7 @@ class PlannerNode(Node):
             KeyValue(key="plans", value=str(self.plans)),
             KeyValue(key="seconds_since_cloud", value=f"{silent:.1f}"),
             KeyValue(key="context_db", value=str(self.planner.store.path or "memory")),
+            *stage_values(self.last_trace),
         ]
         arr = DiagnosticArray(status=[status])
         arr.header.stamp = self.get_clock().now().to_msg()

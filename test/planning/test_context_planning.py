@@ -131,19 +131,17 @@ def test_too_few_grasps_above_the_support_plane_are_topped_up_with_new_seeds():
 def test_spread_out_halves_a_grasp_next_to_a_better_one():
     tcp = np.array([[0.0, 0, 0], [0.01, 0, 0], [0.10, 0, 0], [0.005, 0, 0]])
     poses = make_pose(np.tile(np.eye(3), (4, 1, 1)), tcp - [0.0, 0.0, gripper.TCP_Z])
-    out, widths, scores = spread_out(poses, np.arange(4.0), np.array([0.9, 0.8, 0.5, -0.2]))
+    scores, order = spread_out(poses, np.array([0.9, 0.8, 0.5, -0.2]))
     # the near copy behind the distinct grasp; not clear stays last
-    assert list(widths) == [0, 2, 1, 3]
-    np.testing.assert_allclose(scores, [0.9, 0.5, 0.4, -0.2])
-    np.testing.assert_allclose(out, poses[[0, 2, 1, 3]])
+    assert list(order) == [0, 2, 1, 3]
+    np.testing.assert_allclose(scores[order], [0.9, 0.5, 0.4, -0.2])
 
 
 def test_the_planner_explores_away_from_failures_until_a_success_is_stored(policy, cloud):
     explore = stored_planner(policy, cloud, 0, failures=3, explore_factor=1)
-    assert explore._exploring([]) and not stored_planner(policy, cloud, 0)._exploring([])
-    assert not stored_planner(policy, cloud, 0, failures=3, context_size=0)._exploring([])
-    with_success = stored_planner(policy, cloud, 1, failures=3)
-    assert not with_success._exploring(with_success.context()[0])
+    assert explore.exploring() and not stored_planner(policy, cloud, 0).exploring()
+    assert not stored_planner(policy, cloud, 0, failures=3, context_size=0).exploring()
+    assert not stored_planner(policy, cloud, 1, failures=3).exploring()
     away = explore.plan(cloud, 16, steps=3, seed=0)
     none = stored_planner(policy, cloud, 0).plan(cloud, 16, steps=3, seed=0)
     np.testing.assert_allclose(np.sort(none.widths), np.sort(away.widths))  # the same grasps,

@@ -16,7 +16,9 @@ def _encoded_points(margin: float, plane: np.ndarray | None) -> list[np.ndarray]
     policy = GraspPolicy(tiny_config(flow_steps=2, support_margin=margin)).eval()
     seen = []
     encode = policy.encode_cloud
-    policy.encode_cloud = lambda points, seed=0: seen.append(points) or encode(points, seed)
+    policy.encode_cloud = lambda points, seed=0, **kw: (
+        seen.append(points) or encode(points, seed, **kw)
+    )
     cloud = np.random.default_rng(0).uniform([-0.03, -0.03, 0.0], [0.03, 0.03, 0.06], (300, 3))
     GraspPlanner(policy, ContextStore(None), learned_steering=False).plan(cloud, 4, 2, 0, plane)
     return seen

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from ros_helpers import box_cloud, header, spin_until
 from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Float32MultiArray, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
@@ -103,6 +106,29 @@ def test_cloud_in_gives_grasps_widths_scores_markers(rig):
     assert np.linalg.norm(pos - box_cloud().mean(0), axis=1).max() < 1.0
     markers = probe.got["markers"][-1].markers
     assert len(markers) == 7 and all(m.header.frame_id == "world" for m in markers[1:])
+
+
+def test_the_last_plans_trace_is_latched_and_its_stages_are_in_the_diagnostics(rig):
+    planner, probe, ex = rig
+    assert send_cloud(probe, ex, xyz_to_cloud(box_cloud(), header(sec=7)))
+    traces, diagnostics = [], []
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    # subscribed after the plan: transient local hands over the last one
+    probe.node.create_subscription(
+        String, "/icgrasp_planner/plan_trace", lambda m: traces.append(m), latched
+    )
+    probe.node.create_subscription(
+        DiagnosticArray, "/diagnostics", lambda m: diagnostics.append(m), 10
+    )
+    assert spin_until(ex, lambda: traces and diagnostics, timeout=5.0)
+    trace = json.loads(traces[-1].data)
+    assert trace["frame_id"] == "world" and trace["stamp_ns"] == 7_000_000_000
+    stages = trace["stages"]
+    assert [s["name"] for s in stages][:4] == ["scene", "context", "encode", "transfer"]
+    assert all(s["grasps_in"] == s["grasps_out"] + sum(s["dropped"].values()) for s in stages)
+    assert stages[-1]["grasps_out"] == len(probe.got["grasps"][-1].poses)
+    values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+    assert values["stage.select"].startswith(f"{stages[-2]['grasps_in']}/")
 
 
 def success_at(T: np.ndarray, sec: int, frame: str = "world") -> PoseStamped:
