@@ -30,17 +30,24 @@ setup(
         "tqdm>=4.60",
         "matplotlib>=3.7",
         "pyyaml>=5",
+        # cloud files: icgrasp plan reads .ply and .pcd
+        "plyfile>=1.0",
+        "pypcd4>=1.0",
     ],
     extras_require={
-        # e3nn: the reference the equivariant layer is tested and benchmarked against
+        # e3nn: the reference the equivariant layer is tested and benchmarked against; viser:
+        # the view's server is tested too
         "test": [
             "pytest>=7",
             "colcon-common-extensions",
             "ros-jazzy-ament-package",
             "e3nn>=0.5",
             "ruff>=0.6",
+            "viser>=1.1",
         ],
         "bench": ["e3nn>=0.5"],
+        # icgrasp plan --view: the plan in the browser
+        "view": ["viser>=1.1"],
         "data": ["pybullet>=3.2"],
     },
     zip_safe=True,

@@ -309,6 +309,9 @@ def build_parser() -> argparse.ArgumentParser:
     experiment_arguments(si)
     si.set_defaults(func=_emitting("icgrasp_ros.ros.experiment"))
 
+    from icgrasp_ros.cli.plan import add_plan_parser
+
+    add_plan_parser(sub)
     add_bench_parser(sub)
     return parser
 

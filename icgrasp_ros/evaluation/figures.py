@@ -70,8 +70,7 @@ def _draw_grasps(
     ax, poses: np.ndarray, widths: np.ndarray, hits: np.ndarray, top_k: int = 4
 ) -> None:
     """Grasps best first; the ``top_k`` a robot would run drawn bold."""
-    for i, (T, w, h) in enumerate(zip(poses, widths, hits)):
-        seg = gripper.skeleton_segments(w) @ T[:3, :3].T + T[:3, 3]
+    for i, (seg, h) in enumerate(zip(gripper.posed_segments(poses, widths), hits)):
         for a, b in seg:
             ax.plot(
                 *zip(a, b), color="tab:green" if h else "tab:orange", lw=2.2 if i < top_k else 0.6

@@ -140,6 +140,15 @@ def skeleton_segments(width: float) -> np.ndarray:
     )
 
 
+def posed_segments(poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Line segments (K, 4, 2, 3) of grippers at base poses (K, 4, 4) opened to ``widths``
+    (K,) in metres, in the poses' frame (``skeleton_segments`` moved by each pose)."""
+    # the skeleton's x is ±width/2 and nothing else depends on the width
+    local = np.repeat(skeleton_segments(1.0)[None], len(poses), axis=0)
+    local[..., 0] *= np.asarray(widths, dtype=float)[:, None, None]
+    return np.einsum("kij,ksej->ksei", poses[:, :3, :3], local) + poses[:, None, None, :3, 3]
+
+
 def box_corners(width: np.ndarray | float) -> np.ndarray:
     """Corners (..., 24, 3) of the palm and both fingers opened to ``width`` (a scalar or one per
     leading index), gripper frame."""

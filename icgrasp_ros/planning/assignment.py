@@ -1,10 +1,11 @@
-"""``NAME=VALUE`` planner settings from a command line (``icgrasp demo -p``), typed and checked
-against ``PlannerConfig``."""
+"""Planner settings from a command line (``NAME=VALUE``, ``icgrasp demo -p``) or a ROS 2
+parameter file (``--params-file``), typed and checked against ``PlannerConfig``."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import yaml
@@ -12,6 +13,10 @@ import yaml
 from icgrasp_ros.planning.config import FIELDS, check
 
 BOOLS = {"true": True, "false": False}
+# the sections of a parameter file the planner node (named icgrasp_planner) takes
+NODE_KEYS = ("/**", "icgrasp_planner", "/icgrasp_planner")
+# parameters every ROS node has, which say nothing about planning
+ROS_PARAMETERS = {"use_sim_time", "qos_overrides"}
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:
@@ -42,6 +47,56 @@ def argument_type(name: str | None = None) -> Callable[[str], Any]:
             raise argparse.ArgumentTypeError(str(err)) from err
 
     return parse
+
+
+def read_params_file(path: str | Path) -> dict[str, Any]:
+    """The planner parameters of a ROS 2 parameter file as the planner node takes it: the
+    ``ros__parameters`` of its ``/**`` and ``icgrasp_planner`` sections, a later section over an
+    earlier one, as name -> value of the parameter's type (lists as tuples), each checked
+    (``config.check``). ValueError naming the file: unreadable, no planner section, unknown
+    names (all of them), a value of another type or out of range."""
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise ValueError(f"{path}: not a readable parameter file ({err})") from err
+    sections = [doc[key] for key in doc if key in NODE_KEYS] if isinstance(doc, dict) else []
+    if not sections:
+        raise ValueError(f"{path}: no section for the planner ({', '.join(NODE_KEYS)})")
+    params: dict[str, Any] = {}
+    for section in sections:
+        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+            raise ValueError(f"{path}: a node's section needs a ros__parameters mapping")
+        params.update(section["ros__parameters"])
+    unknown = sorted(set(params) - set(FIELDS) - ROS_PARAMETERS)
+    if unknown:
+        raise ValueError(f"{path}: unknown planner parameters: {', '.join(unknown)}")
+    try:
+        return {k: _from_yaml(k, v) for k, v in params.items() if k not in ROS_PARAMETERS}
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from err
+
+
+def _from_yaml(name: str, value: Any) -> Any:
+    """A parameter file's ``value`` (as YAML read it) as parameter ``name``'s type, checked; an
+    integer is taken for a float."""
+    kind = FIELDS[name].type
+    number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    typed = None
+    if kind == "bool" and isinstance(value, bool) or kind == "str" and isinstance(value, str):
+        typed = value
+    elif kind == "int" and number and isinstance(value, int):
+        typed = value
+    elif kind == "float" and number:
+        typed = float(value)
+    elif kind.startswith("tuple") and isinstance(value, list):
+        try:
+            typed = tuple(_number(v) for v in value)
+        except (TypeError, ValueError):
+            pass
+    if typed is None:
+        raise ValueError(f"{name} takes {kind} values, got {value!r}")
+    check(name, typed)
+    return typed
 
 
 def _typed(kind: str, raw: str) -> Any:

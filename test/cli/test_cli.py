@@ -23,6 +23,7 @@ COMMANDS = [
     "eval",
     "demo",
     "experiment self-improve",
+    "plan",
     "train-steering",
     "bench sim",
     "bench layers",
