@@ -21,7 +21,7 @@ from icgrasp_ros.cli.common import emit_json
 from icgrasp_ros.geometry import matrix_to_quat_xyzw
 from icgrasp_ros.io import read_cloud
 from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
-from icgrasp_ros.planning.assignment import argument_type, read_params_file
+from icgrasp_ros.planning.assignment import add_param_argument, read_params_file
 from icgrasp_ros.planning.config import DEFAULTS, PlannerConfig
 
 if TYPE_CHECKING:  # planning.cell loads the planner: imported when a plan is made
@@ -49,14 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="the planner node's ROS 2 parameter file (as config/planner.yaml)",
     )
-    parser.add_argument(
-        "-p",
-        "--param",
-        action="append",
-        default=[],
-        type=argument_type(),
-        metavar="NAME=VALUE",
-        help="a planner parameter (docs/configuration.md), over the file's; repeatable",
+    add_param_argument(
+        parser, "a planner parameter (docs/configuration.md), over the file's; repeatable"
     )
     parser.add_argument(
         "--camera-pose",

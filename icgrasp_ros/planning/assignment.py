@@ -49,6 +49,20 @@ def argument_type(name: str | None = None) -> Callable[[str], Any]:
     return parse
 
 
+def add_param_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """The repeatable ``-p/--param NAME=VALUE`` option (``argument_type``), collected in
+    ``args.param`` as (name, value) pairs."""
+    parser.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        type=argument_type(),
+        metavar="NAME=VALUE",
+        help=help,
+    )
+
+
 def read_params_file(path: str | Path) -> dict[str, Any]:
     """The planner parameters of a ROS 2 parameter file as the planner node takes it: the
     ``ros__parameters`` of its ``/**`` and ``icgrasp_planner`` sections, a later section over an

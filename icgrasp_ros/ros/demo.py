@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict
 
-from icgrasp_ros.planning.assignment import argument_type
+from icgrasp_ros.planning.assignment import add_param_argument
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
 HEADER = (
@@ -30,15 +30,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--context-db", default="", help="SQLite context file (empty: memory, a fresh start)"
     )
-    parser.add_argument(
-        "-p",
-        "--param",
-        action="append",
-        default=[],
-        type=argument_type(),
-        metavar="NAME=VALUE",
-        help="a planner parameter (docs/configuration.md; NAME:=VALUE as ros2 run takes it "
-        "works too); repeatable",
+    add_param_argument(
+        parser,
+        "a planner parameter (docs/configuration.md; NAME:=VALUE as ros2 run takes it works "
+        "too); repeatable",
     )
     add_loop_arguments(parser)
 
