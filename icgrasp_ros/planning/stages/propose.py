@@ -47,7 +47,8 @@ class Transfer:
 @dataclass(frozen=True)
 class Draw:
     """One batch of ``count`` flow samples on the encoded scene, through the support plane's
-    turn and top-up; returns poses, widths and how many it dropped."""
+    turn and top-up; returns the poses and widths kept, and counts in ``record`` the samples it
+    made and those it dropped through the plane."""
 
     policy: object
     sampler: str
@@ -57,11 +58,12 @@ class Draw:
     def __call__(
         self,
         state: PlanState,
+        record: StageRecord,
         count: int,
         start: tuple[np.ndarray, np.ndarray] | None,
         start_t: float,
         seed: int,
-    ) -> tuple[np.ndarray, np.ndarray, int]:
+    ) -> tuple[np.ndarray, np.ndarray]:
         scene = state.scene
         sample = lambda s: self.policy.plan(
             scene.seen,
@@ -74,9 +76,12 @@ class Draw:
             start_t=start_t,
             sampler=self.sampler,
         )
-        return sample_above_plane(
+        poses, widths, dropped = sample_above_plane(
             scene.points, sample, count, seed, scene.plane, self.topup, self.turn
         )
+        record.add(len(widths) + dropped)
+        record.drop(THROUGH_PLANE, dropped)
+        return poses, widths
 
 
 @dataclass(frozen=True)
@@ -95,12 +100,9 @@ class Flow:
         factor = max(self.sample_factor, self.explore_factor if state.exploring else 1)
         factor *= self.steer_factor if state.steering is not None else 1
         state.batch = state.scene.num_grasps * factor
-        poses, widths, dropped = self.draw(
-            state, state.batch, state.start, state.start_t, state.scene.seed
+        state.poses, state.widths = self.draw(
+            state, record, state.batch, state.start, state.start_t, state.scene.seed
         )
-        record.add(len(widths) + dropped)
-        record.drop(THROUGH_PLANE, dropped)
-        state.poses, state.widths = poses, widths
 
 
 @dataclass(frozen=True)
@@ -123,10 +125,7 @@ class Steer:
 
         def regenerate(best: tuple[np.ndarray, np.ndarray], r: int):
             seed = scene.seed + STEER_SEED_STRIDE * r
-            poses, widths, dropped = self.draw(state, state.batch, best, self.restart_t, seed)
-            record.add(len(widths) + dropped)
-            record.drop(THROUGH_PLANE, dropped)
-            return poses, widths
+            return self.draw(state, record, state.batch, best, self.restart_t, seed)
 
         poses, widths = resample(
             self.draw.policy,
@@ -155,7 +154,6 @@ class Hold:
     def __call__(self, state: PlanState, record: StageRecord) -> None:
         start, plane = state.start, state.scene.plane
         if start is None or plane is None:
-            state.held = np.zeros(len(state.widths), dtype=bool)
             return
         held = held_in_place(start[0], np.stack([e.pose for e in state.chosen]))
         poses, widths = start[0][held], start[1][held]

@@ -39,11 +39,9 @@ class Score:
     name: str = "score"
 
     def __call__(self, state: PlanState, record: StageRecord) -> None:
-        refined = state.refined
-        held = state.held if state.held.shape == refined.clear.shape else None
         success_of = scorer_of(self.policy, state.encoded) if self.use_scorer else None
         state.scores = combined_scores(
-            refined, state.cues, self._affinity(state), success_of, held
+            state.refined, state.cues, self._affinity(state), success_of, state.held
         )
 
     def _affinity(self, state: PlanState) -> Affinity | None:

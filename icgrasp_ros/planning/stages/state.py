@@ -42,8 +42,9 @@ class PlanState:
     """The scene, what the context and encoding stages found, and the current grasps.
 
     ``poses``/``widths`` are the grasps as they stand after the last stage; ``held`` (N,) marks
-    stored successes planned again where they held; ``refined`` and ``cues`` are the clearance
-    step's view of the grasps, ``scores`` (N,) their scores once scored."""
+    stored successes planned again where they held (None: the ``hold`` stage added none);
+    ``refined`` and ``cues`` are the clearance step's view of the grasps, ``scores`` (N,) their
+    scores once scored."""
 
     scene: Scene
     chosen: list[ContextEntry] = field(default_factory=list)
@@ -56,7 +57,7 @@ class PlanState:
     batch: int = 0  # flow samples per batch
     poses: np.ndarray = field(default_factory=_no_poses)
     widths: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    held: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    held: np.ndarray | None = None
     refined: Refined | None = None
     cues: np.ndarray | None = None
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
