@@ -5,7 +5,8 @@ it (no ROS here).
 planning frame, cropped and segmented (``scene.object_cloud``), planned on by a planner with the
 config's settings (its ``stroke`` stage drops grasps wider than ``max_width``) and the grasps
 are mapped onto the user's gripper link (``scene.for_link``). ``make_planner`` and
-``plan_cloud`` are its two halves, for a caller that keeps one planner across clouds.
+``plan_cloud`` are its two halves, for a caller that keeps one planner across clouds (the
+planner node builds its planner with ``planner_settings`` and plans with ``plan_cloud``).
 """
 
 from __future__ import annotations
@@ -47,6 +48,11 @@ class CellPlan:
         return self.result.scores
 
 
+def planner_settings(config: PlannerConfig) -> dict:
+    """``GraspPlanner`` keyword arguments of ``config`` (``PLANNER_ATTRIBUTES``)."""
+    return {attr: getattr(config, name) for name, attr in PLANNER_ATTRIBUTES.items()}
+
+
 def make_planner(config: PlannerConfig, policy: GraspPolicy | None = None) -> GraspPlanner:
     """A planner with ``config``'s settings and an empty in-memory context; ``policy`` defaults
     to ``config.checkpoint`` (empty: the shipped default). ValueError if it does not load."""
@@ -56,7 +62,7 @@ def make_planner(config: PlannerConfig, policy: GraspPolicy | None = None) -> Gr
         policy,
         ContextStore(None),
         learned_steering=config.learned_steering,
-        **{attr: getattr(config, name) for name, attr in PLANNER_ATTRIBUTES.items()},
+        **planner_settings(config),
     )
 
 

@@ -1,11 +1,11 @@
 """ROS 2 planner node ``icgrasp_planner``: PointCloud2 in, ranked grasps out, outcomes in as
 context.
 
-A thin shell over ``planning.planner.GraspPlanner`` and ``planning.scene``: it moves each
-cloud into the planning frame, crops and segments it, plans, maps the grasps onto the user's
-gripper link and publishes them, one message per plan; it declares and validates parameters,
-reports its health on /diagnostics once a second and logs why it rejects an input. No input
-can stop it.
+A thin shell over ``planning.planner.GraspPlanner``, ``planning.scene`` and ``planning.cell``
+(the same plan as ``icgrasp plan``): it moves each cloud into the planning frame, crops and
+segments it, plans, maps the grasps onto the user's gripper link and publishes them, one
+message per plan; it declares and validates parameters, reports its health on /diagnostics
+once a second and logs why it rejects an input. No input can stop it.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from visualization_msgs.msg import MarkerArray
 
 from icgrasp_ros.geometry import end_effector, gripper
 from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT, GraspPolicy
-from icgrasp_ros.planning import scene
+from icgrasp_ros.planning import cell, scene
 from icgrasp_ros.planning.config import FIELDS, check
 from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.learned_steering import shipped_steering
@@ -66,13 +66,13 @@ class PlannerNode(Node):
         self.last_context_size = 0
         self.last_trace: PlanTrace | None = None
         self.last_cloud_time = time.monotonic()
-        self.latest_cloud: tuple[Header, np.ndarray, np.ndarray | None] | None = None
+        self.latest_cloud: tuple[Header, scene.SceneCloud] | None = None
         self.model_error = ""
         self.planner = GraspPlanner(
             self._startup_policy(),
             self._open_store(),
             learned_steering=self._p("learned_steering"),
-            **self._planner_settings(),
+            **cell.planner_settings(parameters.current(self)),
         )
         self._pending_policy: GraspPolicy | None = None
         self.add_on_set_parameters_callback(self._on_set)
@@ -112,9 +112,6 @@ class PlannerNode(Node):
     # -- parameters ------------------------------------------------------------------
     def _p(self, name: str):
         return self.get_parameter(name).value
-
-    def _planner_settings(self) -> dict:
-        return {attr: self._p(name) for name, attr in parameters.PLANNER_ATTRIBUTES.items()}
 
     def _load_policy(self, checkpoint: str) -> GraspPolicy:
         """The policy, on the CPU (``device`` auto or cpu; cuda is refused where torch sees no
@@ -218,24 +215,22 @@ class PlannerNode(Node):
         if not len(cloud.points):
             return self._reject("cloud", cloud.reason or "no finite points")
         self.planner.remember(stamp_ns(header), header.frame_id, cloud.points)
-        self.latest_cloud = (header, cloud.points, cloud.plane)
+        self.latest_cloud = (header, cloud)
         if self._p("plan_on_cloud"):
-            self._plan(header, cloud.points, cloud.plane)
+            self._plan(header, cloud)
 
-    def _plan(self, header: Header, points: np.ndarray, plane: np.ndarray | None) -> str:
+    def _plan(self, header: Header, cloud: scene.SceneCloud) -> str:
         if self.planner.policy is None:
             self._reject("cloud", self.model_error)
             return f"rejected: {self.model_error}"
         config = parameters.current(self)
         try:
-            result = self.planner.plan(
-                points, config.num_grasps, config.flow_steps, config.seed + self.plans, plane
-            )
-            poses, widths, scores = result.poses, result.widths, result.scores
-            link = scene.for_link(poses, config)
+            plan = cell.plan_cloud(self.planner, cloud, config, self.plans)
         except ValueError as err:
             self._reject("cloud", str(err))
             return f"rejected: {err}"
+        result, link = plan.result, plan.link_poses
+        poses, widths, scores = result.poses, result.widths, result.scores
         self.plans += 1
         self.last_latency_ms, self.last_context_size = result.latency_ms, result.context_size
         self.last_trace = result.trace
