@@ -16,41 +16,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-THREADS = ["--threads", "1"]
+# the table protocol with the shipped table checkpoint, short and seeded
+TABLE = "eval --checkpoint table --clouds table --scenes 6 --seed 0 --no-progress --threads 1"
 RUNS = {
-    "eval_table": [
-        "eval",
-        "--checkpoint",
-        "table",
-        "--clouds",
-        "table",
-        "--objects",
-        "id;ood",
-        "--scenes",
-        "6",
-        "--seed",
-        "0",
-        "--no-progress",
-        *THREADS,
-    ],
+    "eval_table": [*TABLE.split(), "--objects", "id;ood"],
     "eval_table_preset": [
-        "eval",
-        "--checkpoint",
-        "table",
-        "--clouds",
-        "table",
+        *TABLE.split(),
         "--objects",
         "id",
-        "--scenes",
-        "6",
         "--flow-steps",
         "5",
         "--sample-factor",
         "4",
-        "--seed",
-        "0",
-        "--no-progress",
-        *THREADS,
     ],
     "eval_context": [
         "eval",
@@ -67,7 +44,8 @@ RUNS = {
         "--seed",
         "0",
         "--no-progress",
-        *THREADS,
+        "--threads",
+        "1",
     ],
     "demo": ["demo", "--episodes", "4", "--seed", "0"],
     "bench_steering": [
