@@ -61,7 +61,7 @@ PIPELINE = (
     StageSpec(
         "context",
         "stages/context.py",
-        "chooses the stored successes that steer; explores while only failures are stored",
+        "chooses the successes that steer; explores while only failures are stored",
         "`context_size` 0",
         _context,
         lambda p: st.ChooseContext(
@@ -86,7 +86,7 @@ PIPELINE = (
     StageSpec(
         "transfer",
         "stages/propose.py",
-        "carries the chosen successes onto the cloud by registration: where the flow starts",
+        "carries the chosen successes onto the cloud: where the flow starts",
         "`context_transfer` 0",
         _transfer,
         lambda p: st.Transfer(p.transfer_t),
@@ -102,8 +102,7 @@ PIPELINE = (
     StageSpec(
         "steer",
         "stages/propose.py",
-        "keeps the samples the learned comparison with the context "
-        "ranks best, resamples near them",
+        "keeps what the learned comparison with the context ranks best, resamples near it",
         "`learned_steering` false or `context_transfer` > 0",
         lambda p: p.steering is not None and p.transfer_t <= 0,
         _steer,
@@ -166,11 +165,11 @@ def build(planner) -> list[st.Stage]:
 
 
 def markdown_table() -> str:
-    """The README's stage table: one row per stage of ``PIPELINE``."""
-    lines = ["| stage | what it does | module | not in the plan with |", "|---|---|---|---|"]
+    """The README's stage table: one row per stage of ``PIPELINE`` (the modules are in
+    docs/how_it_works.md, one section per stage)."""
+    lines = ["| stage | what it does | not in the plan with |", "|---|---|---|"]
     for spec in PIPELINE:
-        link = f"[{spec.module}](icgrasp_ros/planning/{spec.module})"
-        lines.append(f"| `{spec.name}` | {spec.does} | {link} | {spec.off or '-'} |")
+        lines.append(f"| `{spec.name}` | {spec.does} | {spec.off or '-'} |")
     return "\n".join(lines) + "\n"
 
 
