@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         if args.png:
             from icgrasp_ros.visual.picture import save_plan_png
 
-            save_plan_png(plan.cloud.points, plan, args.png, args.top)
+            save_plan_png(plan, args.png, args.top)
     except OSError as err:  # a folder that is not there or not writable
         return _fail(f"cannot write {err.filename}: {err.strerror}")
     if args.view:
@@ -151,7 +151,7 @@ def plan_json(plan: CellPlan, config: PlannerConfig) -> dict:
 def _serve_until_interrupted(plan: CellPlan, port: int) -> None:
     from icgrasp_ros.visual.view import serve
 
-    server = serve(plan.cloud.points, plan, port, HOST)
+    server = serve(plan, port, HOST)
     print(f"view at http://{HOST}:{server.get_port()} (Ctrl-C ends it)", flush=True)
     try:
         while True:

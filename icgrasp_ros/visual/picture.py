@@ -17,10 +17,11 @@ DRAWN_POINTS = 20000  # more points only slow the drawing down
 VIEWS = (("from the side", 20.0, -60.0), ("from above", 65.0, 30.0))  # title, elev, azim (deg)
 
 
-def save_plan_png(points: np.ndarray, plan: CellPlan, out: str | Path, top: int = 8) -> None:
-    """Write ``out``: finite ``points`` (N, 3) and the best ``top`` grasps of ``plan``, both in the
-    planning frame (metres); the best grasp in ``colours.BEST``, the others in
+def save_plan_png(plan: CellPlan, out: str | Path, top: int = 8) -> None:
+    """Write ``out``: the cloud ``plan`` was planned on (N, 3) and its best ``top`` grasps, both
+    in the planning frame (metres); the best grasp in ``colours.BEST``, the others in
     ``colours.OTHERS``, drawn over the cloud."""
+    points = plan.cloud.points
     from matplotlib.figure import Figure  # no pyplot: no global backend to set
     from matplotlib.lines import Line2D
 

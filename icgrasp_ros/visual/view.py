@@ -13,10 +13,12 @@ POINT_SIZE = 0.002  # m
 LINE_THICKNESS = 2.0  # screen pixels: as legible near and far
 
 
-def serve(points: np.ndarray, plan: CellPlan, port: int = 8080, host: str = "127.0.0.1"):
-    """A running ``viser.ViserServer`` on ``host:port`` showing finite ``points`` (N, 3) and every
-    grasp of ``plan``, both in the planning frame (metres), the best in ``colours.BEST``. It
-    serves from its own threads until ``server.stop()``. ModuleNotFoundError without viser."""
+def serve(plan: CellPlan, port: int = 8080, host: str = "127.0.0.1"):
+    """A running ``viser.ViserServer`` on ``host:port`` showing the cloud ``plan`` was planned on
+    (N, 3) and every grasp of it, both in the planning frame (metres), the best in
+    ``colours.BEST``. It serves from its own threads until ``server.stop()``.
+    ModuleNotFoundError without viser."""
+    points = plan.cloud.points
     import viser
 
     server = viser.ViserServer(host=host, port=port, verbose=False)

@@ -229,7 +229,7 @@ def test_the_view_answers_http_on_localhost_and_stops(tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    server = serve(plan.cloud.points, plan, port)
+    server = serve(plan, port)
     try:
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as page:
             assert page.status == 200 and b"<html" in page.read().lower()
