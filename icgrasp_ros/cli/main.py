@@ -180,6 +180,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     scorer_arguments(ts)
     ts.set_defaults(func=_cmd_train_scorer)
+    top = sub.add_parser(
+        "train-onpolicy",
+        help="fine-tune the flow on its own executed grasps, round by round (resumable, "
+        "logged, plotted)",
+    )
+    from icgrasp_ros.training.onpolicy import add_arguments as onpolicy_arguments
+
+    onpolicy_arguments(top)
+    top.set_defaults(func=_emitting("icgrasp_ros.training.onpolicy"))
     tst = sub.add_parser(
         "train-steering",
         help="train the learned context steering on a checkpoint's frozen features",

@@ -64,15 +64,24 @@ def displacement(xt: FlowState, x1: FlowState) -> tuple[torch.Tensor, torch.Tens
 
 
 def flow_loss(
-    pred: tuple, target: tuple, t: torch.Tensor, width_weight: float = 100.0
+    pred: tuple,
+    target: tuple,
+    t: torch.Tensor,
+    width_weight: float = 100.0,
+    weights: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Weighted squared displacement error; the width (metres, ≤ 0.08) is scaled to matter."""
+    """Weighted squared displacement error; the width (metres, ≤ 0.08) is scaled to matter.
+    ``weights`` (N,) ≥ 0 weigh the targets (reward-weighted flow matching: the loss is their
+    weighted mean, so weights of 1 give the plain loss); None weighs all alike."""
     err = (
         ((pred[0] - target[0]) ** 2).sum(-1)
         + ((pred[1] - target[1]) ** 2).sum(-1)
         + width_weight * (pred[2] - target[2]) ** 2
     )
-    return (err / (1 - t).clamp_min(WEIGHT_CLIP)).mean()
+    err = err / (1 - t).clamp_min(WEIGHT_CLIP)
+    if weights is None:
+        return err.mean()
+    return (weights * err).sum() / weights.sum().clamp_min(1e-12)
 
 
 SAMPLERS = ("euler", "heun")

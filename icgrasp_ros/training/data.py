@@ -122,6 +122,8 @@ class Batch:
     context_mask: torch.Tensor | None = None  # (S, B) which context slots are used
     # per scene, the grasps its targets were drawn from (``model.posterior_target``)
     pools: list[FlowState] = field(default_factory=list)
+    # (S * grasps per scene,) weight of each target in the loss (``flow_loss``); None: alike
+    weights: torch.Tensor | None = None
 
 
 def _cloud(

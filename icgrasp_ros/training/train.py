@@ -152,7 +152,8 @@ def training_loss(
             queries = policy.context_queries(graph.to(device), batch.context_x.to(device))
             context, mask = queries.per_scene(len(batch.clouds)), batch.context_mask.to(device)
         pred = policy.displacement(scene, xt, t, context, mask)
-    return flow_loss(tuple(p.float() for p in pred), goal, t)
+    weights = None if batch.weights is None else batch.weights.to(device)
+    return flow_loss(tuple(p.float() for p in pred), goal, t, weights=weights)
 
 
 class Objective(torch.nn.Module):

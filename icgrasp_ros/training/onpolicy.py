@@ -1,0 +1,442 @@
+"""``icgrasp train-onpolicy``: on-policy rounds that fine-tune the flow on its own executed grasps.
+
+Each round samples the current flow on fresh training scenes (``outcome_bank.draw_scenes``: an
+object at rest on the table seen once by the robot camera first, then floating views and full
+clouds if asked), executes every sample in the twin and adds them to the outcome bank, then takes
+``steps`` flow-matching steps whose targets are the samples that held (rejection sampling: the
+reward-weighted loss of ``flow_matching.flow_loss`` with a weight of 1 on a success and 0 on a
+failure). So that the flow does not collapse onto the few modes that hold most often, a share of
+every batch are verified dataset targets (``verified_fraction``), and every round measures the
+coverage of the verified grasps. Raw success is measured on the held-out scenes of the table
+protocol (``evaluation.table``, the same scenes ``icgrasp eval --clouds table`` starts with).
+
+A run's folder holds ``last.pt`` (the policy), ``state.pt`` (optimiser, round, generators),
+``bank.npz`` (every executed sample), ``log.jsonl`` (one row per round) and ``rounds.png``; it
+is written after every round and a run started again on the folder resumes after the last one
+it finished, with the same draws as if it had not stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from icgrasp_ros.evaluation.base import COVERAGE_RADIUS, coverage, reference_tcp
+from icgrasp_ros.geometry.gripper import tcp_positions
+from icgrasp_ros.model.flow_matching import FlowState
+from icgrasp_ros.model.policy import GraspPolicy, resolve_checkpoint
+from icgrasp_ros.sim.objects import resolve_objects
+from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+from icgrasp_ros.training.outcome_bank import (
+    KINDS,
+    BankScene,
+    OutcomeBank,
+    SceneView,
+    collect,
+    draw_scenes,
+    scene_view,
+)
+from icgrasp_ros.training.train import training_loss
+
+HOLDOUT_SETS = ("id", "ood")
+HOLDOUT_SEED = 0  # the table protocol's seed: the held-out scenes are its first ones
+
+
+@dataclass(frozen=True)
+class OnPolicyConfig:
+    checkpoint: str = "table"
+    # training objects: none of them in an evaluation scene (the catalogue's first procedural
+    # instances, random_urdfs 0800-0899 and the household families)
+    objects: str = "rand/0000-0799,proc:10-19"
+    kinds: tuple[str, ...] = ("table",)
+    rounds: int = 8
+    scenes: int = 150  # new training scenes per round and kind
+    grasps: int = 32  # samples per scene
+    steps: int = 300  # fine-tuning steps per round
+    batch_scenes: int = 8
+    batch_grasps: int = 16
+    lr: float = 1e-4
+    weight_decay: float = 1e-5
+    window: int = 2  # the newest rounds of the bank whose successes are targets
+    verified_fraction: float = 0.25  # of each batch's scenes: verified dataset targets
+    verified_objects: str = "proc:3,rand/0000-0149"  # dataset objects they come from
+    dataset: str = "data/grasps"
+    holdout: int = 40  # held-out table scenes per set (id, ood)
+    coverage_scenes: int = 20  # full floating clouds of id objects for the coverage figure
+    seed: int = 0
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "OnPolicyConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown on-policy settings: {sorted(unknown)}")
+        if "kinds" in d:
+            d = {**d, "kinds": tuple(d["kinds"])}
+        cfg = cls(**d)
+        bad = [k for k in cfg.kinds if k not in KINDS]
+        if bad or not cfg.kinds:
+            raise ValueError(f"kinds must be among {KINDS}, got {list(cfg.kinds)}")
+        if not 0.0 <= cfg.verified_fraction < 1.0:
+            raise ValueError(f"verified_fraction must be in [0, 1), got {cfg.verified_fraction}")
+        return cfg
+
+
+@dataclass
+class RunState:
+    """What a resumed run needs besides the policy and the bank."""
+
+    round: int
+    opt: torch.optim.Optimizer
+    rng: np.random.Generator
+    gen: torch.Generator
+    core_s: float  # core-seconds spent collecting and fine-tuning so far
+
+
+def round_scenes(cfg: OnPolicyConfig, names: list[str], round_index: int) -> list[BankScene]:
+    """The round's training scenes: new ones every round, seeded by the run and the round."""
+    return [
+        s
+        for kind in cfg.kinds
+        for s in draw_scenes(names, cfg.scenes, kind, cfg.seed * 1000 + round_index)
+    ]
+
+
+def holdout_scenes(cfg: OnPolicyConfig) -> dict[str, list[BankScene]]:
+    """The first ``holdout`` scenes of the table protocol (``make_table_scenes``, seed 0) per
+    set, as bank scenes (the same objects, poses and views)."""
+    from icgrasp_ros.evaluation.table import make_table_scenes
+
+    return {
+        s: [
+            BankScene(ev.obj.name, "table", ev.seed)
+            for ev in make_table_scenes(resolve_objects(s), cfg.holdout, HOLDOUT_SEED)
+        ]
+        for s in HOLDOUT_SETS
+    }
+
+
+def coverage_scenes(cfg: OnPolicyConfig) -> list[BankScene]:
+    """Full clouds of floating id objects, as the base evaluation draws them (seed 0)."""
+    from icgrasp_ros.evaluation.base import make_scenes
+
+    return [
+        BankScene(ev.obj.name, "full", ev.seed)
+        for ev in make_scenes(resolve_objects("id"), cfg.coverage_scenes, HOLDOUT_SEED)
+    ]
+
+
+def views_of(policy, scenes: list[BankScene]) -> list[SceneView]:
+    return [v for v in (scene_view(policy, s) for s in scenes) if v is not None]
+
+
+def raw_coverage(policy, views: list[SceneView], cfg: OnPolicyConfig) -> float:
+    """Mean coverage of the verified grasps by the flow's raw samples that held (within
+    COVERAGE_RADIUS of a verified grasp's fingertip centre), on full clouds."""
+    bank = OutcomeBank.empty()
+    collect(policy, views, bank, 0, cfg.grasps, HOLDOUT_SEED)
+    values = []
+    for i, view in enumerate(views):
+        rows = np.flatnonzero((bank.scene == i) & bank.success)
+        ref = reference_tcp(cfg.dataset, view.scene.eval_scene())
+        if len(ref):
+            values.append(coverage(tcp_positions(bank.poses(rows)), ref, COVERAGE_RADIUS))
+    return float(np.mean(values)) if values else float("nan")
+
+
+def bank_batch(
+    policy,
+    bank: OutcomeBank,
+    rows: np.ndarray,
+    views: dict[int, SceneView],
+    num_scenes: int,
+    num_grasps: int,
+    rng: np.random.Generator,
+) -> Batch:
+    """``num_scenes`` scenes drawn alike among those with a success in ``rows``, each with
+    ``num_grasps`` of its successes (with replacement) as targets, in network units about a
+    random subset of the cloud the policy saw."""
+    ok = rows[bank.success[rows]]
+    by_scene = {s: ok[bank.scene[ok] == s] for s in np.unique(bank.scene[ok])}
+    chosen = rng.choice(np.array(sorted(by_scene)), num_scenes)
+    clouds, R, p, w = [], [], [], []
+    scale = policy.config.pos_scale
+    for s in chosen:
+        pts, centroid = policy._normalise(views[int(s)].seen, rng)
+        g = rng.choice(by_scene[s], num_grasps)
+        clouds.append(pts.astype(np.float32))
+        R.append(bank.R[g])
+        p.append((bank.p[g] - centroid) / scale)
+        w.append(bank.width[g])
+    as_t = lambda xs: torch.as_tensor(np.concatenate(xs), dtype=torch.float32)
+    return Batch(clouds, FlowState(as_t(R), as_t(p), as_t(w)))
+
+
+def joined(a: Batch, b: Batch | None) -> Batch:
+    """Two context-free batches as one."""
+    if b is None:
+        return a
+    cat = lambda f: torch.cat([getattr(a.x1, f), getattr(b.x1, f)])
+    return Batch(a.clouds + b.clouds, FlowState(cat("R"), cat("p"), cat("w")))
+
+
+def fine_tune(
+    policy,
+    bank: OutcomeBank,
+    rows: np.ndarray,
+    views: dict[int, SceneView],
+    verified: list,
+    cfg: OnPolicyConfig,
+    state: RunState,
+) -> float:
+    """``cfg.steps`` optimiser steps on the successes of ``rows`` (and verified targets); returns
+    the mean loss of the last 50."""
+    if not bank.success[rows].any():
+        return float("nan")  # nothing held: no target this round
+    policy.train()
+    n_verified = round(cfg.verified_fraction * cfg.batch_scenes) if verified else 0
+    table = "table" in cfg.kinds
+    losses = []
+    for _ in range(cfg.steps):
+        batch = bank_batch(
+            policy, bank, rows, views, cfg.batch_scenes - n_verified, cfg.batch_grasps, state.rng
+        )
+        if n_verified:
+            other = draw_batch(
+                verified,
+                n_verified,
+                cfg.batch_grasps,
+                policy.config.num_points,
+                policy.config.pos_scale,
+                0.5,
+                state.rng,
+                table_fraction=0.5 if table else 0.0,
+                support_margin=policy.config.support_margin,
+            )
+            batch = joined(batch, Batch(other.clouds, other.x1))
+        loss = training_loss(policy, batch, state.gen)
+        state.opt.zero_grad()
+        loss.backward()
+        state.opt.step()
+        losses.append(float(loss.detach()))
+    policy.eval()
+    return float(np.mean(losses[-50:]))
+
+
+def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = True) -> list[dict]:
+    """Run (or resume) the rounds of ``cfg`` in ``out``; returns the log's rows."""
+    from tqdm import tqdm
+
+    out.mkdir(parents=True, exist_ok=True)
+    _check_settings(out, cfg)
+    policy, bank, state = _start(cfg, out)
+    names = resolve_objects(cfg.objects)
+    verified = (
+        load_samples(
+            Path(cfg.dataset),
+            resolve_objects(cfg.verified_objects),
+            cfg.seed,
+            progress,
+            table=2 if "table" in cfg.kinds else 0,
+        )
+        if cfg.verified_fraction > 0
+        else []
+    )
+    holdout = {k: views_of(policy, v) for k, v in holdout_scenes(cfg).items()}
+    cover = views_of(policy, coverage_scenes(cfg))
+    log = out / "log.jsonl"
+    if state.round == 0:
+        log.write_text(
+            json.dumps({"round": 0, "core_hours": 0.0, **_measure(policy, holdout, cover, cfg)})
+            + "\n"
+        )
+    for r in range(state.round, cfg.rounds):
+        t0 = time.perf_counter()
+        scenes = round_scenes(cfg, names, r + 1)
+        views = views_of(policy, scenes)
+        with tqdm(
+            total=len(views), desc=f"round {r + 1} collect", unit="scene", disable=not progress
+        ) as bar:
+            train_raw = collect(
+                policy, views, bank, r + 1, cfg.grasps, cfg.seed + 1000 * (r + 1), bar
+            )
+        t_collect = time.perf_counter() - t0
+        rows = bank.select(range(r + 2 - cfg.window, r + 2))
+        views_by_index = _views_by_index(policy, bank, rows, views)
+        loss = fine_tune(policy, bank, rows, views_by_index, verified, cfg, state)
+        t_train = time.perf_counter() - t0 - t_collect
+        state.round, state.core_s = r + 1, state.core_s + (t_collect + t_train) * threads
+        row = {
+            "round": r + 1,
+            "core_hours": state.core_s / 3600,
+            "train_raw": train_raw,
+            "train_scenes": len(views),
+            "loss": loss,
+            "collect_s": t_collect,
+            "train_s": t_train,
+            **_measure(policy, holdout, cover, cfg),
+        }
+        _save(policy, bank, state, cfg, out)
+        with log.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        plot_rounds(log, out / "rounds.png")
+        if progress:
+            tqdm.write(json.dumps(row))
+    return [json.loads(x) for x in log.read_text().splitlines()]
+
+
+def _views_by_index(policy, bank, rows, new: list[SceneView]) -> dict[int, SceneView]:
+    """Views of the bank scenes ``rows`` read: this round's as collected, older ones made
+    again (bit for bit)."""
+    made = {v.scene: v for v in new}
+    return {
+        int(s): made.get(bank.scenes[s]) or scene_view(policy, bank.scenes[s])
+        for s in np.unique(bank.scene[rows])
+    }
+
+
+def _measure(policy, holdout: dict, cover: list, cfg: OnPolicyConfig) -> dict:
+    """Raw success per held-out set and coverage (None where there are no such scenes)."""
+    raw = {
+        name: collect(policy, views, OutcomeBank.empty(), 0, cfg.grasps, HOLDOUT_SEED)
+        if views
+        else None
+        for name, views in holdout.items()
+    }
+    return {"raw": raw, "coverage_full": raw_coverage(policy, cover, cfg) if cover else None}
+
+
+def _check_settings(out: Path, cfg: OnPolicyConfig) -> None:
+    path = out / "settings.json"
+    # a resumed run may go on to more rounds; every other setting must match
+    settings = asdict(cfg) | {"kinds": list(cfg.kinds)}
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if {**stored, "rounds": cfg.rounds} != settings:
+            raise ValueError(
+                f"{out} holds a run with other settings ({stored}); use another folder"
+            )
+    else:
+        path.write_text(json.dumps(settings, indent=1) + "\n")
+
+
+def _start(cfg: OnPolicyConfig, out: Path) -> tuple[GraspPolicy, OutcomeBank, RunState]:
+    """The policy, bank and state to go on from: the folder's if a round was finished, else the
+    configured checkpoint, an empty bank and fresh generators."""
+    resumed = (out / "state.pt").exists()
+    policy = GraspPolicy.load(out / "last.pt" if resumed else resolve_checkpoint(cfg.checkpoint))
+    opt = torch.optim.AdamW(
+        [q for n, q in policy.named_parameters() if not n.startswith("success_scorer.")],
+        lr=cfg.lr,
+        weight_decay=cfg.weight_decay,
+    )
+    state = RunState(0, opt, np.random.default_rng(cfg.seed), torch.Generator(), 0.0)
+    state.gen.manual_seed(cfg.seed)
+    if not resumed:
+        return policy, OutcomeBank.empty(), state
+    saved = torch.load(out / "state.pt", weights_only=False)
+    opt.load_state_dict(saved["optimizer"])
+    state.rng.bit_generator.state = saved["rng"]
+    state.gen.set_state(saved["generator"])
+    state.round, state.core_s = saved["round"], saved["core_s"]
+    return policy, OutcomeBank.load(out / "bank.npz"), state
+
+
+def _save(policy, bank: OutcomeBank, state: RunState, cfg: OnPolicyConfig, out: Path) -> None:
+    """Bank, then policy, then state (the state names a finished round only once the rest is
+    written)."""
+    bank.save(out / "bank.npz")
+    policy.save(out / "last.pt", meta={"onpolicy": asdict(cfg), "round": state.round})
+    saved = {
+        "optimizer": state.opt.state_dict(),
+        "rng": state.rng.bit_generator.state,
+        "generator": state.gen.get_state(),
+        "round": state.round,
+        "core_s": state.core_s,
+    }
+    tmp = out / "state.pt.tmp"
+    torch.save(saved, tmp)
+    tmp.replace(out / "state.pt")
+    (out / "bank_summary.json").write_text(json.dumps(bank.summary(), indent=1) + "\n")
+
+
+def plot_rounds(log: Path, png: Path) -> None:
+    """Raw success on the held-out table scenes and the training scenes, and coverage, by round
+    and by core-hour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, key, label in zip(axes, ("round", "core_hours"), ("round", "core-hours")):
+        x = [r[key] for r in rows]
+        for s in HOLDOUT_SETS:
+            if rows[0]["raw"].get(s) is not None:
+                ax.plot(x, [r["raw"][s] for r in rows], "o-", label=f"raw, held-out {s}")
+        if rows[0]["coverage_full"] is not None:
+            ax.plot(x, [r["coverage_full"] for r in rows], "s--", label="coverage, full clouds")
+        trained = [(r[key], r["train_raw"]) for r in rows if "train_raw" in r]
+        if trained:
+            ax.plot(*zip(*trained), "x:", label="raw, its training scenes (before)")
+        ax.set_xlabel(label)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("share")
+    axes[0].legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"on-policy rounds: {log.parent.name}")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+def run(args) -> dict:
+    """``icgrasp train-onpolicy``."""
+    import yaml
+
+    torch.set_num_threads(args.threads)
+    settings = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
+    for f in fields(OnPolicyConfig):
+        value = getattr(args, f.name, None)
+        if value is not None:
+            settings[f.name] = value.split(",") if f.name == "kinds" else value
+    cfg = OnPolicyConfig.from_dict(settings)
+    rows = run_rounds(cfg, Path(args.out), args.threads, progress=not args.no_progress)
+    return {"out": args.out, "settings": asdict(cfg), "rounds": rows}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--out", required=True, help="run folder: written every round, resumed")
+    p.add_argument("--config", default=None, help="settings (YAML, OnPolicyConfig's fields)")
+    defaults = OnPolicyConfig()
+    helps = {
+        "checkpoint": "policy to start from (shipped name or path)",
+        "objects": "training objects (see dataset build)",
+        "kinds": "cloud kinds, comma-separated: table, partial, full",
+        "rounds": "rounds in all (a resumed run goes on to this many)",
+        "scenes": "new training scenes per round and kind",
+        "grasps": "flow samples executed per scene",
+        "steps": "fine-tuning steps per round",
+        "verified_fraction": "share of each batch's scenes with verified dataset targets",
+        "holdout": "held-out table-protocol scenes per set (id, ood)",
+        "seed": "seed of scenes, samples and batches",
+    }
+    for name, text in helps.items():
+        kind = str if name == "kinds" else type(getattr(defaults, name))
+        default = getattr(defaults, name)
+        shown = ",".join(default) if name == "kinds" else default
+        p.add_argument(
+            f"--{name.replace('_', '-')}",
+            type=kind,
+            default=None,
+            help=f"{text} (default {shown})",
+        )
+    p.add_argument("--threads", type=int, default=2, help="torch threads")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", default=None, help="write the result to this file too")
