@@ -1,5 +1,5 @@
 # Parameters of the planner node, generated from icgrasp_ros/planning/config.py
-# (python -m icgrasp_ros.planning.config --write). Use:
+# (python -m icgrasp_ros.planning.config_files --write). Use:
 #   ros2 run icgrasp_ros planner --ros-args --params-file config/planner.yaml
 # context_db is not set here: its default is ~/.local/state/icgrasp_ros/context.sqlite
 /**:

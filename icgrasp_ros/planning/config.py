@@ -3,14 +3,13 @@
 ``PlannerConfig`` is a frozen dataclass with one field per parameter of the planner node. Each
 field's metadata carries its description, range or choices, unit and whether it is read-only;
 the node declares its ROS parameters from it, ``config/planner.yaml`` and the parameter table in
-``docs/configuration.md`` are generated from it (``python -m icgrasp_ros.planning.config``), and
+``docs/configuration.md`` are generated from it (``planning.config_files``), and
 a test checks that they agree. ``DEFAULTS`` is the instance every other module takes its
 defaults from.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 from dataclasses import dataclass, field, fields
@@ -25,10 +24,6 @@ from icgrasp_ros.planning.context_store import default_db_path
 
 DEVICES = ("auto", "cpu", "cuda")
 REPO = Path(__file__).resolve().parents[2]
-YAML_PATH = REPO / "config" / "planner.yaml"
-TABLE_PATH = REPO / "docs" / "configuration.md"
-TABLE_BAR = " \\| "  # a | inside a Markdown table cell
-TABLE_BEGIN, TABLE_END = "<!-- parameters:begin -->", "<!-- parameters:end -->"
 
 
 def param(
@@ -308,90 +303,3 @@ def _check_tuple(name: str, value: tuple, length: int) -> None:
         raise ValueError(f"crop_box needs min <= max on each axis, got {list(value)}")
     if name in POSES and not any(value[3:]):
         raise ValueError(f"{name}'s quaternion (the last four numbers) is zero")
-
-
-def _range(meta: dict, bar: str = " | ") -> str:
-    """What a value may be: its choices, its range or its length ('' for any)."""
-    if meta["choices"]:
-        return bar.join(meta["choices"])
-    if meta["lo"] is None:
-        return f"{meta['length']} numbers" if meta["length"] else ""
-    return f"{meta['lo']}..{meta['hi']}"
-
-
-def _yaml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, tuple):
-        return "[" + ", ".join(".nan" if v != v else str(v) for v in value) + "]"
-    if isinstance(value, str):
-        return f'"{value}"' if value == "" else value
-    return str(value)
-
-
-def yaml_text() -> str:
-    """``config/planner.yaml``: every parameter at its default, for any node name (``/**``).
-    ``context_db`` is left out, since its default is a per-user path."""
-    lines = [
-        "# Parameters of the planner node, generated from icgrasp_ros/planning/config.py",
-        "# (python -m icgrasp_ros.planning.config --write). Use:",
-        "#   ros2 run icgrasp_ros planner --ros-args --params-file config/planner.yaml",
-        "# context_db is not set here: its default is ~/.local/state/icgrasp_ros/context.sqlite",
-        "/**:",
-        "  ros__parameters:",
-    ]
-    for name, f in FIELDS.items():
-        if name == "context_db":
-            continue
-        allowed = _range(f.metadata)
-        lines.append(
-            f"    {name}: {_yaml_value(f.default)}" + (f"  # {allowed}" if allowed else "")
-        )
-    return "\n".join(lines) + "\n"
-
-
-def markdown_table() -> str:
-    """The parameter table of ``docs/configuration.md``."""
-    rows = ["| parameter | default | range | unit | description |", "|---|---|---|---|---|"]
-    for name, f in FIELDS.items():
-        meta = f.metadata
-        default = "(per-user path)" if name == "context_db" else _yaml_value(f.default)
-        note = " (read-only)" if meta["read_only"] else ""
-        rows.append(
-            f"| `{name}` | `{default}` | {_range(meta, TABLE_BAR)} | {meta['unit']} | "
-            f"{meta['description']}{note} |"
-        )
-    return "\n".join(rows) + "\n"
-
-
-def table_in(text: str) -> str:
-    """The text between the parameter-table markers of a document."""
-    return text.split(TABLE_BEGIN, 1)[1].split(TABLE_END, 1)[0].strip("\n") + "\n"
-
-
-def write_files() -> None:
-    """Regenerate ``config/planner.yaml`` and the table in ``docs/configuration.md``."""
-    YAML_PATH.write_text(yaml_text())
-    doc = TABLE_PATH.read_text()
-    head, rest = doc.split(TABLE_BEGIN, 1)
-    tail = rest.split(TABLE_END, 1)[1]
-    TABLE_PATH.write_text(f"{head}{TABLE_BEGIN}\n{markdown_table()}{TABLE_END}{tail}")
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description="the planner's parameters, from one source")
-    parser.add_argument(
-        "--write",
-        action="store_true",
-        help="regenerate config/planner.yaml and docs/configuration.md's table",
-    )
-    args = parser.parse_args(argv)
-    if args.write:
-        write_files()
-    else:
-        print(markdown_table(), end="")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -16,7 +16,8 @@ from ros_helpers import box_cloud
 from icgrasp_ros.cli.plan import add_plan_parser, planner_config
 from icgrasp_ros.io import CloudFileError, read_cloud
 from icgrasp_ros.planning.assignment import read_params_file
-from icgrasp_ros.planning.config import DEFAULTS, REPO, YAML_PATH
+from icgrasp_ros.planning.config import DEFAULTS, REPO
+from icgrasp_ros.planning.config_files import YAML_PATH
 from icgrasp_ros.visual import colours
 
 # float32 as every file and PointCloud2 here stores them: all inputs are the same numbers

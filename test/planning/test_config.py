@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 import yaml
 
-from icgrasp_ros.planning import config
+from icgrasp_ros.planning import config_files
 from icgrasp_ros.planning.assignment import argument_type, parse_assignment
 from icgrasp_ros.planning.config import DEFAULTS, FIELDS, PlannerConfig, check
 from icgrasp_ros.planning.planner import GraspPlanner
 
 
 def test_parameter_file_is_generated_from_the_config():
-    assert config.YAML_PATH.read_text() == config.yaml_text()
-    params = yaml.safe_load(config.yaml_text())["/**"]["ros__parameters"]
+    assert config_files.YAML_PATH.read_text() == config_files.yaml_text()
+    params = yaml.safe_load(config_files.yaml_text())["/**"]["ros__parameters"]
     for name, value in params.items():
         expected = FIELDS[name].default
         if isinstance(expected, tuple):  # NaN entries (a point not given) compare equal
@@ -27,8 +27,8 @@ def test_parameter_file_is_generated_from_the_config():
 
 
 def test_docs_table_is_generated_from_the_config():
-    table = config.table_in(config.TABLE_PATH.read_text())
-    assert table == config.markdown_table()
+    table = config_files.table_in(config_files.TABLE_PATH.read_text())
+    assert table == config_files.markdown_table()
     assert all(f"| `{name}` |" in table for name in FIELDS)
 
 
@@ -109,7 +109,7 @@ def test_assignments_parse_to_each_parameters_type():
 
 
 def test_the_table_preset_sets_known_parameters_to_allowed_values():
-    preset = yaml.safe_load((config.YAML_PATH.parent / "planner_table.yaml").read_text())
+    preset = yaml.safe_load((config_files.YAML_PATH.parent / "planner_table.yaml").read_text())
     values = preset["/**"]["ros__parameters"]
     assert values["checkpoint"] == "table" and values["sample_factor"] > 1
     for name, value in values.items():

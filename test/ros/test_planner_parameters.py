@@ -79,7 +79,7 @@ def test_a_checkpoint_that_fails_to_load_leaves_the_policy(node):
 
 def test_the_parameter_file_loads_into_a_node(tmp_path):
     """config/planner.yaml (for any node name, NaN entries included) through rcl's parser."""
-    from icgrasp_ros.planning.config import YAML_PATH
+    from icgrasp_ros.planning.config_files import YAML_PATH
 
     ctx = rclpy.context.Context()
     rclpy.init(
