@@ -1,7 +1,7 @@
 """The files generated from the planner's settings (``config.PlannerConfig``):
 ``config/planner.yaml`` (every parameter at its default) and the parameter table of
-``docs/configuration.md``. ``python -m icgrasp_ros.planning.config_files --write`` rewrites both; a test
-checks that they agree with the settings.
+``docs/configuration.md``. ``python -m icgrasp_ros.planning.config_files --write`` rewrites
+both; a test checks that they agree with the settings.
 """
 
 from __future__ import annotations

@@ -26,12 +26,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from icgrasp_ros.evaluation.base import COVERAGE_RADIUS, coverage, reference_tcp
-from icgrasp_ros.geometry.gripper import tcp_positions
 from icgrasp_ros.model.flow_matching import FlowState
 from icgrasp_ros.model.policy import GraspPolicy, resolve_checkpoint
 from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+from icgrasp_ros.training.onpolicy_report import (
+    coverage_scenes,
+    holdout_scenes,
+    measure,
+    plot_rounds,
+)
 from icgrasp_ros.training.outcome_bank import (
     KINDS,
     BankScene,
@@ -40,11 +44,9 @@ from icgrasp_ros.training.outcome_bank import (
     collect,
     draw_scenes,
     scene_view,
+    views_of,
 )
 from icgrasp_ros.training.train import training_loss
-
-HOLDOUT_SETS = ("id", "ood")
-HOLDOUT_SEED = 0  # the table protocol's seed: the held-out scenes are its first ones
 
 
 @dataclass(frozen=True)
@@ -105,48 +107,6 @@ def round_scenes(cfg: OnPolicyConfig, names: list[str], round_index: int) -> lis
         for kind in cfg.kinds
         for s in draw_scenes(names, cfg.scenes, kind, cfg.seed * 1000 + round_index)
     ]
-
-
-def holdout_scenes(cfg: OnPolicyConfig) -> dict[str, list[BankScene]]:
-    """The first ``holdout`` scenes of the table protocol (``make_table_scenes``, seed 0) per
-    set, as bank scenes (the same objects, poses and views)."""
-    from icgrasp_ros.evaluation.table import make_table_scenes
-
-    return {
-        s: [
-            BankScene(ev.obj.name, "table", ev.seed)
-            for ev in make_table_scenes(resolve_objects(s), cfg.holdout, HOLDOUT_SEED)
-        ]
-        for s in HOLDOUT_SETS
-    }
-
-
-def coverage_scenes(cfg: OnPolicyConfig) -> list[BankScene]:
-    """Full clouds of floating id objects, as the base evaluation draws them (seed 0)."""
-    from icgrasp_ros.evaluation.base import make_scenes
-
-    return [
-        BankScene(ev.obj.name, "full", ev.seed)
-        for ev in make_scenes(resolve_objects("id"), cfg.coverage_scenes, HOLDOUT_SEED)
-    ]
-
-
-def views_of(policy, scenes: list[BankScene]) -> list[SceneView]:
-    return [v for v in (scene_view(policy, s) for s in scenes) if v is not None]
-
-
-def raw_coverage(policy, views: list[SceneView], cfg: OnPolicyConfig) -> float:
-    """Mean coverage of the verified grasps by the flow's raw samples that held (within
-    COVERAGE_RADIUS of a verified grasp's fingertip centre), on full clouds."""
-    bank = OutcomeBank.empty()
-    collect(policy, views, bank, 0, cfg.grasps, HOLDOUT_SEED)
-    values = []
-    for i, view in enumerate(views):
-        rows = np.flatnonzero((bank.scene == i) & bank.success)
-        ref = reference_tcp(cfg.dataset, view.scene.eval_scene())
-        if len(ref):
-            values.append(coverage(tcp_positions(bank.poses(rows)), ref, COVERAGE_RADIUS))
-    return float(np.mean(values)) if values else float("nan")
 
 
 def bank_batch(
@@ -252,7 +212,7 @@ def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = Tr
     log = out / "log.jsonl"
     if state.round == 0:
         log.write_text(
-            json.dumps({"round": 0, "core_hours": 0.0, **_measure(policy, holdout, cover, cfg)})
+            json.dumps({"round": 0, "core_hours": 0.0, **measure(policy, holdout, cover, cfg)})
             + "\n"
         )
     for r in range(state.round, cfg.rounds):
@@ -279,7 +239,7 @@ def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = Tr
             "loss": loss,
             "collect_s": t_collect,
             "train_s": t_train,
-            **_measure(policy, holdout, cover, cfg),
+            **measure(policy, holdout, cover, cfg),
         }
         _save(policy, bank, state, cfg, out)
         with log.open("a") as f:
@@ -298,17 +258,6 @@ def _views_by_index(policy, bank, rows, new: list[SceneView]) -> dict[int, Scene
         int(s): made.get(bank.scenes[s]) or scene_view(policy, bank.scenes[s])
         for s in np.unique(bank.scene[rows])
     }
-
-
-def _measure(policy, holdout: dict, cover: list, cfg: OnPolicyConfig) -> dict:
-    """Raw success per held-out set and coverage (None where there are no such scenes)."""
-    raw = {
-        name: collect(policy, views, OutcomeBank.empty(), 0, cfg.grasps, HOLDOUT_SEED)
-        if views
-        else None
-        for name, views in holdout.items()
-    }
-    return {"raw": raw, "coverage_full": raw_coverage(policy, cover, cfg) if cover else None}
 
 
 def _check_settings(out: Path, cfg: OnPolicyConfig) -> None:
@@ -363,37 +312,6 @@ def _save(policy, bank: OutcomeBank, state: RunState, cfg: OnPolicyConfig, out: 
     torch.save(saved, tmp)
     tmp.replace(out / "state.pt")
     (out / "bank_summary.json").write_text(json.dumps(bank.summary(), indent=1) + "\n")
-
-
-def plot_rounds(log: Path, png: Path) -> None:
-    """Raw success on the held-out table scenes and the training scenes, and coverage, by round
-    and by core-hour."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-    for ax, key, label in zip(axes, ("round", "core_hours"), ("round", "core-hours")):
-        x = [r[key] for r in rows]
-        for s in HOLDOUT_SETS:
-            if rows[0]["raw"].get(s) is not None:
-                ax.plot(x, [r["raw"][s] for r in rows], "o-", label=f"raw, held-out {s}")
-        if rows[0]["coverage_full"] is not None:
-            ax.plot(x, [r["coverage_full"] for r in rows], "s--", label="coverage, full clouds")
-        trained = [(r[key], r["train_raw"]) for r in rows if "train_raw" in r]
-        if trained:
-            ax.plot(*zip(*trained), "x:", label="raw, its training scenes (before)")
-        ax.set_xlabel(label)
-        ax.set_ylim(0, 1)
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("share")
-    axes[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle(f"on-policy rounds: {log.parent.name}")
-    fig.tight_layout()
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
 
 
 def run(args) -> dict:

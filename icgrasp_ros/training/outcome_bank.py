@@ -241,3 +241,7 @@ def collect(
         if bar is not None:
             bar.update()
     return float(np.concatenate(ok).mean()) if ok else 0.0
+
+
+def views_of(policy, scenes: list[BankScene]) -> list[SceneView]:
+    return [v for v in (scene_view(policy, s) for s in scenes) if v is not None]

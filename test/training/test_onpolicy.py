@@ -14,7 +14,6 @@ from icgrasp_ros.training.onpolicy import (
     RunState,
     fine_tune,
     run_rounds,
-    views_of,
 )
 from icgrasp_ros.training.outcome_bank import (
     SUCCESS,
@@ -23,6 +22,7 @@ from icgrasp_ros.training.outcome_bank import (
     collect,
     draw_scenes,
     scene_view,
+    views_of,
 )
 from icgrasp_ros.training.train import training_loss
 

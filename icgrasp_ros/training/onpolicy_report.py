@@ -1,0 +1,99 @@
+"""What every on-policy round measures (``training.onpolicy``): raw success of the flow on the
+held-out scenes of the table protocol, coverage of the verified grasps on full clouds, and the
+plot of both by round and by core-hour.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from icgrasp_ros.evaluation.base import COVERAGE_RADIUS, coverage, reference_tcp
+from icgrasp_ros.geometry.gripper import tcp_positions
+from icgrasp_ros.sim.objects import resolve_objects
+from icgrasp_ros.training.outcome_bank import BankScene, OutcomeBank, SceneView, collect
+
+HOLDOUT_SETS = ("id", "ood")
+HOLDOUT_SEED = 0  # the table protocol's seed: the held-out scenes are its first ones
+
+
+def holdout_scenes(cfg) -> dict[str, list[BankScene]]:
+    """The first ``holdout`` scenes of the table protocol (``make_table_scenes``, seed 0) per
+    set, as bank scenes (the same objects, poses and views)."""
+    from icgrasp_ros.evaluation.table import make_table_scenes
+
+    return {
+        s: [
+            BankScene(ev.obj.name, "table", ev.seed)
+            for ev in make_table_scenes(resolve_objects(s), cfg.holdout, HOLDOUT_SEED)
+        ]
+        for s in HOLDOUT_SETS
+    }
+
+
+def coverage_scenes(cfg) -> list[BankScene]:
+    """Full clouds of floating id objects, as the base evaluation draws them (seed 0)."""
+    from icgrasp_ros.evaluation.base import make_scenes
+
+    return [
+        BankScene(ev.obj.name, "full", ev.seed)
+        for ev in make_scenes(resolve_objects("id"), cfg.coverage_scenes, HOLDOUT_SEED)
+    ]
+
+
+def raw_coverage(policy, views: list[SceneView], cfg) -> float:
+    """Mean coverage of the verified grasps by the flow's raw samples that held (within
+    COVERAGE_RADIUS of a verified grasp's fingertip centre), on full clouds."""
+    bank = OutcomeBank.empty()
+    collect(policy, views, bank, 0, cfg.grasps, HOLDOUT_SEED)
+    values = []
+    for i, view in enumerate(views):
+        rows = np.flatnonzero((bank.scene == i) & bank.success)
+        ref = reference_tcp(cfg.dataset, view.scene.eval_scene())
+        if len(ref):
+            values.append(coverage(tcp_positions(bank.poses(rows)), ref, COVERAGE_RADIUS))
+    return float(np.mean(values)) if values else float("nan")
+
+
+def measure(policy, holdout: dict, cover: list, cfg) -> dict:
+    """Raw success per held-out set and coverage (None where there are no such scenes)."""
+    raw = {
+        name: collect(policy, views, OutcomeBank.empty(), 0, cfg.grasps, HOLDOUT_SEED)
+        if views
+        else None
+        for name, views in holdout.items()
+    }
+    return {"raw": raw, "coverage_full": raw_coverage(policy, cover, cfg) if cover else None}
+
+
+def plot_rounds(log: Path, png: Path) -> None:
+    """Raw success on the held-out table scenes and the training scenes, and coverage, by round
+    and by core-hour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, key, label in zip(axes, ("round", "core_hours"), ("round", "core-hours")):
+        x = [r[key] for r in rows]
+        for s in HOLDOUT_SETS:
+            if rows[0]["raw"].get(s) is not None:
+                ax.plot(x, [r["raw"][s] for r in rows], "o-", label=f"raw, held-out {s}")
+        if rows[0]["coverage_full"] is not None:
+            ax.plot(x, [r["coverage_full"] for r in rows], "s--", label="coverage, full clouds")
+        trained = [(r[key], r["train_raw"]) for r in rows if "train_raw" in r]
+        if trained:
+            ax.plot(*zip(*trained), "x:", label="raw, its training scenes (before)")
+        ax.set_xlabel(label)
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("share")
+    axes[0].legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"on-policy rounds: {log.parent.name}")
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
