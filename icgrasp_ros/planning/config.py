@@ -58,6 +58,23 @@ class PlannerConfig:
     context_size: int = param(
         16, "stored successes chosen as context for each plan (0: no context)", lo=0, hi=64
     )
+    avoid_failures: int = param(
+        8,
+        "newest stored failures carried onto each cloud by registration; grasps near one rank "
+        "lower (0: failures do not steer)",
+        lo=0,
+        hi=64,
+    )
+    failure_radius: float = param(
+        0.01, "how far from a stored failure a grasp counts as near it", lo=0.001, hi=0.1, unit="m"
+    )
+    failure_angle: float = param(
+        15.0,
+        "how far a grasp turned from a stored failure counts as near it",
+        lo=1.0,
+        hi=90.0,
+        unit="deg",
+    )
     context_pool: int = param(
         64,
         "successes and failures kept in the context store (each a rolling buffer)",
@@ -263,6 +280,9 @@ PLANNER_ATTRIBUTES = {
     "steer_seeds": "steer_seeds",
     "flow_sampler": "sampler",
     "max_width": "max_width",
+    "avoid_failures": "avoid_failures",
+    "failure_radius": "failure_radius",
+    "failure_angle": "failure_angle",
 }
 
 

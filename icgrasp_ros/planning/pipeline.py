@@ -131,6 +131,14 @@ PIPELINE = (
         ALWAYS,
         _score,
     ),
+    StageSpec(
+        "avoid",
+        "stages/avoid.py",
+        "lowers the score of grasps within `failure_radius` / `failure_angle` of a stored failure",
+        "`avoid_failures` 0",
+        lambda p: p.avoid_failures > 0,
+        lambda p: st.Avoid(p.store, p.avoid_failures, p.failure_radius, p.failure_angle),
+    ),
     StageSpec("rank", "stages/order.py", "best first", "", ALWAYS, lambda p: st.Rank()),
     StageSpec(
         "spread",

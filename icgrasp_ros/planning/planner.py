@@ -3,8 +3,8 @@ outcomes in as context.
 
 A plan is a list of named stages (``stages``), run in order on one ``stages.PlanState``:
 
-    scene -> context -> encode -> transfer -> flow -> steer -> hold -> clear -> score -> rank
-          -> spread -> select -> stroke
+    scene -> context -> encode -> transfer -> flow -> steer -> hold -> clear -> score -> avoid
+          -> rank -> spread -> select -> stroke
 
 ``scene`` validates the cloud once into a ``stages.Scene``; every other stage is one small unit
 of ``planning.stages`` with its contract in its docstring. The list, and the settings that take
@@ -69,7 +69,9 @@ class GraspPlanner:
     each further round restarts at and on the paths to how many of the best grasps so far
     (``learned_steering.resample``); ``sampler``: the flow's integrator
     (``flow_matching.SAMPLERS``); ``max_width``: the user's gripper stroke (m; None: no
-    ``stroke`` stage). Ablations of a stage: ``turn`` False drops grasps through the support
+    ``stroke`` stage); ``avoid_failures``, ``failure_radius``, ``failure_angle``: how many
+    stored failures the ``avoid`` stage carries onto the cloud and how near one a grasp loses
+    score. Ablations of a stage: ``turn`` False drops grasps through the support
     plane instead of turning them; ``refine`` False publishes the grasps as the flow made them
     (ranked the same); ``use_scorer`` False ranks by consensus and contact."""
 
@@ -92,6 +94,9 @@ class GraspPlanner:
         learned_steering: bool = DEFAULTS.learned_steering,
         sampler: str = DEFAULTS.flow_sampler,
         max_width: float | None = None,
+        avoid_failures: int = DEFAULTS.avoid_failures,
+        failure_radius: float = DEFAULTS.failure_radius,
+        failure_angle: float = DEFAULTS.failure_angle,
         turn: bool = True,
         refine: bool = True,
         use_scorer: bool = True,
@@ -102,6 +107,9 @@ class GraspPlanner:
         self.refine = refine
         self.use_scorer = use_scorer
         self.max_width = max_width
+        self.avoid_failures = avoid_failures
+        self.failure_radius = failure_radius
+        self.failure_angle = failure_angle
         self.steer_factor = steer_factor
         self.steer_rounds = steer_rounds
         self.steer_restart_t = steer_restart_t

@@ -8,6 +8,7 @@ may drop, and why.
 
 from typing import Protocol
 
+from icgrasp_ros.planning.stages.avoid import Avoid
 from icgrasp_ros.planning.stages.clear import Clear
 from icgrasp_ros.planning.stages.context import ChooseContext, choose_context, explores
 from icgrasp_ros.planning.stages.encode import Encode
@@ -25,6 +26,7 @@ class Stage(Protocol):
 
 
 __all__ = [
+    "Avoid",
     "ChooseContext",
     "Clear",
     "Draw",
