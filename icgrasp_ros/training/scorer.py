@@ -4,10 +4,14 @@
 pose, a full-surface cloud and a single camera view) and, if asked, as the table evaluation
 does (at rest on the table, one robot-camera view), clears every grasp against its cloud
 as the planner does, executes it, and stores the scorer features and the outcome of each
-clear grasp. The file is written every ``SAVE_EVERY`` scenes and resumed from where it
-stopped; it records which policy weights, settings and executor protocol made it, and refuses
-to mix others.
-``fit_outcomes`` fits the scorer and reports how it orders the grasps it was fitted on.
+clear grasp. With ``shifts`` every sample also has a copy moved along its approach axis,
+advanced or retracted by 1–3 cm (``SHIFT``), cleared and executed like the others: the hard
+cases of the flow's own error, which is a spread along the approach (GraspGen trains its
+discriminator on such shifted grasps; here their labels come from the executor, not assumed).
+The file is written every ``SAVE_EVERY`` scenes and resumed from where it stopped; it records
+which policy weights, settings and executor protocol made it, and refuses to mix others.
+``fit_outcomes`` fits the scorer and reports how it orders the grasps it was fitted on, and the
+held-out scenes' grasps by a fit without them.
 """
 
 from __future__ import annotations
@@ -22,13 +26,17 @@ import torch
 
 from icgrasp_ros.evaluation.base import CLOUD_KINDS, encode_or_skip, make_scenes, score_auroc
 from icgrasp_ros.evaluation.table import PLANE, TABLE, make_table_scenes, policy_cloud, table_cloud
+from icgrasp_ros.geometry import gripper
 from icgrasp_ros.model.success_scorer import SuccessScorer, feature_dim, fit_scorer, grasp_features
 from icgrasp_ros.planning.ranking import clear_against_cloud, sample_above_plane
 from icgrasp_ros.sim.executor import Protocol
 
 SAVE_EVERY = 25  # scenes between writes of the outcome file
+SHIFT = (0.01, 0.03)  # m: how far a shifted copy moves along its approach, either way
+HOLDOUT = 0.2  # share of the scenes (the last ones) the held-out report leaves out of its fit
 # training objects, none of them in the base evaluation's scenes
 DEFAULT_OBJECTS = "rand/0000-0799,proc:10-19"
+ALL_KINDS = (*CLOUD_KINDS, TABLE)
 
 
 def weights_fingerprint(policy) -> str:
@@ -49,6 +57,7 @@ def _load_outcomes(path: Path, settings: dict, dim: int) -> dict:
             "features": [np.zeros((0, dim), np.float32)],
             "success": [np.zeros(0, bool)],
             "plan": [np.zeros(0, int)],
+            "shifted": [np.zeros(0, bool)],
             "scenes_done": 0,
         }
     try:
@@ -58,6 +67,7 @@ def _load_outcomes(path: Path, settings: dict, dim: int) -> dict:
                 "features": [z["features"]],
                 "success": [z["success"]],
                 "plan": [z["plan"]],
+                "shifted": [z["shifted"]],
                 "scenes_done": int(z["scenes_done"]),
             }
     except Exception as err:  # numpy raises many types for truncated or foreign files
@@ -80,6 +90,7 @@ def _save_outcomes(path: Path, data: dict, settings: dict) -> None:
         features=np.concatenate(data["features"]).astype(np.float32),
         success=np.concatenate(data["success"]),
         plan=np.concatenate(data["plan"]),
+        shifted=np.concatenate(data["shifted"]),
         scenes_done=data["scenes_done"],
         settings=json.dumps(settings),
     )
@@ -95,13 +106,15 @@ def collect_outcomes(
     num_grasps: int = 32,
     progress: bool = True,
     kinds: tuple[str, ...] = CLOUD_KINDS,
+    shifts: bool = False,
 ) -> dict:
     """Features and outcomes of the clear grasps of ``num_scenes`` scenes (objects drawn from
     ``names`` in a seeded order) for each cloud kind of ``kinds``: ``full`` and ``partial`` of
     a floating object, ``table`` an object at rest seen once by a robot camera
     (``evaluation.table``: the grasps turned off the table, topped up and cleared above it, as
-    the planner does); resumed from ``path`` and saved there. Returns the arrays: ``features``
-    (M, D), ``success`` (M,), ``plan`` (M,) (scene * len(kinds) + kind)."""
+    the planner does), with ``shifts`` each sample's shifted copy too (module docstring);
+    resumed from ``path`` and saved there. Returns the arrays: ``features`` (M, D), ``success``
+    (M,), ``plan`` (M,) (scene * len(kinds) + kind), ``shifted`` (M,)."""
     from tqdm import tqdm
 
     path = Path(path)
@@ -113,6 +126,7 @@ def collect_outcomes(
         "grasps": num_grasps,
         "executor": asdict(Protocol()),
         "kinds": list(kinds),
+        "shifts": shifts,
     }
     data = _load_outcomes(path, settings, feature_dim(policy.config.channels, policy.config.l_max))
     scenes = make_scenes(order, num_scenes, seed)
@@ -128,16 +142,25 @@ def collect_outcomes(
         for kind_index, kind in enumerate(kinds):
             scene = table[index] if kind == TABLE else scenes[index]
             plan = index * len(kinds) + kind_index
-            _collect_scene(policy, scene, kind, plan, num_grasps, data, bar)
+            _collect_scene(policy, scene, kind, plan, num_grasps, data, bar, shifts)
         data["scenes_done"] = index + 1
         bar.update()
         if data["scenes_done"] % SAVE_EVERY == 0 or data["scenes_done"] == num_scenes:
             _save_outcomes(path, data, settings)
     bar.close()
-    return {k: np.concatenate(data[k]) for k in ("features", "success", "plan")}
+    return {k: np.concatenate(data[k]) for k in ("features", "success", "plan", "shifted")}
 
 
-def _collect_scene(policy, scene, kind: str, plan: int, num_grasps: int, data: dict, bar) -> None:
+def shifted_copies(poses: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(G, 4, 4) each pose moved along its approach axis by 1–3 cm (SHIFT), in or out at
+    random."""
+    depth = rng.uniform(*SHIFT, len(poses)) * rng.choice([-1.0, 1.0], len(poses))
+    return gripper.retreated(poses, depth)
+
+
+def _collect_scene(
+    policy, scene, kind: str, plan: int, num_grasps: int, data: dict, bar, shifts: bool
+) -> None:
     ex = scene.executor()
     plane = PLANE if kind == TABLE else None
     cloud = table_cloud(scene, ex) if kind == TABLE else scene.cloud(kind, ex)
@@ -147,6 +170,11 @@ def _collect_scene(policy, scene, kind: str, plan: int, num_grasps: int, data: d
         return
     sample = lambda s: policy.plan(seen, num_grasps, seed=s, encoded=encoded)
     poses, widths, _ = sample_above_plane(cloud, sample, num_grasps, scene.seed, plane)
+    shifted = np.zeros(len(poses), bool)
+    if shifts:
+        moved = shifted_copies(poses, np.random.default_rng([scene.seed, kind_seed(kind)]))
+        poses, widths = np.concatenate([poses, moved]), np.concatenate([widths, widths])
+        shifted = np.arange(len(poses)) >= len(moved)
     refined, cues = clear_against_cloud(cloud, poses, widths, scene.seed, plane)
     clear = refined.clear
     if not clear.any():
@@ -157,22 +185,52 @@ def _collect_scene(policy, scene, kind: str, plan: int, num_grasps: int, data: d
     data["features"].append(feats.astype(np.float32))
     data["success"].append(ok)
     data["plan"].append(np.full(len(ok), plan))
+    data["shifted"].append(shifted[clear])
 
 
-def fit_outcomes(outcomes: dict, l2: float) -> tuple[SuccessScorer, dict]:
-    """The scorer fitted on collected outcomes, and how it orders them (within-plan AUROC, the
-    success of each plan's best 4 by it, and the base rate)."""
+def kind_seed(kind: str) -> int:
+    return ALL_KINDS.index(kind)
+
+
+def ordering(scorer: SuccessScorer, outcomes: dict, rows: np.ndarray) -> dict:
+    """How ``scorer`` orders the grasps ``rows`` within their plans: within-plan AUROC and the
+    success of each plan's best 4 by it."""
+    prob = scorer.probability(outcomes["features"][rows])
+    plans, ok = outcomes["plan"][rows], outcomes["success"][rows]
+    scored = [(prob[plans == p], ok[plans == p]) for p in np.unique(plans)]
+    top4 = [o[np.argsort(-s, kind="stable")[:4]].mean() for s, o in scored]
+    return {"auroc": score_auroc(scored), "top4_success": float(np.mean(top4)) if top4 else None}
+
+
+def fit_outcomes(
+    outcomes: dict, l2: float, kinds: tuple[str, ...] = CLOUD_KINDS
+) -> tuple[SuccessScorer, dict]:
+    """The scorer fitted on all collected outcomes, how it orders them (within-plan AUROC, the
+    success of each plan's best 4 by it, and the base rate), and, per cloud kind of ``kinds``
+    and for the original samples alone, how a fit without the last HOLDOUT of the scenes
+    orders theirs (``heldout``)."""
+    everything = np.arange(len(outcomes["success"]))
     scorer = fit_scorer(outcomes["features"], outcomes["success"], l2)
-    prob = scorer.probability(outcomes["features"])
-    plans = outcomes["plan"]
-    scored = [(prob[plans == p], outcomes["success"][plans == p]) for p in np.unique(plans)]
-    top4 = [ok[np.argsort(-s, kind="stable")[:4]].mean() for s, ok in scored]
+    fit = ordering(scorer, outcomes, everything)
+    scene = outcomes["plan"] // len(kinds)
+    cut = max(1, int((scene.max() + 1) * (1 - HOLDOUT))) if len(scene) else 0
+    train, held = everything[scene < cut], everything[scene >= cut]
+    heldout = {}
+    if len(held) and len(np.unique(outcomes["success"][train])) == 2:
+        partial = fit_scorer(outcomes["features"][train], outcomes["success"][train], l2)
+        kind = outcomes["plan"] % len(kinds)
+        for k, name in enumerate(kinds):
+            heldout[name] = ordering(partial, outcomes, held[kind[held] == k])
+        heldout["original_samples"] = ordering(partial, outcomes, held[~outcomes["shifted"][held]])
     return scorer, {
-        "grasps": int(len(prob)),
-        "plans": len(scored),
+        "grasps": int(len(everything)),
+        "plans": int(len(np.unique(outcomes["plan"]))),
+        "shifted": int(outcomes["shifted"].sum()),
         "success_rate": float(outcomes["success"].mean()),
-        "fit_auroc": score_auroc(scored),
-        "fit_top4_success": float(np.mean(top4)),
+        "fit_auroc": fit["auroc"],
+        "fit_top4_success": fit["top4_success"],
+        "heldout_scenes": int(scene.max() + 1 - cut) if len(scene) else 0,
+        "heldout": heldout,
         "l2": l2,
     }
 
@@ -194,8 +252,9 @@ def run(args) -> dict:
         args.grasps,
         progress=not args.no_progress,
         kinds=tuple(args.kinds.split(",")),
+        shifts=args.shifts,
     )
-    scorer, report = fit_outcomes(outcomes, args.l2)
+    scorer, report = fit_outcomes(outcomes, args.l2, tuple(args.kinds.split(",")))
     policy.attach_scorer(scorer)
     meta = dict(getattr(policy, "meta", {}))
     meta["success_scorer"] = {
@@ -239,6 +298,12 @@ def add_arguments(p) -> None:
     )
     p.add_argument(
         "--out", required=True, help="checkpoint to write: the policy with its fitted scorer"
+    )
+    p.add_argument(
+        "--shifts",
+        action="store_true",
+        help="also a copy of every sample advanced or retracted 1-3 cm along its approach, "
+        "cleared and executed (hard cases of the flow's error)",
     )
     p.add_argument("--l2", type=float, default=1e-3, help="L2 penalty on the standardised weights")
     p.add_argument("--threads", type=int, default=1, help="torch threads")

@@ -11,7 +11,7 @@ from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.model.success_scorer import CUES, feature_dim, fit_scorer, grasp_features
 from icgrasp_ros.planning.ranking import clear_against_cloud, rank_against_cloud
 from icgrasp_ros.sim.objects import load_object, resolve_objects
-from icgrasp_ros.training.scorer import collect_outcomes, fit_outcomes
+from icgrasp_ros.training.scorer import collect_outcomes, fit_outcomes, shifted_copies
 
 
 @pytest.fixture(scope="module")
@@ -135,10 +135,31 @@ def test_outcome_collection_resumes_where_it_stopped_and_refuses_other_settings(
 
 def test_fit_report_measures_the_ranking_on_the_collected_plans():
     rng = np.random.default_rng(0)
-    x = rng.normal(size=(64, 3))
-    outcomes = {"features": x, "success": x[:, 0] > 0, "plan": np.repeat(np.arange(8), 8)}
+    x = rng.normal(size=(400, 3))
+    plans = np.repeat(np.arange(50), 8)
+    shifted = np.tile(np.arange(8) >= 4, 50)
+    outcomes = {"features": x, "success": x[:, 0] > 0, "plan": plans, "shifted": shifted}
     _, report = fit_outcomes(outcomes, l2=1e-3)
-    assert report["fit_auroc"] > 0.9 and report["plans"] == 8 and report["grasps"] == 64
+    assert report["fit_auroc"] > 0.9 and report["plans"] == 50 and report["grasps"] == 400
+    # the held-out report fits without the last scenes' plans (25 scenes of 2 kinds here)
+    assert report["heldout_scenes"] == 5 and report["heldout"]["partial"]["auroc"] > 0.9
+    assert report["shifted"] == 200
+    # a scorer that has learned nothing orders the held-out plans about as well as chance
+    noise = {**outcomes, "success": rng.random(400) > 0.5}
+    _, chance = fit_outcomes(noise, l2=1e-3)
+    assert abs(chance["heldout"]["original_samples"]["auroc"] - 0.5) < 0.2
+
+
+def test_shifted_copies_move_1_to_3_cm_along_the_approach_either_way():
+    rng = np.random.default_rng(0)
+    poses = np.repeat(make_pose(random_rotations(1, rng)[0], [0.1, 0.0, 0.2])[None], 200, axis=0)
+    moved = shifted_copies(poses, rng)
+    step = moved[:, :3, 3] - poses[:, :3, 3]
+    along = np.einsum("ni,ni->n", step, poses[:, :3, 2])
+    np.testing.assert_allclose(np.linalg.norm(step, axis=1), np.abs(along), atol=1e-12)
+    assert (np.abs(along) >= 0.01).all() and (np.abs(along) <= 0.03).all()
+    assert (along > 0).any() and (along < 0).any()
+    np.testing.assert_array_equal(moved[:, :3, :3], poses[:, :3, :3])
 
 
 def test_procedural_index_ranges_select_those_instances_of_every_family():
@@ -158,3 +179,9 @@ def test_table_outcomes_are_collected_beside_floating_ones_and_recorded(tmp_path
     assert len(out["success"]) == len(out["features"]) > 0
     with pytest.raises(ValueError, match="other settings"):  # the kinds are part of the file
         collect_outcomes(policy, names, 2, 0, path, num_grasps=16, progress=False)
+    shifted = collect_outcomes(
+        policy, names, 2, 0, tmp_path / "s.npz", 16, progress=False, kinds=kinds, shifts=True
+    )
+    assert shifted["shifted"].any() and (~shifted["shifted"]).any()
+    # the originals are cleared and executed as without the copies
+    np.testing.assert_array_equal(shifted["success"][~shifted["shifted"]], out["success"])
