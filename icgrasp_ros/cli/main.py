@@ -84,7 +84,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     from icgrasp_ros.ros.demo import run_demo
 
-    rows = run_demo(args)
+    rows, longest = run_demo(args)
     executed = sum(r["executed"] for r in rows)
     rate = lambda key: sum(r[key] * r["executed"] for r in rows) / max(executed, 1)
     task = (
@@ -93,9 +93,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         else ""
     )
     latency = float(np.median([r["latency_ms"] for r in rows]))
+    repeats = sum(r["repeats"] for r in rows)
     print(
         f"{len(rows)} episodes, {executed} grasps executed, lift success "
-        f"{rate('lift_success'):.2f}{task}, median latency {latency:.0f} ms"
+        f"{rate('lift_success'):.2f}{task}, median latency {latency:.0f} ms; {repeats} grasps "
+        f"within 1 cm / 15° of an earlier failure, at most {longest} in a row"
     )
     if args.json:
         summary = {
@@ -103,6 +105,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             "grasps": executed,
             "lift_success": rate("lift_success"),
             "median_latency_ms": latency,
+            "repeats": repeats,
+            "longest_repeat_run": longest,
             "object": args.object,
             "seed": args.seed,
         }

@@ -22,11 +22,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Header
 
+from icgrasp_ros.planning.stages.avoid import near_any
 from icgrasp_ros.ros.conversions import matrix_to_pose
 from icgrasp_ros.ros.planner_node import PlannerNode
 from icgrasp_ros.ros.sim_node import FRAME, SimNode
 from icgrasp_ros.sim.executor import TABLE_PLANE
 
+REPEAT_RADIUS, REPEAT_ANGLE = 0.01, 15.0  # m, degrees: a grasp this near a failure repeats it
 # s without grasps after which a received cloud is published again
 REPUBLISH_AFTER = 15.0
 SPIN_SLICE = 2.0  # s the loop spins before it checks whether to publish the cloud again
@@ -45,6 +47,9 @@ class EpisodeRow:
     # set by the experiment: some verified region grasp holds in this pose
     task_reachable: bool | None = None
     late_plans: int = 0  # plans of an earlier episode's cloud the sim dropped meanwhile
+    # executed grasps within REPEAT_RADIUS / REPEAT_ANGLE of a failure executed before them,
+    # in the object's frame
+    repeats: int = 0
 
 
 class ClosedLoop:
@@ -58,6 +63,8 @@ class ClosedLoop:
         }
         self.sim_params = sim_params
         self.timeout = timeout
+        self.failures: dict[str, np.ndarray] = {}  # per object, executed failures in its frame
+        self.repeated: list[bool] = []  # per executed grasp, in order: it repeated a failure
 
     def __enter__(self) -> "ClosedLoop":
         # keep off other graphs
@@ -119,6 +126,7 @@ class ClosedLoop:
         executed = len(self.sim.episode.executed)
         self._spin_until(lambda: self.planner.outcomes - outcomes >= executed, deadline)
         ep = self.sim.episode
+        repeats = self._count_repeats(ep)
         return EpisodeRow(
             number,
             ep.object,
@@ -129,10 +137,36 @@ class ClosedLoop:
             ep.task_success_rate,
             self.planner.last_latency_ms,
             late_plans=self.sim.stale_batches - stale,
+            repeats=repeats,
         )
 
+    def _count_repeats(self, ep) -> int:
+        """Mark each executed grasp of ``ep`` that lies near a failure executed before it (on
+        the same object), and keep its failures; returns how many repeated one."""
+        repeats = 0
+        failed = self.failures.get(ep.object, np.zeros((0, 4, 4)))
+        for local, result in zip(ep.local, ep.executed):
+            near = bool(near_any(local[None], failed, REPEAT_RADIUS, REPEAT_ANGLE)[0])
+            self.repeated.append(near)
+            repeats += near
+            if not result.success:
+                failed = np.concatenate([failed, local[None]])
+        self.failures[ep.object] = failed
+        return repeats
+
+    @property
+    def longest_repeat_run(self) -> int:
+        """The most executed grasps in a row that each repeated a failure."""
+        run = best = 0
+        for near in self.repeated:
+            run = run + 1 if near else 0
+            best = max(best, run)
+        return best
+
     def clear_context(self) -> None:
+        """Forget every stored outcome (and the failures repeats are counted against)."""
         self.planner.planner.store.clear()
+        self.failures.clear()
 
     def demonstrate(self, poses: np.ndarray) -> int:
         """Publish world-frame grasps on ``grasp_success`` for the current cloud, as a user would;

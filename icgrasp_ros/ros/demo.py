@@ -18,7 +18,7 @@ from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
 HEADER = (
     f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} "
-    f"{'lift':>5} {'hit':>5} {'task':>5} {'latency_ms':>10}"
+    f"{'lift':>5} {'hit':>5} {'task':>5} {'repeats':>7} {'latency_ms':>10}"
 )
 
 
@@ -76,11 +76,13 @@ def sim_parameters(args: argparse.Namespace, object_name: str) -> dict:
 def format_row(r: EpisodeRow) -> str:
     return (
         f"{r.episode:>7} {r.object[-16:]:>16} {r.context:>7} {r.executed:>8} "
-        f"{r.lift_success:>5.2f} {r.task_hit:>5.2f} {r.task_success:>5.2f} {r.latency_ms:>10.0f}"
+        f"{r.lift_success:>5.2f} {r.task_hit:>5.2f} {r.task_success:>5.2f} {r.repeats:>7} "
+        f"{r.latency_ms:>10.0f}"
     )
 
 
-def run_demo(args: argparse.Namespace) -> list[dict]:
+def run_demo(args: argparse.Namespace) -> tuple[list[dict], int]:
+    """The episodes' rows, and the most executed grasps in a row that repeated a failure."""
     planner = {
         "checkpoint": args.checkpoint,
         "context_db": args.context_db,
@@ -96,4 +98,4 @@ def run_demo(args: argparse.Namespace) -> list[dict]:
             row = loop.episode(episode, new_pose=episode > 0)
             rows.append(asdict(row))
             print(format_row(row), flush=True)
-    return rows
+        return rows, loop.longest_repeat_run

@@ -50,6 +50,8 @@ class Episode:
     executed: list[GraspResult] = field(default_factory=list)
     # per executed grasp: in the task region (task mode)
     hits: list[bool] = field(default_factory=list)
+    # per executed grasp: its pose (4, 4) in the object's frame
+    local: list[np.ndarray] = field(default_factory=list)
     task_region: str = ""
     # stamps (ns) of the clouds published for this episode: grasps answer one of them
     cloud_stamps: set[int] = field(default_factory=set)
@@ -309,6 +311,7 @@ class SimNode(Node):
             hit = self._hits(T, float(width))
             self.episode.executed.append(result)
             self.episode.hits.append(hit)
+            self.episode.local.append(np.linalg.inv(self.object_pose) @ T)
             out = PoseStamped(header=msg.header, pose=matrix_to_pose(T))
             (self.pub_success if result.success and hit else self.pub_failure).publish(out)
         ep = self.episode

@@ -264,3 +264,24 @@ def test_an_object_without_dataset_grasps_is_demonstrated_on_by_mesh_candidates(
         sim = loop.sim
         local = np.linalg.inv(sim.object_pose) @ poses
         assert grasp_hits(sim.surface, sim.region, local, np.full(2, 0.08)).all()
+
+
+def test_repeats_count_grasps_near_an_earlier_failure_on_the_same_object():
+    from icgrasp_ros.ros.sim_node import Episode
+    from icgrasp_ros.sim.executor import GraspResult
+
+    fail, hold = GraspResult(False, "no_contact", 0.0, 0.0), GraspResult(True, "ok", 0.1, 0.0)
+    at = lambda x: make_pose(np.eye(3), [x, 0.0, 0.0])
+    loop = ClosedLoop({}, {})
+    # a failure, then the same grasp 5 mm off, then one 5 cm away
+    first = Episode(0, OBJECT, [fail, fail, hold], local=[at(0.0), at(0.005), at(0.05)])
+    assert loop._count_repeats(first) == 1
+    # on another object the failures of the first do not count
+    other = Episode(1, "proc/box_000", [fail], local=[at(0.0)])
+    assert loop._count_repeats(other) == 0
+    again = Episode(2, OBJECT, [fail, fail, hold], local=[at(0.002), at(0.05), at(0.004)])
+    assert loop._count_repeats(again) == 2
+    assert loop.repeated == [False, True, False, False, True, False, True]
+    assert loop.longest_repeat_run == 1
+    loop.failures.clear()
+    assert loop._count_repeats(Episode(3, OBJECT, [fail], local=[at(0.0)])) == 0

@@ -32,6 +32,18 @@ PENALTY = 1.0  # the score a grasp on a failure loses: as much as the scorer's w
 NEAR = "near a stored failure, ranked lower"
 
 
+def pose_gaps(poses: np.ndarray, others: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, F) distances (m) between the fingertip centres of N grasps (N, 4, 4) and F others
+    (F, 4, 4) in one frame, and (N, F) the rotation angles between them (rad), the smaller
+    under the jaw's half turn."""
+    d = np.linalg.norm(tcp_positions(poses)[:, None] - tcp_positions(others)[None], axis=-1)
+    rel = np.einsum("nji,fjk->nfik", poses[:, :3, :3], others[:, :3, :3])
+    cos = (np.trace(rel, axis1=-2, axis2=-1) - 1) / 2
+    # the half turn about the approach axis flips the signs of the first two columns
+    turned = (rel[..., 2, 2] - rel[..., 0, 0] - rel[..., 1, 1] - 1) / 2
+    return d, np.arccos(np.clip(np.maximum(cos, turned), -1.0, 1.0))
+
+
 def failure_kernel(
     poses: np.ndarray, failures: np.ndarray, radius: float, angle_deg: float
 ) -> np.ndarray:
@@ -39,14 +51,18 @@ def failure_kernel(
     (F, 4, 4), both in one frame; zeros if F is 0."""
     if not len(failures) or not len(poses):
         return np.zeros(len(poses))
-    d = np.linalg.norm(tcp_positions(poses)[:, None] - tcp_positions(failures)[None], axis=-1)
-    rel = np.einsum("nji,fjk->nfik", poses[:, :3, :3], failures[:, :3, :3])
-    cos = (np.trace(rel, axis1=-2, axis2=-1) - 1) / 2
-    # the half turn about the approach axis flips the signs of the first two columns
-    turned = (rel[..., 2, 2] - rel[..., 0, 0] - rel[..., 1, 1] - 1) / 2
-    theta = np.arccos(np.clip(np.maximum(cos, turned), -1.0, 1.0))
+    d, theta = pose_gaps(poses, failures)
     k = np.exp(-0.5 * (d / radius) ** 2 - 0.5 * (theta / np.radians(angle_deg)) ** 2)
     return k.max(axis=1)
+
+
+def near_any(poses: np.ndarray, others: np.ndarray, radius: float, angle_deg: float) -> np.ndarray:
+    """(N,) whether each grasp lies within ``radius`` (m) and ``angle_deg`` of one of
+    ``others``."""
+    if not len(others) or not len(poses):
+        return np.zeros(len(poses), bool)
+    d, theta = pose_gaps(poses, others)
+    return ((d < radius) & (theta < np.radians(angle_deg))).any(axis=1)
 
 
 def carried_failures(state: PlanState, store: ContextStore, count: int) -> np.ndarray:
