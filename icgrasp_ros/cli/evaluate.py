@@ -56,7 +56,7 @@ def _eval_base(policy, args: argparse.Namespace, kinds: tuple[str, ...], result:
 
 def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
     """The table evaluation (``evaluation.table``) of every object set, in ``result["table"]``."""
-    from icgrasp_ros.evaluation.table import evaluate_table
+    from icgrasp_ros.evaluation.table import evaluate_table, families_markdown
     from icgrasp_ros.sim.camera import RobotView
     from icgrasp_ros.sim.objects import resolve_objects
 
@@ -76,6 +76,7 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
         )
         result["table"][spec] = r
         _summary(f"{spec:>8s}   table", r)
+        print(families_markdown(r), file=sys.stderr)
 
 
 def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:

@@ -25,6 +25,7 @@ from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.sim.antipodal import sample_antipodal
 from icgrasp_ros.sim.camera import RobotView
 from icgrasp_ros.sim.executor import REASONS, TABLE_PLANE, GraspExecutor, settle_on_table
+from icgrasp_ros.sim.objects import object_family
 
 from .base import EvalScene, encode_or_skip, load_objects, reason_shares
 
@@ -32,6 +33,9 @@ PLANE = np.asarray(TABLE_PLANE)
 TABLE = "table"  # the cloud kind of these scenes (``icgrasp eval --clouds table``)
 # how a raw sample ends: through the table top, or the executor's reasons (sim.executor.REASONS)
 RAW_REASONS = ("table", *REASONS)
+# per family of objects (``families``): per-scene means of the raw samples, the first
+# published grasp, all published and the antipodal reference
+FAMILY_FIGURES = ("raw", "first", "published", "antipodal")
 # m: retreats along the approach that tell a colliding sample that went too deep
 DEPTH_PROBES = (0.01, 0.02)
 
@@ -109,7 +113,9 @@ def evaluate_table(
     ``raw_too_deep``: the share of raw samples that went too deep (``too_deep``). A plan
     that publishes nothing counts as a failed first grasp (``empty`` counts them); a view the
     policy cannot use skips the scene with a warning (``skipped``). ``traces``: a list the
-    planner's trace of every plan is appended to (``planning.trace``)."""
+    planner's trace of every plan is appended to (``planning.trace``). ``families``: per
+    object family (``sim.objects.object_family``), the scenes and the per-scene means of
+    FAMILY_FIGURES (the whole set's figures weigh grasps, these weigh scenes)."""
     from tqdm import tqdm
 
     planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
@@ -126,6 +132,7 @@ def evaluate_table(
             "antipodal",
         )
     }
+    families: dict[str, dict[str, list]] = {}
     empty = skipped = 0
     for scene in tqdm(
         make_table_scenes(names, num_scenes, seed),
@@ -156,7 +163,11 @@ def evaluate_table(
         acc["first"].append(ok[0] if ok else False)
         acc["top"].append(float(np.mean(ok[:top_k])) if ok else 0.0)
         acc["published"] += ok
-        acc["antipodal"] += _executed(ex, *antipodal_on_table(scene, num_grasps))
+        antipodal = _executed(ex, *antipodal_on_table(scene, num_grasps))
+        acc["antipodal"] += antipodal
+        fam = families.setdefault(object_family(scene.obj.name), {k: [] for k in FAMILY_FIGURES})
+        for key, values in zip(FAMILY_FIGURES, (raw_ok, ok[:1] or [False], ok, antipodal)):
+            fam[key].append(float(np.mean(values)) if len(values) else 0.0)
     mean = lambda xs: float(np.mean(xs)) if len(xs) else None
     return {
         "scenes": num_scenes,
@@ -172,7 +183,23 @@ def evaluate_table(
         "antipodal_success": mean(acc["antipodal"]),
         "empty": empty,
         "skipped": skipped,
+        "families": {
+            name: {"scenes": len(f["first"]), **{k: mean(v) for k, v in f.items()}}
+            for name, f in sorted(families.items())
+        },
     }
+
+
+def families_markdown(result: dict) -> str:
+    """The per-family rows of an ``evaluate_table`` result as a Markdown table."""
+    lines = [
+        "| family | scenes | raw | first | published | antipodal |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, f in result["families"].items():
+        cells = " | ".join(f"{f[k]:.2f}" for k in FAMILY_FIGURES)
+        lines.append(f"| {name} | {f['scenes']} | {cells} |")
+    return "\n".join(lines) + "\n"
 
 
 def raw_reasons(ex: GraspExecutor, poses: np.ndarray, widths: np.ndarray) -> list[str]:

@@ -100,8 +100,12 @@ def test_too_deep_tells_a_grasp_that_a_short_retreat_clears(scenes):
 def test_evaluate_table_reports_raw_first_and_published():
     torch.manual_seed(0)
     policy = GraspPolicy(tiny_config(flow_steps=4)).eval()
-    out = evaluate_table(policy, ["proc/box_005"], 2, 8, seed=0, progress=False)
+    out = evaluate_table(policy, ["proc/box_005", "proc/mug_003"], 2, 8, seed=0, progress=False)
     assert out["scenes"] == 2 and out["grasps_per_scene"] == 8 and out["skipped"] == 0
+    # one scene of each family, each with its own row; first grasps weigh alike either way
+    families = out["families"]
+    assert sorted(families) == ["box", "mug"] and all(f["scenes"] == 1 for f in families.values())
+    assert np.mean([f["first"] for f in families.values()]) == pytest.approx(out["first_success"])
     for key in ("raw_success", "first_success", "top4_success", "published_success"):
         assert 0.0 <= out[key] <= 1.0
     assert out["antipodal_success"] > 0.5  # the executor lifts this box off the table
@@ -109,3 +113,12 @@ def test_evaluate_table_reports_raw_first_and_published():
     reasons = out["raw_reasons"]
     assert abs(sum(reasons.values()) - 1) < 1e-9 and reasons["ok"] == out["raw_success"]
     assert 0.0 <= out["raw_too_deep"] <= reasons["table"] + reasons["collision"]
+
+
+def test_the_family_table_has_a_row_per_family():
+    from icgrasp_ros.evaluation.table import families_markdown
+
+    result = {
+        "families": {"mug": dict(scenes=3, raw=0.2, first=1 / 3, published=0.5, antipodal=1)}
+    }
+    assert families_markdown(result).splitlines()[2] == "| mug | 3 | 0.20 | 0.33 | 0.50 | 1.00 |"
