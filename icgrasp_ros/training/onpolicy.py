@@ -6,8 +6,10 @@ clouds if asked), executes every sample in the twin and adds them to the outcome
 ``steps`` flow-matching steps whose targets are the samples that held (rejection sampling: the
 reward-weighted loss of ``flow_matching.flow_loss`` with a weight of 1 on a success and 0 on a
 failure). So that the flow does not collapse onto the few modes that hold most often, a share of
-every batch are verified dataset targets (``verified_fraction``), and every round measures the
-coverage of the verified grasps. Raw success is measured on the held-out scenes of the table
+every batch are verified dataset targets (``verified_fraction``) drawn as the starting
+checkpoint's own supervised training drew them (its width and depth targets, its shares of
+single views and table views: ``supervised_recipe``), and every round measures the coverage of
+the verified grasps. Raw success is measured on the held-out scenes of the table
 protocol (``evaluation.table``, the same scenes ``icgrasp eval --clouds table`` starts with).
 
 A run's folder holds ``last.pt`` (the policy), ``state.pt`` (optimiser, round, generators),
@@ -52,9 +54,10 @@ from icgrasp_ros.training.train import training_loss
 @dataclass(frozen=True)
 class OnPolicyConfig:
     checkpoint: str = "table"
-    # training objects: none of them in an evaluation scene (the catalogue's first procedural
-    # instances, random_urdfs 0800-0899 and the household families)
-    objects: str = "rand/0000-0799,proc:10-19"
+    # training objects: those the shipped checkpoints were trained on (in other poses than the
+    # evaluation's, which draws its scenes with another seed); random_urdfs 0800-0899 and the
+    # household families stay unseen
+    objects: str = "id"
     kinds: tuple[str, ...] = ("table",)
     rounds: int = 8
     scenes: int = 150  # new training scenes per round and kind
@@ -64,9 +67,10 @@ class OnPolicyConfig:
     batch_grasps: int = 16
     lr: float = 1e-4
     weight_decay: float = 1e-5
-    window: int = 2  # the newest rounds of the bank whose successes are targets
-    verified_fraction: float = 0.25  # of each batch's scenes: verified dataset targets
+    window: int = 1  # the newest rounds of the bank whose successes are targets
+    verified_fraction: float = 0.125  # of each batch's scenes: verified dataset targets
     verified_objects: str = "proc:3,rand/0000-0149"  # dataset objects they come from
+    grad_clip: float = 1.0  # the gradient's largest norm
     dataset: str = "data/grasps"
     holdout: int = 40  # held-out table scenes per set (id, ood)
     coverage_scenes: int = 20  # full floating clouds of id objects for the coverage figure
@@ -153,14 +157,15 @@ def fine_tune(
     verified: list,
     cfg: OnPolicyConfig,
     state: RunState,
+    recipe: dict | None = None,
 ) -> float:
-    """``cfg.steps`` optimiser steps on the successes of ``rows`` (and verified targets); returns
-    the mean loss of the last 50."""
+    """``cfg.steps`` optimiser steps on the successes of ``rows`` (and verified targets, drawn by
+    ``recipe``, ``supervised_recipe``'s); returns the mean loss of the last 50."""
     if not bank.success[rows].any():
         return float("nan")  # nothing held: no target this round
     policy.train()
     n_verified = round(cfg.verified_fraction * cfg.batch_scenes) if verified else 0
-    table = "table" in cfg.kinds
+    recipe = recipe or {}
     losses = []
     for _ in range(cfg.steps):
         batch = bank_batch(
@@ -173,15 +178,16 @@ def fine_tune(
                 cfg.batch_grasps,
                 policy.config.num_points,
                 policy.config.pos_scale,
-                0.5,
+                recipe.get("partial_fraction", 0.5),
                 state.rng,
-                table_fraction=0.5 if table else 0.0,
+                table_fraction=recipe.get("table_fraction", 0.0),
                 support_margin=policy.config.support_margin,
             )
             batch = joined(batch, Batch(other.clouds, other.x1))
         loss = training_loss(policy, batch, state.gen)
         state.opt.zero_grad()
         loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
         state.opt.step()
         losses.append(float(loss.detach()))
     policy.eval()
@@ -196,13 +202,17 @@ def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = Tr
     _check_settings(out, cfg)
     policy, bank, state = _start(cfg, out)
     names = resolve_objects(cfg.objects)
+    recipe = supervised_recipe(cfg.checkpoint)
     verified = (
         load_samples(
             Path(cfg.dataset),
             resolve_objects(cfg.verified_objects),
             cfg.seed,
             progress,
-            table=2 if "table" in cfg.kinds else 0,
+            table=2 if recipe["table_fraction"] > 0 else 0,
+            free_width=recipe["free_width"],
+            table_clearance=recipe["table_clearance"],
+            free_depth=recipe["free_depth"],
         )
         if cfg.verified_fraction > 0
         else []
@@ -228,7 +238,7 @@ def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = Tr
         t_collect = time.perf_counter() - t0
         rows = bank.select(range(r + 2 - cfg.window, r + 2))
         views_by_index = _views_by_index(policy, bank, rows, views)
-        loss = fine_tune(policy, bank, rows, views_by_index, verified, cfg, state)
+        loss = fine_tune(policy, bank, rows, views_by_index, verified, cfg, state, recipe)
         t_train = time.perf_counter() - t0 - t_collect
         state.round, state.core_s = r + 1, state.core_s + (t_collect + t_train) * threads
         row = {
@@ -248,6 +258,21 @@ def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = Tr
         if progress:
             tqdm.write(json.dumps(row))
     return [json.loads(x) for x in log.read_text().splitlines()]
+
+
+def supervised_recipe(checkpoint: str) -> dict:
+    """How the checkpoint's supervised training drew its targets (its ``train_config``: width
+    and depth targets, table clearance, shares of single views and table views); the dataset's
+    plain targets on floating clouds for a checkpoint that does not say."""
+    meta = torch.load(resolve_checkpoint(checkpoint), weights_only=False).get("meta", {})
+    train = meta.get("train_config", {})
+    return {
+        "free_width": train.get("width_target") == "free",
+        "free_depth": train.get("depth_target") == "free",
+        "table_clearance": float(train.get("table_clearance", 0.0)),
+        "partial_fraction": float(train.get("partial_fraction", 0.5)),
+        "table_fraction": float(train.get("table_fraction", 0.0)),
+    }
 
 
 def _views_by_index(policy, bank, rows, new: list[SceneView]) -> dict[int, SceneView]:
