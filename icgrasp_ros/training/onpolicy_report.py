@@ -20,17 +20,24 @@ HOLDOUT_SEED = 0  # the table protocol's seed: the held-out scenes are its first
 
 
 def holdout_scenes(cfg) -> dict[str, list[BankScene]]:
-    """The first ``holdout`` scenes of the table protocol (``make_table_scenes``, seed 0) per
-    set, as bank scenes (the same objects, poses and views)."""
+    """Per set and each cloud kind the rounds train on, the first ``holdout`` scenes of its
+    protocol (seed 0) as bank scenes (the same objects, poses and views): the table protocol's
+    (``make_table_scenes``) under the set's name, the floating evaluation's (``make_scenes``)
+    under the set and the kind."""
+    from icgrasp_ros.evaluation.base import make_scenes
     from icgrasp_ros.evaluation.table import make_table_scenes
 
-    return {
-        s: [
-            BankScene(ev.obj.name, "table", ev.seed)
-            for ev in make_table_scenes(resolve_objects(s), cfg.holdout, HOLDOUT_SEED)
-        ]
-        for s in HOLDOUT_SETS
-    }
+    out = {}
+    for s in HOLDOUT_SETS:
+        names = resolve_objects(s)
+        for kind in cfg.kinds:
+            if kind == "table":
+                scenes = make_table_scenes(names, cfg.holdout, HOLDOUT_SEED)
+            else:
+                scenes = make_scenes(names, cfg.holdout, HOLDOUT_SEED) if cfg.holdout else []
+            key = s if kind == "table" else f"{s} {kind}"
+            out[key] = [BankScene(ev.obj.name, kind, ev.seed) for ev in scenes]
+    return out
 
 
 def coverage_scenes(cfg) -> list[BankScene]:
@@ -69,8 +76,8 @@ def measure(policy, holdout: dict, cover: list, cfg) -> dict:
 
 
 def plot_rounds(log: Path, png: Path) -> None:
-    """Raw success on the held-out table scenes and the training scenes, and coverage, by round
-    and by core-hour."""
+    """Raw success on the held-out scenes (the table protocol's: ``id``, ``ood``) and the
+    training scenes, and coverage, by round and by core-hour."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,8 +87,8 @@ def plot_rounds(log: Path, png: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, key, label in zip(axes, ("round", "core_hours"), ("round", "core-hours")):
         x = [r[key] for r in rows]
-        for s in HOLDOUT_SETS:
-            if rows[0]["raw"].get(s) is not None:
+        for s, value in rows[0]["raw"].items():
+            if value is not None:
                 ax.plot(x, [r["raw"][s] for r in rows], "o-", label=f"raw, held-out {s}")
         if rows[0]["coverage_full"] is not None:
             ax.plot(x, [r["coverage_full"] for r in rows], "s--", label="coverage, full clouds")

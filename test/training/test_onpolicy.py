@@ -153,3 +153,18 @@ def test_config_refuses_unknown_or_bad_settings():
         OnPolicyConfig.from_dict({"kinds": ["shelf"]})
     assert OnPolicyConfig.from_dict({"kinds": ["table", "full"]}).kinds == ("table", "full")
     assert BankScene("proc/box_010", "full", 1).eval_scene().table is False
+
+
+def test_held_out_scenes_are_the_protocols_first_scenes():
+    from icgrasp_ros.evaluation.base import make_scenes
+    from icgrasp_ros.evaluation.table import make_table_scenes
+    from icgrasp_ros.sim.objects import resolve_objects
+    from icgrasp_ros.training.onpolicy_report import holdout_scenes
+
+    held = holdout_scenes(OnPolicyConfig(kinds=("table", "full"), holdout=2))
+    assert sorted(held) == ["id", "id full", "ood", "ood full"]
+    table = make_table_scenes(resolve_objects("ood"), 2, 0)
+    floating = make_scenes(resolve_objects("ood"), 2, 0)
+    for ours, theirs in zip(held["ood"] + held["ood full"], table + floating):
+        assert ours.name == theirs.obj.name
+        np.testing.assert_array_equal(ours.eval_scene().pose, theirs.pose)
