@@ -48,6 +48,7 @@ def _flow(p) -> st.Stage:
 
 _transfer = lambda p: p.transfer_t > 0
 _context = lambda p: p.context_size > 0
+_avoid = lambda p: p.avoid_failures > 0
 
 PIPELINE = (
     StageSpec(
@@ -84,12 +85,20 @@ PIPELINE = (
         lambda p: st.Encode(p.policy),
     ),
     StageSpec(
+        "recall",
+        "stages/avoid.py",
+        "carries the newest stored failures onto the cloud by registration",
+        "`avoid_failures` 0",
+        _avoid,
+        lambda p: st.Recall(p.store, p.avoid_failures),
+    ),
+    StageSpec(
         "transfer",
         "stages/propose.py",
-        "carries the chosen successes onto the cloud: where the flow starts",
+        "carries the chosen successes onto the cloud: where the flow starts (not near a failure)",
         "`context_transfer` 0",
         _transfer,
-        lambda p: st.Transfer(p.transfer_t),
+        lambda p: st.Transfer(p.transfer_t, p.failure_radius, p.failure_angle),
     ),
     StageSpec(
         "flow",
@@ -136,8 +145,8 @@ PIPELINE = (
         "stages/avoid.py",
         "lowers the score of grasps within `failure_radius` / `failure_angle` of a stored failure",
         "`avoid_failures` 0",
-        lambda p: p.avoid_failures > 0,
-        lambda p: st.Avoid(p.store, p.avoid_failures, p.failure_radius, p.failure_angle),
+        _avoid,
+        lambda p: st.Avoid(p.failure_radius, p.failure_angle),
     ),
     StageSpec("rank", "stages/order.py", "best first", "", ALWAYS, lambda p: st.Rank()),
     StageSpec(

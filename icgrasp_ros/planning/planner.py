@@ -3,8 +3,8 @@ outcomes in as context.
 
 A plan is a list of named stages (``stages``), run in order on one ``stages.PlanState``:
 
-    scene -> context -> encode -> transfer -> flow -> steer -> hold -> clear -> score -> avoid
-          -> rank -> spread -> select -> stroke
+    scene -> context -> encode -> recall -> transfer -> flow -> steer -> hold -> clear -> score
+          -> avoid -> rank -> spread -> select -> stroke
 
 ``scene`` validates the cloud once into a ``stages.Scene``; every other stage is one small unit
 of ``planning.stages`` with its contract in its docstring. The list, and the settings that take

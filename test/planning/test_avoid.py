@@ -76,3 +76,17 @@ def test_a_stored_failure_lowers_a_grasp_at_its_pose_and_leaves_a_distant_one(po
     assert on.trace["avoid"].flagged.get(NEAR, 0) >= 1
     # it no longer comes first
     assert not np.allclose(on.poses[0], failed)
+
+
+def test_a_success_that_failed_since_is_no_start_for_the_flow(policy, cloud):
+    from icgrasp_ros.planning.stages.propose import FAILED_HERE
+
+    pose = make_pose(np.eye(3), cloud[5] - [0.0, 0.0, gripper.TCP_Z])
+    far = make_pose(np.eye(3), cloud[np.argmax(np.linalg.norm(cloud - cloud[5], axis=1))])
+    for failure, dropped in ((pose, 1), (far, 0)):
+        store = ContextStore(None)
+        store.add(ContextEntry(cloud.astype(np.float32), pose, 0.05, "world", True))
+        store.add(ContextEntry(cloud.astype(np.float32), failure, 0.05, "world", False))
+        plan = GraspPlanner(policy, store, learned_steering=False).plan(cloud, 8, 2, 0)
+        assert plan.trace["transfer"].dropped.get(FAILED_HERE, 0) == dropped
+        assert "recall" in plan.trace.names()

@@ -8,7 +8,7 @@ may drop, and why.
 
 from typing import Protocol
 
-from icgrasp_ros.planning.stages.avoid import Avoid
+from icgrasp_ros.planning.stages.avoid import Avoid, Recall
 from icgrasp_ros.planning.stages.clear import Clear
 from icgrasp_ros.planning.stages.context import ChooseContext, choose_context, explores
 from icgrasp_ros.planning.stages.encode import Encode
@@ -35,6 +35,7 @@ __all__ = [
     "Hold",
     "PlanState",
     "Rank",
+    "Recall",
     "Scene",
     "Score",
     "Select",

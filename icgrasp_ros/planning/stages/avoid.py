@@ -1,10 +1,13 @@
-"""The ``avoid`` stage: grasps close to a stored failure lose score, so the loop tries others.
+"""Stored failures steer away, so the closed loop tries something else.
 
-Reads the scored grasps and the store's newest ``count`` failures; writes ``scores``. Each
-failure is carried onto the cloud as the ``transfer`` stage carries successes: its cloud is
-registered onto this one with the failed grasp's fingertip centre as the focus
-(``registration.register_entries``), and the motion moves its grasp. A grasp then loses
-``PENALTY`` times the largest kernel
+- ``recall`` reads the store's newest ``count`` failures and writes ``failures``: each carried
+  onto the cloud as the ``transfer`` stage carries successes (its cloud registered onto this one
+  with the failed grasp's fingertip centre as the focus, ``registration.register_entries``, and
+  the motion applied to its grasp).
+- ``transfer`` (``propose``) leaves out the carried successes within one kernel width of a
+  carried failure, so the flow does not start on a grasp that has failed there since.
+- ``avoid`` reads the scored grasps and ``failures`` and writes ``scores``: a grasp loses
+  ``PENALTY`` times the largest kernel
 
     k = exp(-½ (d / radius)² - ½ (θ / angle)²)
 
@@ -65,40 +68,42 @@ def near_any(poses: np.ndarray, others: np.ndarray, radius: float, angle_deg: fl
     return ((d < radius) & (theta < np.radians(angle_deg))).any(axis=1)
 
 
-def carried_failures(state: PlanState, store: ContextStore, count: int) -> np.ndarray:
-    """(F, 4, 4) the newest ``count`` stored failures carried onto the cloud."""
-    entries = store.entries(success=False)[-count:]
-    if not entries:
-        return np.zeros((0, 4, 4))
-    poses = np.stack([e.pose for e in entries])
-    up = None if state.scene.plane is None else state.scene.plane[:3]
-    regs = register_entries(
-        state.scene.points,
-        [e.cloud for e in entries],
-        poses,
-        state.scene.seed,
-        up=up,
-        checked=True,
-    )
-    return np.stack([r.T @ P for r, P in zip(regs, poses)])
+@dataclass(frozen=True)
+class Recall:
+    """``recall``: the store's newest ``count`` failures carried onto the cloud (``failures``)."""
+
+    store: ContextStore
+    count: int
+    name: str = "recall"
+
+    def __call__(self, state: PlanState, record: StageRecord) -> None:
+        entries = self.store.entries(success=False)[-self.count :]
+        if not entries:
+            return
+        poses = np.stack([e.pose for e in entries])
+        up = None if state.scene.plane is None else state.scene.plane[:3]
+        regs = register_entries(
+            state.scene.points,
+            [e.cloud for e in entries],
+            poses,
+            state.scene.seed,
+            up=up,
+            checked=True,
+        )
+        state.failures = np.stack([r.T @ P for r, P in zip(regs, poses)])
 
 
 @dataclass(frozen=True)
 class Avoid:
-    store: ContextStore
-    count: int
+    """``avoid``: every scored grasp loses PENALTY times its kernel to the carried failures."""
+
     radius: float
     angle: float
     name: str = "avoid"
 
     def __call__(self, state: PlanState, record: StageRecord) -> None:
-        if not len(state.refined.poses):
+        if not len(state.refined.poses) or not len(state.failures):
             return
-        k = failure_kernel(
-            state.refined.poses,
-            carried_failures(state, self.store, self.count),
-            self.radius,
-            self.angle,
-        )
+        k = failure_kernel(state.refined.poses, state.failures, self.radius, self.angle)
         state.scores = state.scores - PENALTY * k
         record.flag(NEAR, int((k > np.exp(-1)).sum()))

@@ -23,18 +23,24 @@ import numpy as np
 from icgrasp_ros.planning.context_transfer import transfer_start
 from icgrasp_ros.planning.learned_steering import STEER_SEED_STRIDE, SteeringCache, resample
 from icgrasp_ros.planning.ranking import held_in_place, sample_above_plane
+from icgrasp_ros.planning.stages.avoid import near_any
 from icgrasp_ros.planning.stages.state import PlanState
 from icgrasp_ros.planning.trace import StageRecord
 
 THROUGH_PLANE = "through the support plane, no turn clears it"
 NOT_STEERED = "ranked below the kept ones by the learned steering"
+FAILED_HERE = "carried success near a carried failure: not a start"
 
 
 @dataclass(frozen=True)
 class Transfer:
-    """``transfer``: reads the chosen successes; writes the flow's start grasps and time."""
+    """``transfer``: reads the chosen successes and the carried failures; writes the flow's
+    start grasps and time, without the carried successes within ``radius`` (m) and ``angle``
+    (degrees) of a carried failure (``avoid``); none left: the flow starts from noise."""
 
     transfer_t: float
+    radius: float
+    angle: float
     name: str = "transfer"
 
     def __call__(self, state: PlanState, record: StageRecord) -> None:
@@ -42,6 +48,11 @@ class Transfer:
         state.start, state.start_t = transfer_start(
             scene.points, state.chosen, scene.seed, self.transfer_t, scene.plane, checked=True
         )
+        if state.start is None or not len(state.failures):
+            return
+        keep = ~near_any(state.start[0], state.failures, self.radius, self.angle)
+        record.drop(FAILED_HERE, int((~keep).sum()))
+        state.start = (state.start[0][keep], state.start[1][keep]) if keep.any() else None
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,8 @@ class PlanState:
     refined: Refined | None = None
     cues: np.ndarray | None = None
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # (F, 4, 4) stored failures carried onto the cloud (``recall``)
+    failures: np.ndarray = field(default_factory=_no_poses)
     clear: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     def keep(self, index: np.ndarray) -> None:
