@@ -8,7 +8,7 @@
     flow_steps: 20  # 1..200
     flow_sampler: euler  # euler | heun
     context_size: 16  # 0..64
-    avoid_failures: 8  # 0..64
+    avoid_failures: 0  # 0..64
     failure_radius: 0.01  # 0.001..0.1
     failure_angle: 15.0  # 1.0..90.0
     context_pool: 64  # 1..4096

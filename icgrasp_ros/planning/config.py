@@ -59,9 +59,10 @@ class PlannerConfig:
         16, "stored successes chosen as context for each plan (0: no context)", lo=0, hi=64
     )
     avoid_failures: int = param(
-        8,
+        0,
         "newest stored failures carried onto each cloud by registration; grasps near one rank "
-        "lower (0: failures do not steer)",
+        "lower and no flow starts on a success next to one (0: off, as measured best in "
+        "icgrasp demo, where one camera view of a moved object carries them to the wrong place)",
         lo=0,
         hi=64,
     )

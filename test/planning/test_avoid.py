@@ -87,6 +87,7 @@ def test_a_success_that_failed_since_is_no_start_for_the_flow(policy, cloud):
         store = ContextStore(None)
         store.add(ContextEntry(cloud.astype(np.float32), pose, 0.05, "world", True))
         store.add(ContextEntry(cloud.astype(np.float32), failure, 0.05, "world", False))
-        plan = GraspPlanner(policy, store, learned_steering=False).plan(cloud, 8, 2, 0)
+        planner = GraspPlanner(policy, store, learned_steering=False, avoid_failures=8)
+        plan = planner.plan(cloud, 8, 2, 0)
         assert plan.trace["transfer"].dropped.get(FAILED_HERE, 0) == dropped
         assert "recall" in plan.trace.names()

@@ -41,13 +41,14 @@ def planner_with(policy, cloud, successes=0, failures=0, **settings) -> GraspPla
 
 
 def test_a_stage_a_setting_turns_off_is_absent_from_the_trace(policy, cloud):
-    plain = planner_with(policy, cloud, context_size=0, transfer_t=0.0, avoid_failures=0).plan(
-        cloud, 4, 2, 0
-    )
+    plain = planner_with(policy, cloud, context_size=0, transfer_t=0.0).plan(cloud, 4, 2, 0)
     assert plain.trace.names() == ["scene", "encode", "flow", "clear", "score", "rank", "select"]
     full = planner_with(policy, cloud, 2, transfer_t=0.9, max_width=0.08).plan(cloud, 4, 2, 0)
-    assert {"context", "transfer", "hold", "avoid", "spread", "stroke"} <= set(full.trace.names())
+    assert {"context", "transfer", "hold", "spread", "stroke"} <= set(full.trace.names())
     assert "steer" not in full.trace.names()
+    avoiding = planner_with(policy, cloud, 1, 1, avoid_failures=8).plan(cloud, 4, 2, 0)
+    assert {"recall", "avoid"} <= set(avoiding.trace.names())
+    assert not {"recall", "avoid"} & set(full.trace.names())
 
 
 def test_each_stage_runs_once_and_the_counts_add_up_over_50_seeded_plans(policy, cloud):
