@@ -21,6 +21,7 @@ it finished, with the same draws as if it had not stopped.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -37,6 +38,7 @@ from icgrasp_ros.training.onpolicy_report import (
     holdout_scenes,
     measure,
     plot_rounds,
+    rounds_markdown,
 )
 from icgrasp_ros.training.outcome_bank import (
     KINDS,
@@ -351,6 +353,7 @@ def run(args) -> dict:
             settings[f.name] = value.split(",") if f.name == "kinds" else value
     cfg = OnPolicyConfig.from_dict(settings)
     rows = run_rounds(cfg, Path(args.out), args.threads, progress=not args.no_progress)
+    print(rounds_markdown(rows), file=sys.stderr)
     return {"out": args.out, "settings": asdict(cfg), "rounds": rows}
 
 

@@ -75,6 +75,20 @@ def measure(policy, holdout: dict, cover: list, cfg) -> dict:
     return {"raw": raw, "coverage_full": raw_coverage(policy, cover, cfg) if cover else None}
 
 
+def rounds_markdown(rows: list[dict]) -> str:
+    """The log's rows as a Markdown table: per round the core-hours so far, raw success on the
+    training scenes before the round, on each held-out set, and the coverage."""
+    sets = [k for k, v in rows[0]["raw"].items() if v is not None]
+    head = ["round", "core-hours", "raw, its training scenes", *(f"raw, {s}" for s in sets)]
+    lines = ["| " + " | ".join([*head, "coverage"]) + " |", "|" + "---|" * (len(head) + 1)]
+    fmt = lambda v: "—" if v is None else f"{v:.3f}"
+    for r in rows:
+        cells = [str(r["round"]), f"{r['core_hours']:.2f}", fmt(r.get("train_raw"))]
+        cells += [fmt(r["raw"][s]) for s in sets] + [fmt(r["coverage_full"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_rounds(log: Path, png: Path) -> None:
     """Raw success on the held-out scenes (the table protocol's: ``id``, ``ood``) and the
     training scenes, and coverage, by round and by core-hour."""

@@ -168,3 +168,24 @@ def test_held_out_scenes_are_the_protocols_first_scenes():
     for ours, theirs in zip(held["ood"] + held["ood full"], table + floating):
         assert ours.name == theirs.obj.name
         np.testing.assert_array_equal(ours.eval_scene().pose, theirs.pose)
+
+
+def test_the_rounds_table_has_a_row_per_round():
+    from icgrasp_ros.training.onpolicy_report import rounds_markdown
+
+    rows = [
+        {"round": 0, "core_hours": 0.0, "raw": {"id": 0.25, "ood": None}, "coverage_full": 0.9},
+        {
+            "round": 1,
+            "core_hours": 0.1,
+            "train_raw": 0.3,
+            "raw": {"id": 0.3, "ood": None},
+            "coverage_full": 0.91,
+        },
+    ]
+    lines = rounds_markdown(rows).splitlines()
+    assert lines[0] == "| round | core-hours | raw, its training scenes | raw, id | coverage |"
+    assert lines[2:] == [
+        "| 0 | 0.00 | — | 0.250 | 0.900 |",
+        "| 1 | 0.10 | 0.300 | 0.300 | 0.910 |",
+    ]
