@@ -115,7 +115,9 @@ def evaluate_table(
     policy cannot use skips the scene with a warning (``skipped``). ``traces``: a list the
     planner's trace of every plan is appended to (``planning.trace``). ``families``: per
     object family (``sim.objects.object_family``), the scenes and the per-scene means of
-    FAMILY_FIGURES (the whole set's figures weigh grasps, these weigh scenes)."""
+    FAMILY_FIGURES (the whole set's figures weigh grasps, these weigh scenes; a scene where the
+    planner publishes nothing or the antipodal sampler finds no candidate above the table counts
+    0 there)."""
     from tqdm import tqdm
 
     planner = GraspPlanner(policy, ContextStore(None), **(planner_options or {}))
