@@ -16,7 +16,7 @@ from ros_helpers import box_cloud
 from icgrasp_ros.cli.plan import add_plan_parser, planner_config
 from icgrasp_ros.io import CloudFileError, read_cloud
 from icgrasp_ros.planning.assignment import read_params_file
-from icgrasp_ros.planning.config import DEFAULTS, REPO
+from icgrasp_ros.planning.config import DEFAULTS, FIELDS, REPO
 from icgrasp_ros.planning.config_files import YAML_PATH
 from icgrasp_ros.visual import colours
 
@@ -197,7 +197,8 @@ def test_settings_are_the_defaults_then_the_params_file_then_p(capsys):
     assert (config.checkpoint, config.segmentation, config.flow_steps) == ("table", "plane", 7)
     assert config.sample_factor == 4 and config.num_grasps == DEFAULTS.num_grasps
     shipped = read_params_file(YAML_PATH)
-    assert shipped["support_plane"] == DEFAULTS.support_plane and len(shipped) == 31
+    # every parameter but the per-user context_db
+    assert shipped["support_plane"] == DEFAULTS.support_plane and len(shipped) == len(FIELDS) - 1
 
 
 def test_a_params_file_with_unknown_names_is_refused_naming_them(tmp_path):
