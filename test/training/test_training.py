@@ -179,7 +179,7 @@ def test_bf16_autocast_leaves_the_noise_path_and_target_in_full_precision(one_ob
     monkeypatch.setattr(
         train_module,
         "flow_loss",
-        lambda pred, goal, t: seen.append((pred, goal)) or flow_loss(pred, goal, t),
+        lambda pred, goal, t, **kw: seen.append((pred, goal)) or flow_loss(pred, goal, t, **kw),
     )
     for amp in (False, True):
         batch = draw_batch(samples, 2, 8, 128, 0.1, 0.5, np.random.default_rng(0))
