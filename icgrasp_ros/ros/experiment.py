@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from icgrasp_ros.planning.assignment import add_param_argument
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
@@ -110,6 +111,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--dataset", default="data/grasps", help="verified grasps for --demonstrations"
     )
     add_loop_arguments(parser)
+    add_param_argument(
+        parser, "any other planner parameter, NAME=VALUE (docs/configuration.md); repeatable"
+    )
     parser.add_argument(
         "--json",
         nargs="?",
@@ -236,6 +240,7 @@ def self_improve(args: argparse.Namespace) -> dict:
         "context_transfer": args.transfer_t,
         "steer_rounds": args.steer_rounds,
         "explore_factor": args.explore_factor,
+        **dict(args.param),
     }
     sim = sim_parameters(args, names[0])
     per_object: list[list[EpisodeRow]] = []
@@ -264,7 +269,8 @@ def self_improve(args: argparse.Namespace) -> dict:
                 if not args.quiet:
                     print(format_row(rows[-1]), file=sys.stderr, flush=True)
             per_object.append(rows)
-    return summarise(per_object, args)
+        longest = loop.longest_repeat_run
+    return {**summarise(per_object, args), "longest_repeat_run": longest}
 
 
 def _executed_mean(rows: list[EpisodeRow], key: str, empty: float | None) -> float | None:
@@ -285,6 +291,7 @@ def _round_means(per_object: list[list[EpisodeRow]], rounds: int) -> list[dict]:
                     for k in ("lift_success", "task_hit", "task_success")
                 },
                 "context_size": float(np.mean([x.context for x in rows])),
+                "repeats": int(sum(x.repeats for x in rows)),
                 "latency_ms": float(np.median([x.latency_ms for x in rows])),
             }
         )
@@ -325,6 +332,7 @@ def summarise(per_object: list[list[EpisodeRow]], args: argparse.Namespace) -> d
         "explore_factor": args.explore_factor,
         "camera_views": args.camera_views,
         "execute_top_k": args.execute_top_k,
+        "planner_parameters": dict(args.param),
         "rounds": _round_means(per_object, args.rounds),
         "late_plans": sum(x.late_plans for obj in per_object for x in obj),
         "worst": {

@@ -179,6 +179,8 @@ def test_self_improve_reports_each_round():
             "--checkpoint",
             "base",
             "--quiet",
+            "-p",
+            "avoid_failures=8",
         ]
     )
     result = self_improve(args)
@@ -190,6 +192,10 @@ def test_self_improve_reports_each_round():
     assert result["rounds"][0]["lift_success"] == pytest.approx(lift0)
     assert len(result["worst"]["objects"]) == 1
     assert result["late_plans"] == sum(r["late_plans"] for obj in per for r in obj) == 0
+    # the -p parameter reached the planner, and the repeats add up
+    assert result["planner_parameters"] == {"avoid_failures": 8}
+    assert sum(r["repeats"] for r in result["rounds"]) == sum(x["repeats"] for o in per for x in o)
+    assert 0 <= result["longest_repeat_run"] <= sum(r["repeats"] for r in result["rounds"])
 
 
 def test_round_means_over_reachable_poses_leave_the_others_out():
