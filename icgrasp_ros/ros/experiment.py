@@ -9,10 +9,9 @@ N grasps that hit the task region and hold in the object's current pose are publ
 was demonstrated on (a fresh camera view), later rounds in new poses show where the planner
 goes from there. ``--demonstrate-on instance`` gives the demonstrations on another instance of
 the object's family instead (a mug the user has at hand steering grasps on a new mug); every
-round is then in a new pose.
-In task mode each round also records whether its pose allows the task at all (``_reachable``:
-a mug's handle under it allows no grasp), and the round means give task hit and success over
-the poses that do, beside those over all.
+round is then in a new pose. In task mode each round also records whether its pose allows the
+task at all (``_reachable``: a mug's handle under it allows no grasp), and the round means give
+task hit and success over the poses that do, beside those over all.
 """
 
 from __future__ import annotations
@@ -111,9 +110,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--dataset", default="data/grasps", help="verified grasps for --demonstrations"
     )
     add_loop_arguments(parser)
-    add_param_argument(
-        parser, "any other planner parameter, NAME=VALUE (docs/configuration.md); repeatable"
-    )
+    add_param_argument(parser, "another planner parameter (docs/configuration.md); repeatable")
     parser.add_argument(
         "--json",
         nargs="?",
@@ -371,8 +368,7 @@ def plot_rounds(result: dict, out_png: str) -> None:
     ax.set_ylim(0, 1.02)
     ax.set_title(
         f"self-improvement: {result['set'][:24]}, {len(result['objects'])} objects, seed "
-        f"{result['seed']}, "
-        f"{result['selection']}, context {result['context_size']}",
+        f"{result['seed']}, {result['selection']}, context {result['context_size']}",
         fontsize=9,
     )
     ax.legend(fontsize=8)
@@ -389,9 +385,8 @@ def run(args: argparse.Namespace) -> dict:
             hit = "-" if r["task_hit_reachable"] is None else f"{r['task_hit_reachable']:.3f}"
             reach = f" (poses that allow the task: {r['reachable_share']:.2f}, their hit {hit})"
         print(
-            f"round {r['round']}: lift {r['lift_success']:.3f}, task hit "
-            f"{r['task_hit']:.3f}{reach}, "
-            f"context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms",
+            f"round {r['round']}: lift {r['lift_success']:.3f}, task hit {r['task_hit']:.3f}"
+            f"{reach}, context {r['context_size']:.1f}, latency {r['latency_ms']:.0f} ms",
             file=sys.stderr,
         )
     if result["late_plans"]:
