@@ -56,9 +56,10 @@ def raw_coverage(policy, views: list[SceneView], cfg) -> float:
     bank = OutcomeBank.empty()
     collect(policy, views, bank, 0, cfg.grasps, HOLDOUT_SEED)
     values = []
-    for i, view in enumerate(views):
+    # by the bank's own scene list: a view the policy could not use is not in it
+    for i, scene in enumerate(bank.scenes):
         rows = np.flatnonzero((bank.scene == i) & bank.success)
-        ref = reference_tcp(cfg.dataset, view.scene.eval_scene())
+        ref = reference_tcp(cfg.dataset, scene.eval_scene())
         if len(ref):
             values.append(coverage(tcp_positions(bank.poses(rows)), ref, COVERAGE_RADIUS))
     return float(np.mean(values)) if values else float("nan")

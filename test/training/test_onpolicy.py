@@ -189,3 +189,17 @@ def test_the_rounds_table_has_a_row_per_round():
         "| 0 | 0.00 | — | 0.250 | 0.900 |",
         "| 1 | 0.10 | 0.300 | 0.300 | 0.910 |",
     ]
+
+
+def test_coverage_skips_a_view_the_policy_cannot_use_without_shifting_the_others(table_policy):
+    from dataclasses import replace
+
+    from icgrasp_ros.training.onpolicy_report import raw_coverage
+
+    cfg = OnPolicyConfig(grasps=16)
+    good = scene_view(table_policy, BankScene("proc/box_000", "full", 3))
+    mug = scene_view(table_policy, BankScene("proc/mug_000", "full", 4))
+    unusable = replace(mug, seen=mug.seen[:4])  # too few points to plan on
+    alone = raw_coverage(table_policy, [good], cfg)
+    assert alone > 0
+    assert raw_coverage(table_policy, [unusable, good], cfg) == alone
