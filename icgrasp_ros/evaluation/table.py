@@ -25,7 +25,7 @@ from icgrasp_ros.planning.refinement import above_plane
 from icgrasp_ros.sim.antipodal import sample_antipodal
 from icgrasp_ros.sim.camera import RobotView
 from icgrasp_ros.sim.executor import REASONS, TABLE_PLANE, GraspExecutor, settle_on_table
-from icgrasp_ros.sim.objects import object_family
+from icgrasp_ros.sim.objects import GraspObject, object_family
 
 from .base import EvalScene, encode_or_skip, load_objects, reason_shares
 
@@ -48,13 +48,16 @@ def make_table_scenes(names: list[str], num_scenes: int, seed: int) -> list[Eval
         return []
     objs = load_objects(names)
     order = np.random.default_rng(zlib.crc32(f"{seed}:table".encode())).permutation(len(objs))
-    scenes = []
-    for k in range(num_scenes):
-        s = zlib.crc32(f"{seed}:table:{k}".encode())
-        obj = objs[order[k % len(objs)]]
-        pose = settle_on_table(obj, random_rotations(1, np.random.default_rng(s))[0])
-        scenes.append(EvalScene(obj, pose, s, table=True))
-    return scenes
+    return [
+        table_scene(objs[order[k % len(objs)]], zlib.crc32(f"{seed}:table:{k}".encode()))
+        for k in range(num_scenes)
+    ]
+
+
+def table_scene(obj: GraspObject, seed: int) -> EvalScene:
+    """``obj`` settled on the table from a random orientation drawn from ``seed``."""
+    pose = settle_on_table(obj, random_rotations(1, np.random.default_rng(seed))[0])
+    return EvalScene(obj, pose, seed, table=True)
 
 
 def table_cloud(

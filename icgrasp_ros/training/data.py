@@ -152,7 +152,9 @@ def _subset(cloud: np.ndarray, num_points: int, rng: np.random.Generator) -> np.
     return cloud[rng.choice(len(cloud), num_points, replace=False)]
 
 
-def _as_state(R: list, p: list, w: list) -> FlowState:
+def as_state(R: list, p: list, w: list) -> FlowState:
+    """Rotations, positions and widths (lists of arrays, one per scene) as one float32
+    ``FlowState``."""
     as_t = lambda xs: torch.as_tensor(np.concatenate(xs), dtype=torch.float32)
     return FlowState(as_t(R), as_t(p), as_t(w))
 
@@ -210,18 +212,18 @@ def draw_batch(
             pool = np.setdiff1d(pool, ctx) if len(np.setdiff1d(pool, ctx)) else pool
         g = rng.choice(pool, grasps_per_scene)
         pools.append(
-            _as_state([s.rotations[pool]], [(s.positions[pool] - c) / pos_scale], [s.widths[pool]])
+            as_state([s.rotations[pool]], [(s.positions[pool] - c) / pos_scale], [s.widths[pool]])
         )
         R.append(s.rotations[g])
         p.append((s.positions[g] - c) / pos_scale)
         w.append(s.widths[g])
     if not max_context:
-        return Batch(clouds, _as_state(R, p, w), pools=pools)
+        return Batch(clouds, as_state(R, p, w), pools=pools)
     return Batch(
         clouds,
-        _as_state(R, p, w),
+        as_state(R, p, w),
         ctx_clouds,
-        _as_state(cR, cp, cw),
+        as_state(cR, cp, cw),
         torch.as_tensor(np.stack(mask)),
         pools,
     )

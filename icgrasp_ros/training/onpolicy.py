@@ -32,7 +32,7 @@ import torch
 from icgrasp_ros.model.flow_matching import FlowState
 from icgrasp_ros.model.policy import GraspPolicy, resolve_checkpoint
 from icgrasp_ros.sim.objects import resolve_objects
-from icgrasp_ros.training.data import Batch, draw_batch, load_samples
+from icgrasp_ros.training.data import Batch, as_state, draw_batch, load_samples
 from icgrasp_ros.training.onpolicy_report import (
     coverage_scenes,
     holdout_scenes,
@@ -139,8 +139,7 @@ def bank_batch(
         R.append(bank.R[g])
         p.append((bank.p[g] - centroid) / scale)
         w.append(bank.width[g])
-    as_t = lambda xs: torch.as_tensor(np.concatenate(xs), dtype=torch.float32)
-    return Batch(clouds, FlowState(as_t(R), as_t(p), as_t(w)))
+    return Batch(clouds, as_state(R, p, w))
 
 
 def joined(a: Batch, b: Batch | None) -> Batch:

@@ -23,9 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from icgrasp_ros.evaluation.base import EvalScene, floating_scene
-from icgrasp_ros.evaluation.table import RAW_REASONS, policy_cloud, raw_reasons, table_cloud
-from icgrasp_ros.geometry import make_pose, random_rotations
-from icgrasp_ros.sim.executor import GraspExecutor, settle_on_table
+from icgrasp_ros.evaluation.table import (
+    RAW_REASONS,
+    policy_cloud,
+    raw_reasons,
+    table_cloud,
+    table_scene,
+)
+from icgrasp_ros.geometry import make_pose
+from icgrasp_ros.sim.executor import GraspExecutor
 from icgrasp_ros.sim.objects import BrokenMeshError, GraspObject, load_object
 
 KINDS = ("table", "partial", "full")  # one robot-camera view on the table; floating objects
@@ -45,9 +51,7 @@ class BankScene:
         """The scene as the evaluation builds its scenes (``evaluation.table``/``base``)."""
         obj = _object(self.name)
         if self.kind == "table":
-            rng = np.random.default_rng(self.seed)
-            pose = settle_on_table(obj, random_rotations(1, rng)[0])
-            return EvalScene(obj, pose, self.seed, table=True)
+            return table_scene(obj, self.seed)
         return floating_scene(obj, self.seed)[0]
 
 
