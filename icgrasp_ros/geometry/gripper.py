@@ -39,7 +39,8 @@ def retreated(poses: np.ndarray, depths: np.ndarray | float) -> np.ndarray:
 
 def in_gripper_frames(points: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """Points (P, 3) in each gripper-base pose's frame (G, 4, 4) -> (G, P, 3)."""
-    return np.einsum("gji,gpj->gpi", poses[:, :3, :3], points[None] - poses[:, None, :3, 3])
+    # x_local = Rᵀ (x − t), as rows: (x − t) R; matmul runs BLAS, einsum here does not
+    return (points[None] - poses[:, None, :3, 3]) @ poses[:, :3, :3]
 
 
 def pad_positions(width: np.ndarray | float) -> np.ndarray:

@@ -30,6 +30,7 @@ CLEARANCE = 0.002  # m the boxes are grown by in the check
 TURNS = np.radians([30, -30, 60, -60, 90, -90, 120, -120, 150, -150, 180])
 # cloud points the turned grasps are checked against
 TURN_CHECK_POINTS = 512
+FAR = 1e3  # m: a point this far from the hand is outside every box
 
 
 @dataclass
@@ -50,13 +51,42 @@ def _check(local: np.ndarray, widths: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return free, enclosed
 
 
+def _within_reach(local: np.ndarray) -> np.ndarray:
+    """Mask (G, P) of points (G, P, 3, gripper frames) that the palm, a finger or the closing
+    volume of some variant tried here can hold: every variant's boxes, grown by CLEARANCE and
+    moved back by up to the largest retreat, lie in the palm's slab or the fingers' one."""
+    x, y, z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
+    m, back = CLEARANCE, max(RETREATS)
+    ph, pz = gripper.PALM_HALF, gripper.PALM_CENTER[2]
+    palm = (
+        (x <= ph[0] + m) & (y <= ph[1] + m) & (z >= pz - ph[2] - m - back) & (z <= pz + ph[2] + m)
+    )
+    reach = gripper.MAX_WIDTH / 2 + gripper.FINGER_THICK + m
+    fingers = (x <= reach) & (y <= gripper.FINGER_HALF[1] + m)
+    fingers &= (z >= gripper.FINGER_BASE_Z - m - back) & (z <= gripper.FINGER_TIP_Z + m)
+    return palm | fingers
+
+
+def _points_within_reach(cloud: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """The cloud in each grasp's frame (G, K, 3), only the points ``_within_reach`` (K the most
+    any grasp has, the rest of a row far outside the hand): no variant's check can change by
+    the points left out, and each check costs K instead of the cloud's size."""
+    local = gripper.in_gripper_frames(cloud, poses)
+    near = _within_reach(local)
+    k = max(int(near.sum(1).max(initial=0)), 1)
+    order = np.argsort(~near, axis=1, kind="stable")[:, :k]
+    out = np.take_along_axis(local, order[..., None], axis=1)
+    out[~np.take_along_axis(near, order, axis=1)] = FAR
+    return out
+
+
 def refine_against_cloud(
     cloud: np.ndarray, poses: np.ndarray, widths: np.ndarray, plane: np.ndarray | None = None
 ) -> Refined:
     """Smallest opening/retreat change per grasp that clears the cloud (see module docstring)
     and, with a ``plane``, stays above it; grasps with no clear variant are returned unchanged
     with ``clear`` False."""
-    local = gripper.in_gripper_frames(cloud, poses)
+    local = _points_within_reach(cloud, poses)
     out_poses, out_widths = poses.copy(), widths.copy()
     done = np.zeros(len(poses), dtype=bool)
     enclosed = np.zeros(len(poses), dtype=int)

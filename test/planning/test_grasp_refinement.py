@@ -192,3 +192,58 @@ def test_without_refinement_the_ranking_publishes_the_grasps_unmoved_in_the_same
     order = [int(np.flatnonzero((poses == P).all((1, 2)))[0]) for P in kept]  # each an input
     np.testing.assert_array_equal(kept_w, widths[order])
     assert not np.allclose(moved_w, kept_w)  # the clearance did move some of them
+
+
+def _cluttered_grasps(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mug's cloud and grasps about it: some clear, some through it, some far off."""
+    from icgrasp_ros.sim.objects import load_object
+
+    rng = np.random.default_rng(seed)
+    cloud, _ = load_object("proc/mug_000").sample_surface(600, rng)
+    rotations = random_rotations(60, rng)
+    tcps = cloud[rng.integers(0, len(cloud), 60)] + rng.normal(0, 0.02, (60, 3))
+    poses = np.stack([grasp_at(t, R) for t, R in zip(tcps, rotations)])
+    return cloud, poses, rng.uniform(0.0, 0.08, 60)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_clearance_on_the_points_within_reach_equals_clearance_on_the_whole_cloud(
+    seed, monkeypatch
+):
+    """The check keeps only the points some variant's boxes can hold; planning on every point
+    of the cloud must give the same poses, widths, clear flags and enclosed counts."""
+    from icgrasp_ros.planning import refinement
+
+    cloud, poses, widths = _cluttered_grasps(seed)
+    plane = np.array([0.0, 0.0, 1.0, -cloud[:, 2].min() + 0.01])
+    fast = [refine_against_cloud(cloud, poses, widths, p) for p in (None, plane)]
+    monkeypatch.setattr(refinement, "_points_within_reach", gripper.in_gripper_frames)
+    whole = [refine_against_cloud(cloud, poses, widths, p) for p in (None, plane)]
+    assert 0 < fast[0].clear.sum() < len(poses)  # both kinds of grasp are in the set
+    for a, b in zip(fast, whole):
+        for field in ("poses", "widths", "clear", "enclosed"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+
+
+def test_points_out_of_reach_touch_no_variant_of_the_hand():
+    """Every point that a palm, finger or closing volume of any tried variant holds is within
+    reach; points just outside every box are not."""
+    from icgrasp_ros.planning.refinement import (
+        CLEARANCE,
+        EXTRA_WIDTHS,
+        RETREATS,
+        _within_reach,
+    )
+
+    rng = np.random.default_rng(0)
+    local = rng.uniform([-0.15, -0.06, -0.05], [0.15, 0.06, 0.15], (1, 200_000, 3))
+    touched = np.zeros(local.shape[1], dtype=bool)
+    for retreat in RETREATS:
+        moved = local[0] + [0.0, 0.0, retreat]
+        for extra in EXTRA_WIDTHS:
+            opening = min(gripper.MAX_WIDTH, extra + OPEN_MARGIN + gripper.MAX_WIDTH)
+            touched |= gripper.points_in_gripper(moved, opening, CLEARANCE)
+            touched |= gripper.points_between_fingers(moved, opening)
+    reach = _within_reach(local)[0]
+    assert touched.any() and not (touched & ~reach).any()
+    assert reach.mean() < 0.5  # the crop leaves most of this box out
