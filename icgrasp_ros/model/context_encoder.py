@@ -139,9 +139,8 @@ class ContextEncoder(nn.Module):
         sc, g, b = current.pos.shape[0], current.pos.shape[1], context.pos.shape[1]
         k = b * NUM_QUERIES
         cur = current.feat  # (S, g, 4, n, C)
-        if k == 0:  # nothing to aggregate: every query gets agg = 0, hence one constant w
-            zero = cur.new_zeros(1, NUM_QUERIES, cur.shape[-1])
-            return self._from_aggregate(zero)[None].expand(sc, g, -1, -1, -1)
+        if k == 0:
+            return self.constant_weights(cur.new_zeros(0))[None].expand(sc, g, -1, -1, -1)
         ctx = context.feat.reshape(sc, k, *context.feat.shape[3:])  # (S, K, n, C)
         # eq. 1: Σ_l W_c^l Σ_m φ_cm(q_i) φ_cm(q̂_j), the per-degree weights folded into one product
         v = torch.einsum(
@@ -187,6 +186,12 @@ class ContextEncoder(nn.Module):
             ..., None
         ] * last.bias.view(self.heads, -1)
         return self._from_aggregate(agg.flatten(-2).flatten(0, 1)).unflatten(0, (sc, g))
+
+    def constant_weights(self, like: torch.Tensor) -> torch.Tensor:
+        """w (1, 4, l_max+1, C) without a context: every query aggregates 0, so w is one
+        constant that needs no query (dtype and device of ``like``)."""
+        zero = like.new_zeros(1, NUM_QUERIES, self.out.in_features)
+        return self._from_aggregate(zero)
 
     def _from_aggregate(self, agg: torch.Tensor) -> torch.Tensor:
         """Gated sums (N, 4, C) -> w (N, 4, l_max+1, C): attention over the four queries, then

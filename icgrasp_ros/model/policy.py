@@ -227,10 +227,13 @@ class GraspPolicy(nn.Module):
         (eq. 5) by ``context``: (B, ...) entries shared by all scenes, or (S, B, ...) per
         scene with ``mask`` (S, B) marking the used slots."""
         q = self.joint_queries(scene, x, t)
-        if self.context_encoder is not None:
+        if self.context_encoder is not None and (context is None or not context.pos.shape[-3]):
+            # no entry: w is one constant, and the queries need not be turned into grasp frames
+            w = self.context_encoder.constant_weights(q.feat)
+            q = JointQueries(q.pos, ContextEncoder.modulate(q.feat, w, self.config.l_max))
+        elif self.context_encoder is not None:
             s = scene.graph.num_scenes
-            ctx = context if context is not None else self.empty_context()
-            ctx = ctx if ctx.pos.dim() == 4 else ctx.expand(s)
+            ctx = context if context.pos.dim() == 4 else context.expand(s)
             local = to_gripper_frame(q, x.R, x.p, self.config.l_max)
             by_scene = JointQueries(
                 local.pos.unflatten(0, (s, -1)), local.feat.unflatten(0, (s, -1))

@@ -161,3 +161,23 @@ def test_empty_context_weights_equal_a_fully_masked_context(policy, scene):
     assert empty.shape == masked.shape == (2, 3, 4, 3, TINY.channels)
     torch.testing.assert_close(empty, masked, atol=1e-6, rtol=0)
     assert (used - empty).abs().max() > 1e-3  # a used slot does differ
+
+
+def test_a_flow_step_without_context_moves_as_with_a_fully_masked_one(policy, scene):
+    """Without a context the step skips the grasp frames and the edge MLPs (w is one
+    constant); a context whose only slot is masked out goes through both, and must give the
+    same displacement."""
+    pts, grasp = scene
+    ctx = policy.encode_context([pts], grasp[None], np.array([0.05]))
+    x = sample_prior(6, torch.Generator().manual_seed(4), 1.0)
+    t = torch.full((6,), 0.3)
+    with torch.no_grad():
+        encoded = policy.encode_cloud(pts).scene
+        fast = policy.displacement(encoded, x, t)
+        masked = policy.displacement(
+            encoded, x, t, ctx.expand(1), torch.zeros(1, 1, dtype=torch.bool)
+        )
+        used = policy.displacement(encoded, x, t, ctx)
+    for a, b in zip(fast, masked):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=0)
+    assert (fast[0] - used[0]).abs().max() > 1e-4  # a used slot does move the grasps
