@@ -14,6 +14,15 @@ from icgrasp_ros.planning.context_transfer import transfer_grasps
 from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.sim.objects import load_object
 
+PROFILE_OBJECT = "proc/mug_000"
+
+
+def profile_cloud(points: int, obj: str = PROFILE_OBJECT, seed: int = 0) -> np.ndarray:
+    """The cloud every plan benchmark times: ``points`` seeded surface samples of ``obj``
+    (N, 3), in metres."""
+    cloud, _ = load_object(obj).sample_surface(points, np.random.default_rng(seed))
+    return cloud
+
 
 def bench_context(policy, obj, size: int, seed: int):
     """``size`` context entries on ``obj`` (each in its own random pose, a grasp the policy
@@ -53,7 +62,7 @@ def bench_plan(
     points: tuple[int, ...] = (512, 1024, 4096),
     steps: int = DEFAULTS.flow_steps,
     repeats: int = 10,
-    obj: str = "proc/mug_000",
+    obj: str = PROFILE_OBJECT,
     seed: int = 0,
     context_sizes: tuple[int, ...] = (0,),
     transfer_t: float = 0.0,
@@ -86,7 +95,7 @@ def bench_plan(
     )
     configs = []
     for n_pts in points:
-        cloud, _ = o.sample_surface(n_pts, np.random.default_rng(seed))
+        cloud = profile_cloud(n_pts, obj, seed)
         for n in num_grasps:
 
             def plan(size: int, s: int, n: int = n) -> None:

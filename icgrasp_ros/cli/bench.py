@@ -62,6 +62,11 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
 
     policy = load_policy(args.checkpoint, args.threads)
     ints = lambda s: tuple(int(x) for x in s.split(","))
+    if args.profile:
+        first = lambda s: ints(s)[0]
+        return _profile_plan(
+            policy, first(args.grasps), first(args.points), first(args.context), args
+        )
     result = bench_plan(
         policy,
         ints(args.grasps),
@@ -88,6 +93,28 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
             for c in result["configs"]
         ),
     )
+
+
+def _profile_plan(
+    policy, num_grasps: int, points: int, context: int, args: argparse.Namespace
+) -> int:
+    from icgrasp_ros.bench.plan import profile_cloud
+    from icgrasp_ros.bench.profile import profile_plan, profile_table, profiled_planner
+
+    planner = profiled_planner(policy, context, args.transfer_t, args.sample_factor, args.sampler)
+    result = profile_plan(planner, profile_cloud(points), num_grasps, args.steps, args.repeats)
+    result.update(
+        checkpoint=args.checkpoint,
+        num_grasps=num_grasps,
+        points=points,
+        context=context,
+        transfer_t=args.transfer_t if context else 0.0,
+        steps=args.steps,
+        sampler=args.sampler,
+        sample_factor=args.sample_factor,
+        threads=args.threads,
+    )
+    return report(result, args.json, profile_table(result))
 
 
 def _cmd_bench_transfer(args: argparse.Namespace) -> int:
@@ -203,6 +230,7 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
 
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     """The ``bench`` command and its subcommands."""
+    from icgrasp_ros.model.flow_matching import SAMPLERS
     from icgrasp_ros.planning.config import DEFAULTS
 
     bench = sub.add_parser("bench", help="benchmarks that print figures")
@@ -262,8 +290,25 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
         "--ranked",
         action="store_true",
         help="time the planner's whole plan (flow, clearance, ranking with the success scorer if "
-        "the "
-        "checkpoint has one) instead of the flow alone; context 0 only",
+        "the checkpoint has one) instead of the flow alone; context 0 only",
+    )
+    bp.add_argument(
+        "--profile",
+        action="store_true",
+        help="profile the planner's whole plan at the first --grasps, --points and --context: "
+        "time per stage, per network evaluation of the flow and per part of one, with shares",
+    )
+    bp.add_argument(
+        "--sample-factor",
+        type=int,
+        default=DEFAULTS.sample_factor,
+        help="with --profile: the planner's sample_factor",
+    )
+    bp.add_argument(
+        "--sampler",
+        default=DEFAULTS.flow_sampler,
+        choices=SAMPLERS,
+        help="with --profile: the flow integrator",
     )
     bp.add_argument("--repeats", type=int, default=10)
     bp.add_argument("--threads", type=int, default=2, help="torch threads")

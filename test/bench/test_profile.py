@@ -1,0 +1,32 @@
+"""The plan profile: stages from the plan's trace, the flow's evaluations and their parts."""
+
+import numpy as np
+import pytest
+import torch
+from tiny_policy import tiny_config
+
+from icgrasp_ros.bench.profile import profile_plan, profile_table
+from icgrasp_ros.model.policy import GraspPolicy
+from icgrasp_ros.planning.context_store import ContextStore
+from icgrasp_ros.planning.planner import GraspPlanner
+
+
+@pytest.mark.parametrize(("sampler", "evaluations"), [("euler", 3), ("heun", 5)])
+def test_the_profile_counts_the_flows_evaluations_and_leaves_the_policy_as_it_was(
+    sampler, evaluations
+):
+    torch.manual_seed(0)
+    policy = GraspPolicy(tiny_config()).eval()
+    planner = GraspPlanner(policy, ContextStore(None), sampler=sampler, learned_steering=False)
+    cloud = np.random.default_rng(0).normal(scale=0.03, size=(300, 3))
+    out = profile_plan(planner, cloud, num_grasps=4, steps=3, repeats=2)
+    assert out["evaluations_per_plan"] == evaluations
+    assert list(out["stages"]) == planner.plan(cloud, 4, 3, 0).trace.names()
+    assert 0 < out["stages"]["flow"]["share"] < 1 and out["plan_p50_ms"] > 0
+    parts = out["evaluation_parts"]
+    assert parts["gather from the scene"]["ms"] > 0 and parts["flow head"]["ms"] > 0
+    assert sum(p["ms"] for p in parts.values()) == pytest.approx(out["evaluation_p50_ms"], 0.2)
+    assert "displacement" not in vars(policy)  # the timing shim is gone
+    assert not policy.flow_head._forward_hooks and not policy.gripper_encoder._forward_hooks
+    table = profile_table(out)
+    assert "| `flow` |" in table and "| gather from the scene |" in table
