@@ -46,3 +46,19 @@ def test_one_heun_step_is_the_euler_jump_and_unknown_samplers_are_refused():
     )
     with pytest.raises(ValueError, match="sampler"):
         policy.plan(cloud, 4, seed=2, sampler="rk4")
+
+
+def test_the_table_presets_few_euler_steps_stay_near_its_twenty_step_grasps(base_and_cloud):
+    """The table preset plans at the step count its file names; with the same noise those
+    grasps stay within MEDIAN_MM of the twenty-step ones, and the preset's count is few."""
+    import yaml
+
+    from icgrasp_ros.planning.config import REPO
+
+    preset = yaml.safe_load((REPO / "config" / "planner_table.yaml").read_text())
+    params = preset["/**"]["ros__parameters"]
+    steps, sampler = params["flow_steps"], params.get("flow_sampler", "euler")
+    offsets = _offsets_mm(
+        GraspPolicy.load(params["checkpoint"]).eval(), base_and_cloud[1], sampler, steps
+    )
+    assert steps <= FEW_STEPS and np.median(offsets) < MEDIAN_MM
