@@ -193,6 +193,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     onpolicy_arguments(top)
     top.set_defaults(func=_emitting("icgrasp_ros.training.onpolicy"))
+    trf = sub.add_parser(
+        "train-reflow",
+        help="distil a checkpoint's flow for fewer steps on its own samples (resumable)",
+    )
+    from icgrasp_ros.training.reflow import add_arguments as reflow_arguments
+
+    reflow_arguments(trf)
+    trf.set_defaults(func=_emitting("icgrasp_ros.training.reflow"))
     tst = sub.add_parser(
         "train-steering",
         help="train the learned context steering on a checkpoint's frozen features",
