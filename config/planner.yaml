@@ -5,7 +5,7 @@
 /**:
   ros__parameters:
     num_grasps: 32  # 1..512
-    flow_steps: 20  # 1..200
+    flow_steps: 0  # 0..200
     flow_sampler: euler  # euler | heun
     context_size: 16  # 0..64
     avoid_failures: 0  # 0..64

@@ -61,6 +61,7 @@ def _cmd_bench_plan(args: argparse.Namespace) -> int:
     from icgrasp_ros.bench.plan import bench_plan
 
     policy = load_policy(args.checkpoint, args.threads)
+    args.steps = args.steps or policy.config.flow_steps  # 0: the checkpoint's own
     ints = lambda s: tuple(int(x) for x in s.split(","))
     if args.profile:
         first = lambda s: ints(s)[0]
@@ -269,9 +270,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     )
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
-    bp.add_argument(
-        "--steps", type=int, default=DEFAULTS.flow_steps, help="flow steps (the planner's)"
-    )
+    bp.add_argument("--steps", type=int, default=DEFAULTS.flow_steps, help="flow steps")
     bp.add_argument(
         "--context",
         default="0,40",

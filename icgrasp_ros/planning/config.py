@@ -48,7 +48,13 @@ class PlannerConfig:
     """Settings of one planner (node parameters of the same names)."""
 
     num_grasps: int = param(32, "grasps planned per cloud", lo=1, hi=512)
-    flow_steps: int = param(20, "steps of the flow's sampler (more: slower, finer)", lo=1, hi=200)
+    flow_steps: int = param(
+        0,
+        "steps of the flow's sampler (more: slower, finer); 0: the checkpoint's own count, the "
+        "one it was trained or distilled for",
+        lo=0,
+        hi=200,
+    )
     flow_sampler: str = param(
         "euler",
         "the flow's integrator: euler (one network evaluation a step) or heun (second order, "

@@ -11,17 +11,20 @@ from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.planner import GraspPlanner
 
 
-@pytest.mark.parametrize(("sampler", "evaluations"), [("euler", 3), ("heun", 5)])
+@pytest.mark.parametrize(
+    ("sampler", "steps", "evaluations"), [("euler", 3, 3), ("heun", 3, 5), ("euler", 0, 2)]
+)
 def test_the_profile_counts_the_flows_evaluations_and_leaves_the_policy_as_it_was(
-    sampler, evaluations
+    sampler, steps, evaluations
 ):
+    """Steps 0 plan at the checkpoint's own count (the tiny policy's 2)."""
     torch.manual_seed(0)
-    policy = GraspPolicy(tiny_config()).eval()
+    policy = GraspPolicy(tiny_config(flow_steps=2)).eval()
     planner = GraspPlanner(policy, ContextStore(None), sampler=sampler, learned_steering=False)
     cloud = np.random.default_rng(0).normal(scale=0.03, size=(300, 3))
-    out = profile_plan(planner, cloud, num_grasps=4, steps=3, repeats=2)
+    out = profile_plan(planner, cloud, num_grasps=4, steps=steps, repeats=2)
     assert out["evaluations_per_plan"] == evaluations
-    assert list(out["stages"]) == planner.plan(cloud, 4, 3, 0).trace.names()
+    assert list(out["stages"]) == planner.plan(cloud, 4, steps, 0).trace.names()
     assert 0 < out["stages"]["flow"]["share"] < 1 and out["plan_p50_ms"] > 0
     parts = out["evaluation_parts"]
     assert parts["gather from the scene"]["ms"] > 0 and parts["flow head"]["ms"] > 0
