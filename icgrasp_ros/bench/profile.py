@@ -22,6 +22,7 @@ from typing import Iterator
 import numpy as np
 
 from icgrasp_ros.bench.plan import PROFILE_OBJECT, bench_context, successes_store
+from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.planning.trace import summarise
 from icgrasp_ros.sim.objects import load_object
@@ -93,13 +94,14 @@ def profiled_planner(
     policy, context: int, transfer_t: float, sample_factor: int, sampler: str
 ) -> GraspPlanner:
     """A planner with the given settings whose store holds ``context`` successes on the
-    profiled object (``bench.plan.bench_context``; none for 0), chosen as its context."""
+    profiled object (``bench.plan.bench_context``), chosen as its context; for 0 an empty store
+    and the default ``context_size``, as a node's first plan."""
     entries = bench_context(policy, load_object(PROFILE_OBJECT), context, 0)
     clouds, poses, widths = entries[1] if entries else ((), (), ())
     return GraspPlanner(
         policy,
         successes_store(clouds, poses, widths, capacity=max(context, 1)),
-        context_size=context,
+        context_size=context or DEFAULTS.context_size,
         transfer_t=transfer_t,
         sample_factor=sample_factor,
         sampler=sampler,
