@@ -266,7 +266,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bp.add_argument(
         "--checkpoint",
         default=DEFAULT_CHECKPOINT,
-        help="shipped name (incontext, base, table) or path",
+        help="shipped name (incontext, base, fast, table) or path",
     )
     bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
     bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")

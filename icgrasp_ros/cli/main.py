@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--checkpoint",
         default=DEFAULT_CHECKPOINT,
-        help="shipped name (incontext, base, table) or path",
+        help="shipped name (incontext, base, fast, table) or path",
     )
     ev.add_argument(
         "--objects",

@@ -382,7 +382,7 @@ class GraspPolicy(nn.Module):
 
 
 def resolve_checkpoint(name: str | Path) -> Path:
-    """A shipped checkpoint name (``incontext``, ``base``, ``table``) or a path."""
+    """A shipped checkpoint name (``incontext``, ``base``, ``fast``, ``table``) or a path."""
     p = Path(name)
     if p.suffix == "" and (CHECKPOINT_DIR / f"{name}.pt").exists():
         return CHECKPOINT_DIR / f"{name}.pt"

@@ -115,8 +115,9 @@ class PlannerConfig:
     )
     checkpoint: str = param(
         "",
-        "policy checkpoint path or shipped name (incontext, base, table: for one camera over a "
-        "table with segmentation plane); empty = shipped default (incontext)",
+        "policy checkpoint path or shipped name (incontext, base, fast: incontext distilled to 5 "
+        "flow steps, table: for one camera over a table with segmentation plane); empty = "
+        "shipped default (incontext)",
     )
     device: str = param("auto", "torch device: auto, cpu or cuda", choices=DEVICES, read_only=True)
     max_points: int = param(
