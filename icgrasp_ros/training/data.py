@@ -124,6 +124,10 @@ class Batch:
     pools: list[FlowState] = field(default_factory=list)
     # (S * grasps per scene,) weight of each target in the loss (``flow_loss``); None: alike
     weights: torch.Tensor | None = None
+    # the noise each target's path starts at and the flow time on it (reflow's pairs); None:
+    # drawn by the loss, x0 from the prior and t uniform
+    x0: FlowState | None = None
+    t: torch.Tensor | None = None
 
 
 def _cloud(

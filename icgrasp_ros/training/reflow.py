@@ -27,20 +27,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from icgrasp_ros.model.flow_matching import (
-    T_MAX,
-    FlowState,
-    displacement,
-    flow_loss,
-    interpolate,
-    nearest_symmetric,
-    sample_prior,
-)
+from icgrasp_ros.model.flow_matching import T_MAX, FlowState, sample_prior
 from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT, GraspPolicy
 from icgrasp_ros.model.scene_encoder import build_scene_graph
 from icgrasp_ros.sim.objects import resolve_objects
+from icgrasp_ros.training.data import Batch
 from icgrasp_ros.training.outcome_bank import draw_scenes, views_of
 from icgrasp_ros.training.run_state import save_state, truncate_log
+from icgrasp_ros.training.train import training_loss
 
 
 @dataclass(frozen=True)
@@ -137,22 +131,18 @@ def flow_times(n: int, cfg: ReflowConfig, gen: torch.Generator) -> torch.Tensor:
 def reflow_loss(
     student: GraspPolicy, pairs: Pairs, cfg: ReflowConfig, rng, gen: torch.Generator
 ) -> torch.Tensor:
-    """The flow-matching loss on ``cfg.batch_scenes`` scenes × ``cfg.batch_grasps`` pairs: at
-    x_t on the pair's path, the displacement still to x1 (the jaw-symmetric twin of x1 nearer
-    x0, as in training)."""
+    """The training loss (``train.training_loss``) on ``cfg.batch_scenes`` scenes ×
+    ``cfg.batch_grasps`` pairs: each path starts at the pair's noise, not a fresh one."""
     scenes = rng.choice(len(pairs.clouds), cfg.batch_scenes, replace=False)
     grasps = np.stack([rng.choice(cfg.grasps, cfg.batch_grasps, replace=False) for _ in scenes])
     pick = lambda x: FlowState(
         *(getattr(x, f)[scenes[:, None], grasps].flatten(0, 1) for f in ("R", "p", "w"))
     )
-    x0, x1 = pick(pairs.x0), pick(pairs.x1)
-    x1 = FlowState(nearest_symmetric(x0.R, x1.R), x1.p, x1.w)
-    t = flow_times(len(x1.w), cfg, gen)
-    xt = interpolate(x0, x1, t)
-    pc = student.config
-    graph = build_scene_graph([pairs.clouds[s] for s in scenes], pc.num_points, pc.level_sizes)
-    pred = student.displacement(student.encode_scene(graph), xt, t)
-    return flow_loss(pred, displacement(xt, x1), t)
+    x1 = pick(pairs.x1)
+    batch = Batch(
+        [pairs.clouds[s] for s in scenes], x1, x0=pick(pairs.x0), t=flow_times(len(x1.w), cfg, gen)
+    )
+    return training_loss(student, batch, gen)
 
 
 def _pairs(cfg: ReflowConfig, teacher: GraspPolicy, out: Path, progress: bool) -> Pairs:

@@ -134,9 +134,13 @@ def training_loss(
     if next(policy.parameters()).device != device:
         raise ValueError(f"the generator is on {device}, the policy elsewhere")
     x1 = batch.x1.to(device)
-    x0 = sample_prior(len(x1.w), gen, cfg.noise_std)
+    x0 = sample_prior(len(x1.w), gen, cfg.noise_std) if batch.x0 is None else batch.x0.to(device)
     x1.R = nearest_symmetric(x0.R, x1.R)
-    t = torch.rand(len(x1.w), generator=gen, device=device) * T_MAX
+    t = (
+        torch.rand(len(x1.w), generator=gen, device=device) * T_MAX
+        if batch.t is None
+        else batch.t.to(device)
+    )
     xt = interpolate(x0, x1, t)
     goal = (
         posterior_displacement(xt, t, x1, [p.to(device) for p in batch.pools], cfg.noise_std)
