@@ -50,6 +50,11 @@ from icgrasp_ros.training.outcome_bank import (
     scene_view,
     views_of,
 )
+from icgrasp_ros.training.run_state import (
+    add_settings_arguments,
+    check_settings,
+    settings_from_args,
+)
 from icgrasp_ros.training.train import training_loss
 
 
@@ -200,7 +205,7 @@ def run_rounds(cfg: OnPolicyConfig, out: Path, threads: int, progress: bool = Tr
     from tqdm import tqdm
 
     out.mkdir(parents=True, exist_ok=True)
-    _check_settings(out, cfg)
+    check_settings(out, asdict(cfg), "rounds")
     policy, bank, state = _start(cfg, out)
     names = resolve_objects(cfg.objects)
     recipe = supervised_recipe(cfg.checkpoint)
@@ -286,20 +291,6 @@ def _views_by_index(policy, bank, rows, new: list[SceneView]) -> dict[int, Scene
     }
 
 
-def _check_settings(out: Path, cfg: OnPolicyConfig) -> None:
-    path = out / "settings.json"
-    # a resumed run may go on to more rounds; every other setting must match
-    settings = asdict(cfg) | {"kinds": list(cfg.kinds)}
-    if path.exists():
-        stored = json.loads(path.read_text())
-        if {**stored, "rounds": cfg.rounds} != settings:
-            raise ValueError(
-                f"{out} holds a run with other settings ({stored}); use another folder"
-            )
-    else:
-        path.write_text(json.dumps(settings, indent=1) + "\n")
-
-
 def _start(cfg: OnPolicyConfig, out: Path) -> tuple[GraspPolicy, OutcomeBank, RunState]:
     """The policy, bank and state to go on from: the folder's if a round was finished, else the
     configured checkpoint, an empty bank and fresh generators."""
@@ -346,10 +337,7 @@ def run(args) -> dict:
 
     torch.set_num_threads(args.threads)
     settings = yaml.safe_load(Path(args.config).read_text()) if args.config else {}
-    for f in fields(OnPolicyConfig):
-        value = getattr(args, f.name, None)
-        if value is not None:
-            settings[f.name] = value.split(",") if f.name == "kinds" else value
+    settings = settings_from_args(args, OnPolicyConfig, settings)
     cfg = OnPolicyConfig.from_dict(settings)
     rows = run_rounds(cfg, Path(args.out), args.threads, progress=not args.no_progress)
     print(rounds_markdown(rows), file=sys.stderr)
@@ -372,16 +360,4 @@ def add_arguments(p) -> None:
         "holdout": "held-out table-protocol scenes per set (id, ood)",
         "seed": "seed of scenes, samples and batches",
     }
-    for name, text in helps.items():
-        kind = str if name == "kinds" else type(getattr(defaults, name))
-        default = getattr(defaults, name)
-        shown = ",".join(default) if name == "kinds" else default
-        p.add_argument(
-            f"--{name.replace('_', '-')}",
-            type=kind,
-            default=None,
-            help=f"{text} (default {shown})",
-        )
-    p.add_argument("--threads", type=int, default=2, help="torch threads")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--json", default=None, help="write the result to this file too")
+    add_settings_arguments(p, defaults, helps)

@@ -33,7 +33,13 @@ from icgrasp_ros.model.scene_encoder import build_scene_graph
 from icgrasp_ros.sim.objects import resolve_objects
 from icgrasp_ros.training.data import Batch
 from icgrasp_ros.training.outcome_bank import draw_scenes, views_of
-from icgrasp_ros.training.run_state import save_state, truncate_log
+from icgrasp_ros.training.run_state import (
+    add_settings_arguments,
+    check_settings,
+    save_state,
+    settings_from_args,
+    truncate_log,
+)
 from icgrasp_ros.training.train import training_loss
 
 
@@ -167,12 +173,7 @@ def run_reflow(cfg: ReflowConfig, out: Path, progress: bool = True) -> dict:
 
     out.mkdir(parents=True, exist_ok=True)
     settings = asdict(cfg)
-    saved = out / "settings.json"
-    # steps may grow: the run goes on to the new count
-    same = lambda d: {k: v for k, v in json.loads(json.dumps(d)).items() if k != "steps"}
-    if saved.exists() and same(json.loads(saved.read_text())) != same(settings):
-        raise ValueError(f"{out} holds a reflow run with other settings ({saved})")
-    saved.write_text(json.dumps(settings, indent=1) + "\n")
+    check_settings(out, settings, "steps")
     teacher = GraspPolicy.load(cfg.checkpoint).eval()
     pairs = _pairs(cfg, teacher, out, progress)
     student, start = _student(teacher, out)
@@ -228,13 +229,7 @@ def _student(teacher: GraspPolicy, out: Path) -> tuple[GraspPolicy, int]:
 def run(args) -> dict:
     """``icgrasp train-reflow``."""
     torch.set_num_threads(args.threads)
-    settings = {
-        f.name: getattr(args, f.name)
-        for f in fields(ReflowConfig)
-        if getattr(args, f.name, None) is not None
-    }
-    if "kinds" in settings:
-        settings["kinds"] = settings["kinds"].split(",")
+    settings = settings_from_args(args, ReflowConfig)
     return run_reflow(ReflowConfig.from_dict(settings), Path(args.out), not args.no_progress)
 
 
@@ -252,11 +247,4 @@ def add_arguments(p) -> None:
         "lr": "learning rate",
         "seed": "seed of scenes, noise and batches",
     }
-    for name, text in helps.items():
-        default = getattr(defaults, name)
-        shown = ",".join(default) if name == "kinds" else default
-        kind = str if name == "kinds" else type(default)
-        p.add_argument(f"--{name.replace('_', '-')}", type=kind, help=f"{text} (default {shown})")
-    p.add_argument("--threads", type=int, default=2, help="torch threads")
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--json", default=None, help="write the result to this file too")
+    add_settings_arguments(p, defaults, helps)
