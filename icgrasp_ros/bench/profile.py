@@ -28,6 +28,13 @@ from icgrasp_ros.planning.trace import summarise
 from icgrasp_ros.sim.objects import load_object
 
 EVALUATION = "network evaluation"
+# the modules of one query layer of ϕ, by the part of an evaluation each is
+LAYER_PARTS = {
+    "gather": "gather from the scene",
+    "q2q": "messages among the queries",
+    "attention": "attention over the queries",
+    "ffn": "feed-forward",
+}
 
 
 @contextmanager
@@ -48,10 +55,8 @@ def _timed_parts(policy, seconds: dict[str, float]) -> Iterator[None]:
         handles.extend([module.register_forward_pre_hook(pre), module.register_forward_hook(post)])
 
     for layer in policy.gripper_encoder.layers:
-        hook(layer.gather, "gather from the scene")
-        hook(layer.q2q, "messages among the queries")
-        hook(layer.attention, "attention over the queries")
-        hook(layer.ffn, "feed-forward")
+        for attribute, name in LAYER_PARTS.items():
+            hook(getattr(layer, attribute), name)
     hook(policy.gripper_encoder, "ϕ")
     hook(policy.flow_head, "flow head")
     displacement = policy.displacement
@@ -73,16 +78,16 @@ def _timed_parts(policy, seconds: dict[str, float]) -> Iterator[None]:
             handle.remove()
 
 
+def _per_evaluation_ms(per_plan: list[dict[str, float]], key: str) -> float:
+    """Median over the plans of ``key``'s ms per flow evaluation."""
+    return float(np.median([1000 * p[key] / max(p["evaluations"], 1) for p in per_plan]))
+
+
 def _evaluation_parts(per_plan: list[dict[str, float]]) -> dict[str, float]:
     """Median ms per evaluation of each part; what ϕ spends outside its layers is its edge
     frames and embedding, what an evaluation spends outside ϕ and the head is the context."""
-    ms = lambda key: float(np.median([1000 * p[key] / max(p["evaluations"], 1) for p in per_plan]))
-    layers = (
-        "gather from the scene",
-        "messages among the queries",
-        "attention over the queries",
-        "feed-forward",
-    )
+    ms = lambda key: _per_evaluation_ms(per_plan, key)
+    layers = LAYER_PARTS.values()
     parts = {"edge frames and embedding": ms("ϕ") - sum(ms(k) for k in layers)}
     parts.update({k: ms(k) for k in layers})
     parts["context modulation"] = ms(EVALUATION) - ms("ϕ") - ms("flow head")
@@ -134,9 +139,7 @@ def profile_plan(
         name: {"ms": s["ms_p50"], "share": s["ms_p50"] / plan_ms}
         for name, s in summarise(traces).items()
     }
-    evaluation_ms = float(
-        np.median([1000 * p[EVALUATION] / max(p["evaluations"], 1) for p in per_plan])
-    )
+    evaluation_ms = _per_evaluation_ms(per_plan, EVALUATION)
     parts = {
         name: {"ms": ms, "share": ms / evaluation_ms}
         for name, ms in _evaluation_parts(per_plan).items()

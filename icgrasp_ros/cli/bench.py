@@ -232,6 +232,7 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     """The ``bench`` command and its subcommands."""
     from icgrasp_ros.model.flow_matching import SAMPLERS
+    from icgrasp_ros.planning.assignment import argument_type
     from icgrasp_ros.planning.config import DEFAULTS
 
     bench = sub.add_parser("bench", help="benchmarks that print figures")
@@ -299,7 +300,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     )
     bp.add_argument(
         "--sample-factor",
-        type=int,
+        type=argument_type("sample_factor"),
         default=DEFAULTS.sample_factor,
         help="with --profile: the planner's sample_factor",
     )
