@@ -1,7 +1,8 @@
 """A simulated depth camera: ray casting inside MuJoCo (mj_multiRay), no OpenGL needed.
 
 It returns the object's segmented point cloud in the world frame, from one viewpoint (a
-single-view partial cloud, what a real depth camera gives) or several (a fuller surface)."""
+single-view partial cloud, what a real depth camera gives) or several (a fuller surface), or
+the whole scene it sees (table, object and neighbours) with what each point is."""
 
 from __future__ import annotations
 
@@ -13,6 +14,20 @@ import numpy as np
 from icgrasp_ros.sim.executor import TABLE_PLANE, GraspExecutor
 
 EDGE_JUMP = 0.02  # m of depth between neighbouring pixels that makes an edge
+# what a ray hit (``capture_labelled``): the object, neighbour k at k + 1, the table, nothing
+OBJECT, TABLE, MISS = 0, -1, -2
+
+
+def _hit_labels(executor: GraspExecutor, geom: np.ndarray) -> np.ndarray:
+    """Per ray, what its geom id (-1: none) belongs to (OBJECT, k + 1, TABLE or MISS)."""
+    m = executor.model
+    lookup = np.full(m.ngeom + 1, MISS, dtype=np.int64)  # index -1 (no hit) is the last
+    lookup[sorted(executor.object_geoms)] = OBJECT
+    lookup[sorted(executor.table_geoms)] = TABLE
+    for g in executor.neighbour_geoms:
+        name = m.body(int(m.geom_bodyid[g])).name
+        lookup[g] = int(name.removeprefix("neighbour")) + 1
+    return lookup[geom]
 
 
 @dataclass(frozen=True)
@@ -51,16 +66,31 @@ class DepthCamera:
         rng: np.random.Generator | None = None,
     ) -> np.ndarray:
         """Object points (N, 3, world frame) hit by rays from ``eye``; the gripper is parked."""
+        points, labels = self.capture_labelled(executor, eye, target, rng)
+        return points[labels == OBJECT]
+
+    def capture_labelled(
+        self,
+        executor: GraspExecutor,
+        eye: np.ndarray,
+        target: np.ndarray,
+        rng: np.random.Generator | None = None,
+        scene: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Points (N, 3, world frame) hit by rays from ``eye`` and what each hit (N,): OBJECT
+        (0), neighbour k + 1, or TABLE (-1); with ``scene`` False only the object's points
+        come back. The gripper is parked."""
         executor.park()
-        dirs = self.ray_directions(np.asarray(eye, float), np.asarray(target, float))
+        eye = np.asarray(eye, float)
+        dirs = self.ray_directions(eye, np.asarray(target, float))
         n = len(dirs)
         geom = np.zeros(n, dtype=np.int32)
         dist = np.zeros(n)
-        group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # object and table, not the gripper
+        group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # objects and table, not the gripper
         mujoco.mj_multiRay(
             executor.model,
             executor.data,
-            np.asarray(eye, float),
+            eye,
             dirs.ravel(),
             group,
             True,
@@ -71,19 +101,21 @@ class DepthCamera:
             n,
             self.max_range,
         )
-        hit = np.isin(geom, list(executor.object_geoms))
+        labels = _hit_labels(executor, geom)
+        hit = labels == OBJECT
         if self.edge_mix > 0:
             # the table behind a pixel caps how far its return can fly
             normal, offset = np.asarray(TABLE_PLANE[:3]), TABLE_PLANE[3]
             along = dirs @ normal
             behind = np.where(along < 0, -(eye @ normal + offset) / np.minimum(along, -1e-9), 0)
             dist = self._mixed_edges(dist, hit, behind, rng or np.random.default_rng(0))
-        depth = dist[hit]
+        keep = labels > MISS if scene else hit
+        depth = dist[keep]
         if self.noise_std > 0:
             depth = depth + (rng or np.random.default_rng(0)).normal(
                 0.0, self.noise_std, depth.shape
             )
-        return eye + depth[:, None] * dirs[hit]
+        return eye + depth[:, None] * dirs[keep], labels[keep]
 
     def _mixed_edges(
         self, dist: np.ndarray, hit: np.ndarray, behind: np.ndarray, rng: np.random.Generator
@@ -141,12 +173,26 @@ class RobotView:
 
     def capture(self, executor: GraspExecutor, rng: np.random.Generator) -> np.ndarray:
         """The object's points (N, 3, world frame) seen from one random robot viewpoint."""
+        return self._capture(executor, rng, scene=False)[0]
+
+    def capture_scene(
+        self, executor: GraspExecutor, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Everything the camera sees from one random robot viewpoint aimed at the object: the
+        table, the object and its neighbours (N, 3, world frame), and what each point is (N,):
+        OBJECT, neighbour k + 1 or TABLE (``DepthCamera.capture_labelled``)."""
+        return self._capture(executor, rng, scene=True)
+
+    def _capture(
+        self, executor: GraspExecutor, rng: np.random.Generator, scene: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         centre = executor.scene.pose[:3, 3]
         distance = rng.uniform(*self.distance)
         eye = viewpoints(1, rng, centre, distance, *self.elevation_deg)[0]
         camera = DepthCamera(noise_std=self.noise_std, edge_mix=self.edge_mix)
-        seen = camera.capture(executor, eye, centre, rng)
-        return seen[rng.random(len(seen)) >= self.missing]
+        seen, labels = camera.capture_labelled(executor, eye, centre, rng, scene)
+        kept = rng.random(len(seen)) >= self.missing
+        return seen[kept], labels[kept]
 
 
 def capture_cloud(
@@ -156,9 +202,22 @@ def capture_cloud(
     camera: DepthCamera | None = None,
 ) -> np.ndarray:
     """The object's cloud from ``num_views`` random viewpoints (1 = single-view partial)."""
+    return capture_labelled_cloud(executor, num_views, rng, camera, scene=False)[0]
+
+
+def capture_labelled_cloud(
+    executor: GraspExecutor,
+    num_views: int,
+    rng: np.random.Generator,
+    camera: DepthCamera | None = None,
+    scene: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """What ``num_views`` random viewpoints see and what each point is
+    (``DepthCamera.capture_labelled``): the whole scene, or with ``scene`` False the object."""
     cam = camera or DepthCamera()
     center = executor.scene.pose[:3, 3]
-    clouds = [
-        cam.capture(executor, eye, center, rng) for eye in viewpoints(num_views, rng, center)
+    views = [
+        cam.capture_labelled(executor, eye, center, rng, scene)
+        for eye in viewpoints(num_views, rng, center)
     ]
-    return np.vstack(clouds)
+    return np.vstack([v[0] for v in views]), np.concatenate([v[1] for v in views])

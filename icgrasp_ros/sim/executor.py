@@ -9,6 +9,9 @@ Protocol, per grasp (numbers in ``Protocol``):
 4. lift by ``lift_height`` (object under gravity); not lifted or not held is ``dropped_lift``;
 5. shake along x and z, come to rest (``hold_time`` longer if set); not held afterwards, or
    slipped more than ``max_drift`` in the hand, is ``dropped_shake``; otherwise ``ok``.
+In a cluttered scene (``Scene.neighbours``) the other objects stand on the table as free bodies
+the hand can push: palm or fingers penetrating one at the grasp pose, or touching one while
+closing, is ``neighbour`` (a failure of its own, ``NEIGHBOUR``).
 "Touching" at the end of a phase means touching at some control step of its last
 ``touch_window`` seconds: a pinched object chatters against the pads, and a single step often
 shows one pad a fraction of a millimetre off an object that rises with the hand and stays in
@@ -34,6 +37,7 @@ from icgrasp_ros.geometry import (
 from icgrasp_ros.sim.objects import GraspObject
 
 REASONS = ("ok", "collision", "no_contact", "dropped_lift", "dropped_shake")
+NEIGHBOUR = "neighbour"  # the hand struck another object of a cluttered scene
 TABLE_HALF = (0.6, 0.6, 0.02)
 # a, b, c, d of the table's top, world frame: a·x+b·y+c·z+d ≥ 0 above it
 TABLE_PLANE = (0.0, 0.0, 1.0, 0.0)
@@ -73,25 +77,54 @@ class GraspResult:
 
 @dataclass
 class Scene:
-    """An object at a pose in the world, on a table (z = 0 plane) or floating."""
+    """An object at a pose in the world, on a table (z = 0 plane) or floating, and the other
+    objects around it (``neighbours``: (object, 4x4 object-to-world pose) pairs, on the table)."""
 
     obj: GraspObject
     pose: np.ndarray  # 4x4 object-to-world
     table: bool = True
+    neighbours: tuple[tuple[GraspObject, np.ndarray], ...] = ()
 
 
-def scene_mjcf(obj: GraspObject, table: bool, protocol: Protocol) -> str:
-    """MJCF of the grasp world: optional table, the object as a free body of convex mesh
-    geoms (density chosen to give the object's mass), and the gripper."""
-    assets = "\n".join(
-        f'<mesh name="part{i}" vertex="{" ".join(f"{x:.6f}" for x in p.ravel())}"/>'
+def _mesh_assets(obj: GraspObject, prefix: str) -> str:
+    return "\n".join(
+        f'<mesh name="{prefix}{i}" vertex="{" ".join(f"{x:.6f}" for x in p.ravel())}"/>'
         for i, p in enumerate(obj.parts)
     )
-    density = obj.mass / max(obj.volume, 1e-9)
-    geoms = "\n".join(
-        f'<geom name="obj{i}" type="mesh" mesh="part{i}" class="object"/>'
+
+
+def _mesh_geoms(obj: GraspObject, name: str, mesh: str, attributes: str) -> str:
+    return "\n".join(
+        f'<geom name="{name}{i}" type="mesh" mesh="{mesh}{i}" {attributes}/>'
         for i in range(len(obj.parts))
     )
+
+
+def _neighbour_bodies(neighbours: tuple[tuple[GraspObject, np.ndarray], ...]) -> tuple[str, str]:
+    """Mesh assets and free bodies ``neighbour{k}`` of a scene's other objects, each with the
+    density that gives its own mass."""
+    assets, bodies = [], []
+    for k, (obj, _) in enumerate(neighbours):
+        density = obj.mass / max(obj.volume, 1e-9)
+        assets.append(_mesh_assets(obj, f"n{k}_"))
+        geoms = _mesh_geoms(obj, f"n{k}_", f"n{k}_", f'density="{density:.3f}"')
+        bodies.append(f'<body name="neighbour{k}"><freejoint name="neighbour{k}"/>{geoms}</body>')
+    return "\n".join(assets), "\n".join(bodies)
+
+
+def scene_mjcf(
+    obj: GraspObject,
+    table: bool,
+    protocol: Protocol,
+    neighbours: tuple[tuple[GraspObject, np.ndarray], ...] = (),
+) -> str:
+    """MJCF of the grasp world: optional table, the object as a free body of convex mesh
+    geoms (density chosen to give the object's mass), the neighbours likewise, and the
+    gripper."""
+    extra_assets, extra_bodies = _neighbour_bodies(neighbours)
+    assets = _mesh_assets(obj, "part") + extra_assets
+    density = obj.mass / max(obj.volume, 1e-9)
+    geoms = _mesh_geoms(obj, "obj", "part", 'class="object"')
     table_xml = (
         f'<geom name="table" type="box" size="{TABLE_HALF[0]} {TABLE_HALF[1]} {TABLE_HALF[2]}" '
         f'pos="0 0 {-TABLE_HALF[2]}" class="object"/>'
@@ -113,6 +146,7 @@ def scene_mjcf(obj: GraspObject, table: bool, protocol: Protocol) -> str:
   <worldbody>
     {table_xml}
     <body name="object"><freejoint name="object"/>{geoms}</body>
+    {extra_bodies}
     {gripper.gripper_mjcf()}
   </worldbody>
   <actuator>
@@ -132,7 +166,7 @@ class GraspExecutor:
         self.scene = scene
         self.protocol = protocol or Protocol()
         self.model = mujoco.MjModel.from_xml_string(
-            scene_mjcf(scene.obj, scene.table, self.protocol)
+            scene_mjcf(scene.obj, scene.table, self.protocol, scene.neighbours)
         )
         self.data = mujoco.MjData(self.model)
         # pad contacts at the last phase's final steps
@@ -152,6 +186,13 @@ class GraspExecutor:
         # lookup by geom id
         self.is_object_geom = np.isin(np.arange(m.ngeom), sorted(self.object_geoms))
         self.table_geoms = {m.geom("table").id} if self.scene.table else set()
+        bodies = [m.body(f"neighbour{k}").id for k in range(len(self.scene.neighbours))]
+        self.neighbour_geoms = {g for g in range(m.ngeom) if gbody[g] in bodies}
+        self.is_neighbour_geom = np.isin(np.arange(m.ngeom), sorted(self.neighbour_geoms))
+        self.is_gripper_geom = np.isin(np.arange(m.ngeom), sorted(self.gripper_geoms))
+        self.q_neighbours = [
+            m.jnt_qposadr[m.joint(f"neighbour{k}").id] for k in range(len(bodies))
+        ]
         self.q_obj = m.jnt_qposadr[m.joint("object").id]
         self.q_fingers = [m.jnt_qposadr[m.joint(n).id] for n in ("gripper_left", "gripper_right")]
         self.gravity = m.opt.gravity.copy()
@@ -164,6 +205,9 @@ class GraspExecutor:
         pose = self.scene.pose
         d.qpos[self.q_obj : self.q_obj + 3] = pose[:3, 3]
         d.qpos[self.q_obj + 3 : self.q_obj + 7] = _quat_wxyz(pose[:3, :3])
+        for q, (_, placed) in zip(self.q_neighbours, self.scene.neighbours):
+            d.qpos[q : q + 3] = placed[:3, 3]
+            d.qpos[q + 3 : q + 7] = _quat_wxyz(placed[:3, :3])
         for q in self.q_fingers:
             d.qpos[q] = opening / 2
         mujoco.mj_forward(m, d)
@@ -172,14 +216,22 @@ class GraspExecutor:
         """Object at its scene pose, gripper open and far away (for the camera and settling)."""
         self._reset(make_pose(np.eye(3), np.array([0.0, 0.0, 2.0])), gripper.MAX_WIDTH)
 
-    def _in_collision(self) -> bool:
+    def _in_collision(self, others: set[int] | None = None) -> bool:
+        """Whether palm or fingers penetrate ``others`` (default: the object and the table)
+        deeper than the protocol tolerates."""
         d, tol = self.data, self.protocol.collision_tol
-        others = self.object_geoms | self.table_geoms
+        others = self.object_geoms | self.table_geoms if others is None else others
         for c in d.contact[: d.ncon]:
             pair = {c.geom1, c.geom2}
             if pair & self.gripper_geoms and pair & others and c.dist < -tol:
                 return True
         return False
+
+    def _touching_neighbour(self) -> bool:
+        """Whether palm or a finger touches a neighbour now (array ops: checked every step)."""
+        pairs = self.data.contact.geom
+        hand, other = self.is_gripper_geom[pairs], self.is_neighbour_geom[pairs]
+        return bool(np.any((hand[:, 0] & other[:, 1]) | (hand[:, 1] & other[:, 0])))
 
     def _fingers_touched(self) -> tuple[bool, bool]:
         """Whether each pad touched the object at some control step of the last phase's final
@@ -208,11 +260,14 @@ class GraspExecutor:
         n = max(1, int(round(duration / p.timestep / p.control_every)))
         window_start = n - p.window_steps()
         self._touches = []
+        self._struck = False
         for k in range(n):
             self.data.ctrl[:3] = target((k + 1) / n)
             mujoco.mj_step(self.model, self.data, nstep=p.control_every)
             if k >= window_start:
                 self._touches.append(self._fingers_touching())
+            if self.neighbour_geoms:
+                self._struck |= self._touching_neighbour()
 
     def _object_in_hand(self, grasp_pose: np.ndarray) -> np.ndarray:
         d = self.data
@@ -234,12 +289,16 @@ class GraspExecutor:
             return GraspResult(False, "collision", 0.0, 0.0)
         if self.collides(grasp_pose, width):
             return GraspResult(False, "collision", 0.0, 0.0)
+        if self.neighbour_geoms and self._in_collision(self.neighbour_geoms):
+            return GraspResult(False, NEIGHBOUR, 0.0, 0.0)
         floating = not self.scene.table
         if floating:
             self.model.opt.gravity[:] = 0.0
         d.ctrl[3:5] = -p.finger_force
         self._run(p.close_time, lambda s: (0.0, 0.0, 0.0))
         self.model.opt.gravity[:] = self.gravity
+        if self._struck:
+            return GraspResult(False, NEIGHBOUR, 0.0, 0.0)
         if not any(self._fingers_touched()):
             return GraspResult(False, "no_contact", 0.0, 0.0)
         z0 = d.xpos[self.obj_body][2]
