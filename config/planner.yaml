@@ -34,7 +34,14 @@
     crop_box: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # 6 numbers
     segmentation: none  # none | plane | plane_cluster
     target_point: [.nan, .nan, .nan]  # 3 numbers
+    target: point  # point | label | box | any
+    target_label: -1  # -2147483648..2147483647
+    target_box: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # 6 numbers
+    max_object_size: 0.22  # 0.01..5.0
     ee_frame: design  # design | franka_hand | robotiq_2f85 | custom
     ee_offset: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]  # 7 numbers
     max_width: 0.08  # 0.005..0.3
+    scene_collision: false
+    approach_corridor: 0.05  # 0.0..0.5
+    scene_clearance: 0.003  # 0.0..0.05
     cloud_timeout: 5.0  # 0.1..3600.0

@@ -21,11 +21,16 @@ __all__ = [
     "SEGMENTATIONS",
     "SegmentationSettings",
     "Segmented",
+    "Support",
+    "voxel_index",
+    "box_mask",
     "crop",
     "fit_plane",
     "orient_plane",
     "clusters",
+    "remove_support",
     "segment",
+    "check_target_point",
 ]
 
 SEGMENTATIONS = ("none", "plane", "plane_cluster")
@@ -78,9 +83,9 @@ class Segmented:
     reason: str
 
 
-def crop(points: np.ndarray, box: Sequence[float]) -> np.ndarray:
-    """The rows of ``points`` (N, 3) inside ``box`` = [xmin, xmax, ymin, ymax, zmin, zmax],
-    bounds included; a box of all zeros is "off" and returns ``points`` unchanged.
+def box_mask(points: np.ndarray, box: Sequence[float]) -> np.ndarray:
+    """Mask (N,) of the rows of ``points`` (N, 3) inside ``box`` = [xmin, xmax, ymin, ymax, zmin,
+    zmax], bounds included; a box of all zeros is "off" and keeps every row.
 
     Raises ValueError for a box of other than six numbers, with a NaN, or with a min above its
     max."""
@@ -88,14 +93,20 @@ def crop(points: np.ndarray, box: Sequence[float]) -> np.ndarray:
     if b.shape != (6,):
         raise ValueError(f"crop box must be [xmin, xmax, ymin, ymax, zmin, zmax], got {box!r}")
     if not np.any(b):
-        return points
+        return np.ones(len(points), dtype=bool)
     if np.any(np.isnan(b)):
         raise ValueError(f"crop box has NaN bounds: {box!r}")
     lo, hi = b[0::2], b[1::2]
     if np.any(lo > hi):
         raise ValueError(f"crop box has a min above its max: {box!r}")
-    inside = np.all((points >= lo) & (points <= hi), axis=1)
-    return points[inside]
+    return np.all((points >= lo) & (points <= hi), axis=1)
+
+
+def crop(points: np.ndarray, box: Sequence[float]) -> np.ndarray:
+    """The rows of ``points`` (N, 3) inside ``box`` (:func:`box_mask`); a box of all zeros
+    returns ``points`` unchanged."""
+    mask = box_mask(points, box)
+    return points if mask.all() else points[mask]
 
 
 def _plane_distance(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
@@ -180,7 +191,7 @@ def orient_plane(plane: np.ndarray, points: np.ndarray, tolerance: float = 0.01)
     return -plane if below > above else plane.copy()
 
 
-def _voxel_index(points: np.ndarray, size: float) -> tuple[np.ndarray, int]:
+def voxel_index(points: np.ndarray, size: float) -> tuple[np.ndarray, int]:
     """The voxel (of edge ``size``) of each of ``points`` (N, 3) as (N,) indices into the
     occupied voxels, in a fixed order (sorted by voxel key), and the number occupied."""
     cells = np.floor((points - points.min(axis=0)) / size).astype(np.int64)
@@ -205,7 +216,7 @@ def clusters(points: np.ndarray, settings: SegmentationSettings) -> np.ndarray:
     labels = np.full(n, -1, dtype=np.int64)
     if n == 0:
         return labels
-    voxel, m = _voxel_index(points, _VOXEL_PER_RADIUS * settings.cluster_radius)
+    voxel, m = voxel_index(points, _VOXEL_PER_RADIUS * settings.cluster_radius)
     counts = np.bincount(voxel, minlength=m)
     centroids = np.stack([np.bincount(voxel, points[:, k], m) for k in range(3)], axis=1)
     centroids /= counts[:, None]
@@ -237,6 +248,69 @@ def _empty(plane: np.ndarray | None, reason: str) -> Segmented:
     return Segmented(np.empty((0, 3)), plane, reason)
 
 
+@dataclass(frozen=True)
+class Support:
+    """What :func:`remove_support` leaves: ``rest`` (M, 3) the scene's points above the support
+    plane (or all of them in the box, for mode "none"), ``index`` (M,) their rows in the input
+    (flattened), the oriented ``plane`` or None, and ``reason`` ('' while points are left)."""
+
+    rest: np.ndarray
+    index: np.ndarray
+    plane: np.ndarray | None
+    reason: str
+
+
+def _no_support(plane: np.ndarray | None, reason: str) -> Support:
+    return Support(np.empty((0, 3)), np.zeros(0, dtype=np.int64), plane, reason)
+
+
+def remove_support(
+    points: np.ndarray,
+    mode: str = "none",
+    box: Sequence[float] = (0.0,) * 6,
+    settings: SegmentationSettings = SegmentationSettings(),
+    seed: int = 0,
+) -> Support:
+    """The points of a scene ``points`` (..., 3) (metres, planning frame; an organised (H, W, 3)
+    cloud is flattened, its NaN/inf points dropped) inside ``box`` (see :func:`crop`) and, for
+    ``mode`` "plane" or "plane_cluster", above the dominant plane: its inliers and every point
+    below it or within ``settings.above_plane`` above it are removed (the plane is oriented
+    towards the rest). Deterministic for a given ``seed``; an empty or degenerate scene comes
+    back empty with the reason.
+
+    Raises ValueError for a ``mode`` not in SEGMENTATIONS, a bad box or ``points`` whose last
+    axis is not 3."""
+    if mode not in SEGMENTATIONS:
+        raise ValueError(f"unknown segmentation {mode!r}, expected one of {SEGMENTATIONS}")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.size == 0:
+        pts = pts.reshape(0, 3)
+    if pts.shape[-1] != 3:
+        raise ValueError(f"points must have shape (..., 3), got {pts.shape}")
+    pts = pts.reshape(-1, 3)
+    index = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
+    if len(index) == 0:
+        crop(pts[:0], box)  # a bad box is still a caller's error
+        return _no_support(None, "no finite points in the scene")
+    index = index[box_mask(pts[index], box)]
+    if len(index) == 0:
+        return _no_support(None, "no points left after the crop box")
+    if mode == "none":
+        return Support(pts[index], index, None, "")
+    cropped = pts[index]
+    fit = fit_plane(cropped, settings, np.random.default_rng(seed))
+    if fit is None:
+        return _no_support(
+            None, f"no support plane of at least {settings.min_plane_points} points"
+        )
+    plane, inliers = fit
+    plane = orient_plane(plane, cropped, settings.plane_threshold)
+    above = ~inliers & (_plane_distance(cropped, plane) > settings.above_plane)
+    if not np.any(above):
+        return _no_support(plane, "nothing above the support plane")
+    return Support(cropped[above], index[above], plane, "")
+
+
 def segment(
     points: np.ndarray,
     mode: str = "none",
@@ -245,51 +319,28 @@ def segment(
     settings: SegmentationSettings = SegmentationSettings(),
     seed: int = 0,
 ) -> Segmented:
-    """The object cloud of a scene ``points`` (..., 3) (metres, planning frame; an organised
-    (H, W, 3) cloud is flattened, its NaN/inf points dropped), cut to ``box`` (see :func:`crop`).
-
-    ``mode`` "none" keeps everything in the box; "plane" also removes the dominant plane's
-    inliers and every point below it or within ``settings.above_plane`` above it (the plane is
-    oriented towards the rest); "plane_cluster" then keeps the Euclidean cluster whose centroid
-    is nearest ``target_point`` (3,), or the largest when ``target_point`` is all NaN.
-    Deterministic for a given ``seed``. An empty or degenerate scene is no error: it returns an
-    empty cloud with the reason.
+    """The object cloud of a scene ``points`` (..., 3): :func:`remove_support`, and for ``mode``
+    "plane_cluster" then the Euclidean cluster whose centroid is nearest ``target_point`` (3,),
+    or the largest when ``target_point`` is all NaN. Deterministic for a given ``seed``. An
+    empty or degenerate scene is no error: it returns an empty cloud with the reason.
 
     Raises ValueError for a ``mode`` not in SEGMENTATIONS, a bad box, a ``target_point`` that is
     not three numbers all finite or all NaN, or ``points`` whose last axis is not 3."""
-    if mode not in SEGMENTATIONS:
-        raise ValueError(f"unknown segmentation {mode!r}, expected one of {SEGMENTATIONS}")
+    target = check_target_point(target_point)
+    support = remove_support(points, mode, box, settings, seed)
+    if support.reason or mode != "plane_cluster":
+        return Segmented(support.rest, support.plane, support.reason)
+    labels = clusters(support.rest, settings)
+    if labels.max() < 0:
+        return _empty(
+            support.plane, f"no cluster of at least {settings.min_cluster_points} points"
+        )
+    return Segmented(_pick_cluster(support.rest, labels, target), support.plane, "")
+
+
+def check_target_point(target_point: Sequence[float]) -> np.ndarray:
+    """``target_point`` as (3,) floats; ValueError unless three numbers, all finite or all NaN."""
     target = np.asarray(target_point, dtype=np.float64).reshape(-1)
     if target.shape != (3,) or not (np.all(np.isfinite(target)) or np.all(np.isnan(target))):
         raise ValueError(f"target_point must be 3 finite numbers or 3 NaN, got {target_point!r}")
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.size == 0:
-        pts = pts.reshape(0, 3)
-    if pts.shape[-1] != 3:
-        raise ValueError(f"points must have shape (..., 3), got {pts.shape}")
-    pts = pts.reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    if len(pts) == 0:
-        crop(pts, box)  # a bad box is still a caller's error
-        return _empty(None, "no finite points in the scene")
-    pts = crop(pts, box)
-    if len(pts) == 0:
-        return _empty(None, "no points left after the crop box")
-    if mode == "none":
-        return Segmented(pts, None, "")
-
-    fit = fit_plane(pts, settings, np.random.default_rng(seed))
-    if fit is None:
-        return _empty(None, f"no support plane of at least {settings.min_plane_points} points")
-    plane, inliers = fit
-    plane = orient_plane(plane, pts, settings.plane_threshold)
-    rest = pts[~inliers & (_plane_distance(pts, plane) > settings.above_plane)]
-    if len(rest) == 0:
-        return _empty(plane, "nothing above the support plane")
-    if mode == "plane":
-        return Segmented(rest, plane, "")
-
-    labels = clusters(rest, settings)
-    if labels.max() < 0:
-        return _empty(plane, f"no cluster of at least {settings.min_cluster_points} points")
-    return Segmented(_pick_cluster(rest, labels, target), plane, "")
+    return target

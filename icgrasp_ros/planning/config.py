@@ -18,6 +18,7 @@ from typing import Any
 
 from icgrasp_ros.geometry.end_effector import EE_FRAMES
 from icgrasp_ros.geometry.segmentation import SEGMENTATIONS
+from icgrasp_ros.geometry.targets import MAX_OBJECT_SIZE, TARGETS
 from icgrasp_ros.model.flow_matching import SAMPLERS
 from icgrasp_ros.planning.context_selection import SELECTIONS
 from icgrasp_ros.planning.context_store import default_db_path
@@ -235,6 +236,36 @@ class PlannerConfig:
         length=3,
         unit="m",
     )
+    target: str = param(
+        "point",
+        "which object is planned on: point (with plane_cluster the cluster nearest "
+        "target_point; else all that segmentation leaves), label (the points whose 'label' "
+        "field is target_label), box (the points inside target_box) or any (every cluster, "
+        "the best grasps over all of them, each with its cluster)",
+        choices=TARGETS,
+    )
+    target_label: int = param(
+        -1,
+        "with target label: the value of the cloud's integer 'label' field that marks the "
+        "target's points",
+        lo=-(2**31),
+        hi=2**31 - 1,
+    )
+    target_box: tuple[float, ...] = param(
+        (0.0,) * 6,
+        "with target box: xmin, xmax, ymin, ymax, zmin, zmax in planning_frame of the target; "
+        "the rest of the scene is kept clear of",
+        length=6,
+        unit="m",
+    )
+    max_object_size: float = param(
+        MAX_OBJECT_SIZE,
+        "a cluster wider than this (x-y diagonal) is split at half the link distance, and one "
+        "that stays wider is reported as merged objects",
+        lo=0.01,
+        hi=5.0,
+        unit="m",
+    )
     ee_frame: str = param(
         "design",
         "the link the published poses are poses of (and outcomes are read in): design (the "
@@ -252,6 +283,26 @@ class PlannerConfig:
         "grasps wider than this opening (the gripper's stroke) are dropped",
         lo=0.005,
         hi=0.3,
+        unit="m",
+    )
+    scene_collision: bool = param(
+        False,
+        "drop grasps whose palm, fingers (at the published opening), closing volume or "
+        "approach corridor hold a point of the scene that is not the target's (the neighbours "
+        "segmentation left out), or whose corridor crosses the support plane",
+    )
+    approach_corridor: float = param(
+        0.05,
+        "with scene_collision, how far behind the palm the way in must be free",
+        lo=0.0,
+        hi=0.5,
+        unit="m",
+    )
+    scene_clearance: float = param(
+        0.003,
+        "with scene_collision, the margin kept between the hand and the rest of the scene",
+        lo=0.0,
+        hi=0.05,
         unit="m",
     )
     cloud_timeout: float = param(
@@ -291,6 +342,9 @@ PLANNER_ATTRIBUTES = {
     "avoid_failures": "avoid_failures",
     "failure_radius": "failure_radius",
     "failure_angle": "failure_angle",
+    "scene_collision": "scene_collision",
+    "approach_corridor": "approach_corridor",
+    "scene_clearance": "scene_clearance",
 }
 
 
@@ -324,10 +378,10 @@ def _check_tuple(name: str, value: tuple, length: int) -> None:
     if not all(finite):
         raise ValueError(f"{name} needs finite numbers (target_point: all NaN for none)")
     if (
-        name == "crop_box"
+        name in ("crop_box", "target_box")
         and any(value)
         and any(lo > hi for lo, hi in zip(value[::2], value[1::2]))
     ):
-        raise ValueError(f"crop_box needs min <= max on each axis, got {list(value)}")
+        raise ValueError(f"{name} needs min <= max on each axis, got {list(value)}")
     if name in POSES and not any(value[3:]):
         raise ValueError(f"{name}'s quaternion (the last four numbers) is zero")

@@ -148,6 +148,15 @@ PIPELINE = (
         _avoid,
         lambda p: st.Avoid(p.failure_radius, p.failure_angle),
     ),
+    StageSpec(
+        "collide",
+        "stages/collide.py",
+        "drops grasps whose palm, fingers, closing volume or approach corridor strike the rest "
+        "of the scene",
+        "`scene_collision` false (the default)",
+        lambda p: p.scene_collision,
+        lambda p: st.Collide(p.approach_corridor, p.scene_clearance),
+    ),
     StageSpec("rank", "stages/order.py", "best first", "", ALWAYS, lambda p: st.Rank()),
     StageSpec(
         "spread",

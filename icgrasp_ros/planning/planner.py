@@ -4,7 +4,7 @@ outcomes in as context.
 A plan is a list of named stages (``stages``), run in order on one ``stages.PlanState``:
 
     scene -> context -> encode -> recall -> transfer -> flow -> steer -> hold -> clear -> score
-          -> avoid -> rank -> spread -> select -> stroke
+          -> avoid -> collide -> rank -> spread -> select -> stroke
 
 ``scene`` validates the cloud once into a ``stages.Scene``; every other stage is one small unit
 of ``planning.stages`` with its contract in its docstring. The list, and the settings that take
@@ -37,6 +37,7 @@ from icgrasp_ros.planning.context_affinity import DescriptorCentre
 from icgrasp_ros.planning.context_cache import ContextCache
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.learned_steering import SteeringCache, shipped_steering
+from icgrasp_ros.planning.scene_collision import voxel_centroids
 from icgrasp_ros.planning.trace import PlanTrace
 
 MAX_CONTEXT_DISTANCE = 0.10  # m from the fingertip centre to the nearest cloud point
@@ -71,9 +72,12 @@ class GraspPlanner:
     (``flow_matching.SAMPLERS``); ``max_width``: the user's gripper stroke (m; None: no
     ``stroke`` stage); ``avoid_failures``, ``failure_radius``, ``failure_angle``: how many
     stored failures the ``avoid`` stage carries onto the cloud and how near one a grasp loses
-    score. Ablations of a stage: ``turn`` False drops grasps through the support
-    plane instead of turning them; ``refine`` False publishes the grasps as the flow made them
-    (ranked the same); ``use_scorer`` False ranks by consensus and contact."""
+    score; ``scene_collision``, ``approach_corridor``, ``scene_clearance``: whether the
+    ``collide`` stage drops grasps that strike the rest of the scene (the obstacles given to
+    ``plan``), how far back the approach is kept free and the margin (m). Ablations of a stage:
+    ``turn`` False drops grasps through the support plane instead of turning them; ``refine``
+    False publishes the grasps as the flow made them (ranked the same); ``use_scorer`` False
+    ranks by consensus and contact."""
 
     def __init__(
         self,
@@ -97,6 +101,9 @@ class GraspPlanner:
         avoid_failures: int = DEFAULTS.avoid_failures,
         failure_radius: float = DEFAULTS.failure_radius,
         failure_angle: float = DEFAULTS.failure_angle,
+        scene_collision: bool = DEFAULTS.scene_collision,
+        approach_corridor: float = DEFAULTS.approach_corridor,
+        scene_clearance: float = DEFAULTS.scene_clearance,
         turn: bool = True,
         refine: bool = True,
         use_scorer: bool = True,
@@ -110,6 +117,9 @@ class GraspPlanner:
         self.avoid_failures = avoid_failures
         self.failure_radius = failure_radius
         self.failure_angle = failure_angle
+        self.scene_collision = scene_collision
+        self.approach_corridor = approach_corridor
+        self.scene_clearance = scene_clearance
         self.steer_factor = steer_factor
         self.steer_rounds = steer_rounds
         self.steer_restart_t = steer_restart_t
@@ -149,13 +159,17 @@ class GraspPlanner:
         steps: int,
         seed: int,
         support_plane: np.ndarray | None = None,
+        obstacles: np.ndarray | None = None,
     ) -> PlanResult:
         """Run the ``stages`` on ``points`` (N, 3; ValueError if ``validate_cloud`` refuses them)
-        and return the best ``num_grasps`` grasps, best first, with the plan's trace."""
+        and return the best ``num_grasps`` grasps, best first, with the plan's trace;
+        ``obstacles`` (K, 3): the rest of the scene, which the ``collide`` stage keeps the
+        grasps clear of."""
         start = time.perf_counter()
         trace = PlanTrace()
         with trace.stage("scene"):
-            state = st.PlanState(self.scene(points, num_grasps, steps, seed, support_plane))
+            scene = self.scene(points, num_grasps, steps, seed, support_plane, obstacles)
+            state = st.PlanState(scene)
         for stage in self.stages():
             with trace.stage(stage.name) as record:
                 record.grasps_in = len(state.widths)
@@ -172,13 +186,17 @@ class GraspPlanner:
         steps: int,
         seed: int,
         support_plane: np.ndarray | None = None,
+        obstacles: np.ndarray | None = None,
     ) -> st.Scene:
-        """The plan's input, validated once: the points, and the support patch the policy sees
-        under them if it was trained so."""
+        """The plan's input, validated once: the points, the support patch the policy sees
+        under them if it was trained so, and the obstacles voxelised (non-finite rows
+        dropped)."""
         pts = validate_cloud(points)
         margin = self.policy.config.support_margin
         seen = with_support(pts, support_plane, margin, seed)
-        return st.Scene(pts, support_plane, seen, seed, num_grasps, steps)
+        rest = np.zeros((0, 3)) if obstacles is None else np.asarray(obstacles, float)
+        rest = voxel_centroids(rest[np.all(np.isfinite(rest), axis=1)])
+        return st.Scene(pts, support_plane, seen, seed, num_grasps, steps, rest)
 
     def stages(self) -> list[st.Stage]:
         """The stages after ``scene``, in order, for the current settings (``pipeline``)."""

@@ -1,8 +1,9 @@
 """From what a robot's camera gives to what the policy plans on, and back (no ROS here).
 
-``object_cloud`` takes a cloud (N, 3) in its sensor frame with the pose of that frame in the
-planning frame, moves it there, crops and segments it (``geometry.segmentation``) and bounds its
-size; the grasps are then planned, and published, in the planning frame. ``for_link`` and
+``object_clouds`` takes a cloud (N, 3) in its sensor frame with the pose of that frame in the
+planning frame, moves it there, crops it and removes the support (``geometry.segmentation``),
+picks the target or targets and what else stands around each (``geometry.targets``) and bounds
+their size; the grasps are then planned, and published, in the planning frame. ``for_link`` and
 ``from_link`` map the planner's gripper poses onto the user's gripper link and back
 (``geometry.end_effector``); the planner's ``stroke`` stage drops grasps wider than the gripper
 opens.
@@ -10,12 +11,13 @@ opens.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from icgrasp_ros.geometry import end_effector
-from icgrasp_ros.geometry.segmentation import Segmented, segment
+from icgrasp_ros.geometry.segmentation import remove_support
+from icgrasp_ros.geometry.targets import TargetSettings, choose_targets
 from icgrasp_ros.geometry.transforms import transform_points
 from icgrasp_ros.planning.config import PlannerConfig
 
@@ -25,30 +27,71 @@ MAX_COORDINATE = 1e3  # m: points farther out are sensor garbage, dropped like N
 @dataclass(frozen=True)
 class SceneCloud:
     """The cloud a plan sees: ``points`` (M, 3) in the planning frame, the support plane of
-    this plan (4,) or None, ``reason`` why nothing is left ('' if something is), and how many
-    points the size bound dropped."""
+    this plan (4,) or None, ``reason`` why nothing is left ('' if something is), how many
+    points the size bound dropped, ``obstacles`` (K, 3) the rest of the scene above the plane
+    (what the ``collide`` stage keeps the grasps clear of), ``cluster`` which target of the
+    scene this is (0 the first) and ``warning`` ('' unless a cluster looks like several
+    objects, ``geometry.targets``)."""
 
     points: np.ndarray
     plane: np.ndarray | None
     reason: str
     downsampled_from: int = 0
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    cluster: int = 0
+    warning: str = ""
+
+
+def target_settings(config: PlannerConfig) -> TargetSettings:
+    """The ``geometry.targets`` settings of ``config``."""
+    return TargetSettings(
+        config.target,
+        config.target_point,
+        config.target_label,
+        config.target_box,
+        config.max_object_size,
+    )
+
+
+def object_clouds(
+    points: np.ndarray,
+    sensor_pose: np.ndarray,
+    config: PlannerConfig,
+    seed: int = 0,
+    labels: np.ndarray | None = None,
+) -> list[SceneCloud]:
+    """The target clouds in the planning frame for a sensor cloud ``points`` (N, 3; rows with
+    NaN, inf or coordinates beyond ``MAX_COORDINATE`` are dropped) whose frame has pose
+    ``sensor_pose`` (4, 4) in the planning frame, one per target (``config.target``; one
+    empty cloud with the reason when there is none); ``labels`` (N,) the cloud's per-point
+    labels, for ``target: label``. The support plane is the one segmentation found, else
+    ``config.support_plane`` (all zero: none). ValueError for a bad cloud or settings."""
+    finite = np.all(np.isfinite(points) & (np.abs(points) < MAX_COORDINATE), axis=1)
+    kept = points[finite]
+    moved = transform_points(sensor_pose, kept) if len(kept) else kept.reshape(0, 3)
+    support = remove_support(moved, config.segmentation, config.crop_box, seed=seed)
+    plane = support.plane if support.plane is not None else _configured_plane(config)
+    found = choose_targets(
+        support,
+        config.segmentation == "plane_cluster",
+        target_settings(config),
+        labels=None if labels is None else np.asarray(labels)[finite],
+    )
+    if found.reason:
+        return [SceneCloud(np.zeros((0, 3)), plane, found.reason, warning=found.warning)]
+    out = []
+    for k in range(len(found.members)):
+        target, dropped = _bounded(found.points(k), config.max_points, seed)
+        obstacles, _ = _bounded(found.obstacles(k), config.max_points, seed)
+        out.append(SceneCloud(target, plane, "", dropped, obstacles, k, found.warning))
+    return out
 
 
 def object_cloud(
     points: np.ndarray, sensor_pose: np.ndarray, config: PlannerConfig, seed: int = 0
 ) -> SceneCloud:
-    """The object cloud in the planning frame for a sensor cloud ``points`` (N, 3; rows with
-    NaN, inf or coordinates beyond ``MAX_COORDINATE`` are dropped) whose frame has pose
-    ``sensor_pose`` (4, 4) in the planning frame. The support plane is the one segmentation
-    found, else ``config.support_plane`` (all zero: none)."""
-    finite = points[np.all(np.isfinite(points) & (np.abs(points) < MAX_COORDINATE), axis=1)]
-    moved = transform_points(sensor_pose, finite) if len(finite) else finite.reshape(0, 3)
-    seg: Segmented = segment(
-        moved, config.segmentation, config.crop_box, config.target_point, seed=seed
-    )
-    plane = seg.plane if seg.plane is not None else _configured_plane(config)
-    kept, dropped = _bounded(seg.points, config.max_points, seed)
-    return SceneCloud(kept, plane, seg.reason, dropped)
+    """The first of ``object_clouds`` (the one target of every mode but ``any``)."""
+    return object_clouds(points, sensor_pose, config, seed)[0]
 
 
 def _configured_plane(config: PlannerConfig) -> np.ndarray | None:

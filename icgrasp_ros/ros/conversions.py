@@ -41,44 +41,85 @@ def cloud_to_xyz(msg: PointCloud2) -> np.ndarray:
     step = msg.point_step
     if any(o + np.dtype(f).itemsize > step for o, f in zip(offsets, formats)):
         raise ValueError(f"point_step {step} is smaller than the x/y/z fields need")
-    height, width, row_step = msg.height, msg.width, msg.row_step
-    if height * width == 0:
+    if msg.height * msg.width == 0:
         return np.zeros((0, 3))
+    dtype = np.dtype(
+        {"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": step}
+    )
+    pts = _points(msg, dtype)
+    with np.errstate(invalid="ignore"):  # signalling NaNs become NaN (dropped later), quietly
+        return np.stack([pts[n].astype(np.float64) for n in "xyz"], axis=1)
+
+
+def _points(msg: PointCloud2, dtype: np.dtype) -> np.ndarray:
+    """The message's points (H*W,) as the structured ``dtype`` (itemsize ``point_step``), read
+    in place row by row (no padding is materialised); ValueError if the header declares more
+    than the data holds."""
+    height, width, row_step, step = msg.height, msg.width, msg.row_step, msg.point_step
     if row_step < width * step:
         raise ValueError(f"row_step {row_step} < width {width} x point_step {step}")
     data = np.frombuffer(msg.data, dtype=np.uint8)  # a view: no copy of the message
     need = (height - 1) * row_step + width * step  # the last row may lack its padding
     if len(data) < need:
         raise ValueError(f"cloud data has {len(data)} bytes, its header says {need}")
-    # each row's points, read in place (no padding is materialised): at most len(data) bytes
     rows = np.lib.stride_tricks.as_strided(
         data, shape=(height, width * step), strides=(row_step, 1), writeable=False
     )
+    return np.ascontiguousarray(rows).view(dtype).reshape(-1)
+
+
+def cloud_labels(msg: PointCloud2, name: str = "label") -> np.ndarray | None:
+    """The integer per-point field ``name`` (H*W,) int64 of a PointCloud2 (a segmentation
+    node's object labels; any integer or float type, floats rounded), or None when the cloud
+    has no such field. ValueError for a field the points cannot hold."""
+    fields = {f.name: f for f in msg.fields}
+    if name not in fields:
+        return None
+    field = fields[name]
+    if field.datatype not in _NUMPY_TYPES:
+        raise ValueError(f"cloud field {name} has an unknown datatype {field.datatype}")
+    kind = (">" if msg.is_bigendian else "<") + _NUMPY_TYPES[field.datatype]
+    if field.offset + np.dtype(kind).itemsize > msg.point_step:
+        raise ValueError(f"point_step {msg.point_step} is smaller than the {name} field needs")
+    if msg.height * msg.width == 0:
+        return np.zeros(0, dtype=np.int64)
     dtype = np.dtype(
-        {"names": list("xyz"), "formats": formats, "offsets": offsets, "itemsize": step}
+        {"names": [name], "formats": [kind], "offsets": [field.offset], "itemsize": msg.point_step}
     )
-    pts = np.ascontiguousarray(rows).view(dtype).reshape(-1)
-    with np.errstate(invalid="ignore"):  # signalling NaNs become NaN (dropped later), quietly
-        return np.stack([pts[n].astype(np.float64) for n in "xyz"], axis=1)
+    values = _points(msg, dtype)[name]
+    return (
+        np.rint(values).astype(np.int64) if values.dtype.kind == "f" else values.astype(np.int64)
+    )
 
 
-def xyz_to_cloud(points: np.ndarray, header: Header) -> PointCloud2:
-    """An unorganised float32 x/y/z PointCloud2."""
-    pts = np.ascontiguousarray(points, dtype="<f4")
+def xyz_to_cloud(
+    points: np.ndarray, header: Header, labels: np.ndarray | None = None
+) -> PointCloud2:
+    """An unorganised float32 x/y/z PointCloud2; with ``labels`` (N,) also an int32 ``label``
+    field (a segmentation's object per point, as ``cloud_labels`` reads it)."""
+    pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
+    names = [(n, "<f4") for n in "xyz"] + ([("label", "<i4")] if labels is not None else [])
+    rows = np.zeros(len(pts), names)
+    for i, n in enumerate("xyz"):
+        rows[n] = pts[:, i]
+    if labels is not None:
+        rows["label"] = labels
+    step = rows.dtype.itemsize
     msg = PointCloud2(
         header=header,
         height=1,
         width=len(pts),
         is_bigendian=False,
-        point_step=12,
-        row_step=12 * len(pts),
+        point_step=step,
+        row_step=step * len(pts),
         is_dense=bool(np.all(np.isfinite(pts))),
     )
+    kinds = {"label": PointField.INT32}
     msg.fields = [
-        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-        for i, n in enumerate("xyz")
+        PointField(name=n, offset=4 * i, datatype=kinds.get(n, PointField.FLOAT32), count=1)
+        for i, (n, _) in enumerate(names)
     ]
-    msg.data = pts.tobytes()
+    msg.data = rows.tobytes()
     return msg
 
 

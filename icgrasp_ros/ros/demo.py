@@ -3,9 +3,10 @@
 Exactly what ``ros2 run icgrasp_ros planner`` and ``ros2 run icgrasp_ros sim`` do on their
 own, driven episode by episode (``closed_loop``): the sim shows the object in a new resting
 pose, the planner plans on its cloud, the sim executes the best grasps and reports outcomes,
-which the planner stores as context. With ``--task`` only grasps that hold *and* hit the task
-region count as successes, so the context, empty at the start, pulls the later episodes'
-grasps into the region. One table row per episode.
+which the planner stores as context. With ``--clutter N`` neighbours stand around the object
+and the planner plans on the whole labelled scene. With ``--task`` only grasps that hold *and*
+hit the task region count as successes, so the context, empty at the start, pulls the later
+episodes' grasps into the region. One table row per episode.
 """
 
 from __future__ import annotations
@@ -16,6 +17,14 @@ from dataclasses import asdict
 from icgrasp_ros.planning.assignment import add_param_argument
 from icgrasp_ros.ros.closed_loop import ClosedLoop, EpisodeRow
 
+# the planner on the sim's labelled scene: the table removed, the object by its label (0), the
+# grasps kept clear of the neighbours
+CLUTTER_PARAMS = {
+    "segmentation": "plane",
+    "target": "label",
+    "target_label": 0,
+    "scene_collision": True,
+}
 HEADER = (
     f"{'episode':>7} {'object':>16} {'context':>7} {'executed':>8} "
     f"{'lift':>5} {'hit':>5} {'task':>5} {'repeats':>7} {'latency_ms':>10}"
@@ -29,6 +38,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--object", default="proc/mug_000", help="catalogue name or mesh path")
     parser.add_argument(
         "--context-db", default="", help="SQLite context file (empty: memory, a fresh start)"
+    )
+    parser.add_argument(
+        "--clutter",
+        type=int,
+        default=0,
+        choices=range(7),
+        metavar="N",
+        help="N neighbours (0-6) stand 1-5 cm around the object: the sim publishes the whole "
+        "scene with a label field, the planner plans on the labelled object and keeps clear of "
+        "the rest (CLUTTER_PARAMS; -p overrides them)",
     )
     add_param_argument(
         parser,
@@ -88,9 +107,10 @@ def run_demo(args: argparse.Namespace) -> tuple[list[dict], int]:
         "context_db": args.context_db,
         "num_grasps": args.num_grasps,
         "seed": args.seed,
+        **(CLUTTER_PARAMS if args.clutter else {}),
         **dict(args.param),
     }
-    sim = sim_parameters(args, args.object)
+    sim = sim_parameters(args, args.object) | {"clutter": args.clutter}
     rows = []
     print(HEADER, flush=True)
     with ClosedLoop(planner, sim, args.timeout) as loop:

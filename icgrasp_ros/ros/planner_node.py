@@ -34,8 +34,9 @@ from icgrasp_ros.planning.context_store import ContextStore
 from icgrasp_ros.planning.learned_steering import shipped_steering
 from icgrasp_ros.planning.planner import GraspPlanner
 from icgrasp_ros.planning.trace import PlanTrace
-from icgrasp_ros.ros import parameters
+from icgrasp_ros.ros import parameters, plan_service
 from icgrasp_ros.ros.conversions import (
+    cloud_labels,
     cloud_to_xyz,
     floats,
     gripper_markers,
@@ -66,7 +67,8 @@ class PlannerNode(Node):
         self.last_context_size = 0
         self.last_trace: PlanTrace | None = None
         self.last_cloud_time = time.monotonic()
-        self.latest_cloud: tuple[Header, scene.SceneCloud] | None = None
+        self.latest_cloud: tuple[Header, list[scene.SceneCloud]] | None = None
+        self.segmentation_warning = ""
         self.model_error = ""
         self.planner = GraspPlanner(
             self._startup_policy(),
@@ -105,6 +107,7 @@ class PlannerNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/plan", self._srv_plan)
         self.create_service(Trigger, "~/clear_context", self._srv_clear)
+        plan_service.offer(self)
         self._rejected_at_last_status = 0
         self.create_timer(1.0, self._diagnostics)
         self._log_ready()
@@ -182,7 +185,7 @@ class PlannerNode(Node):
         self.planner.steering = shipped_steering(self.planner.policy) if on else None
 
     # -- clouds and plans ------------------------------------------------------------
-    def _reject(self, what: str, why: str) -> None:
+    def reject(self, what: str, why: str) -> None:
         self.rejected += 1
         self.get_logger().warning(f"rejected {what}: {why}", throttle_duration_sec=WARN_EVERY)
 
@@ -191,63 +194,87 @@ class PlannerNode(Node):
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         self.last_cloud_time = time.monotonic()
+        config = parameters.current(self)
         try:
-            points = cloud_to_xyz(msg)
-            self.frames.sensor_frames.add(msg.header.frame_id)
-            config = parameters.current(self)
-            pose = self.frames.pose(
-                config.planning_frame,
-                msg.header.frame_id,
-                end_effector.pose_from_xyz_quat(config.camera_pose),
-                msg.header.stamp,
-            )
-            cloud = scene.object_cloud(points, pose, config, seed=self.plans)
+            header, clouds = self.targets(msg, config)
         except ValueError as err:
-            return self._reject("cloud", str(err))
-        if cloud.downsampled_from:
+            return self.reject("cloud", str(err))
+        self.pub_planned_cloud.publish(xyz_to_cloud(_planned_points(clouds), header))
+        if not len(clouds[0].points):
+            return self.reject("cloud", clouds[0].reason or "no finite points")
+        self.latest_cloud = (header, clouds)
+        if self._p("plan_on_cloud"):
+            self.plan_clouds(header, clouds)
+
+    def targets(self, msg: PointCloud2, config) -> tuple[Header, list[scene.SceneCloud]]:
+        """The plan's header and target clouds of ``msg`` (``scene.object_clouds`` with the
+        cloud's labels where it has them), with the throttled warnings a user should see: a
+        downsampled cloud, a merged cluster. The clouds are remembered for outcomes. ValueError
+        for a cloud that cannot be read or segmented with these settings."""
+        points = cloud_to_xyz(msg)
+        labels = cloud_labels(msg)
+        if config.target == "label" and labels is None:
+            raise ValueError(
+                "target is label, but the cloud has no 'label' field (publish one, or set the "
+                "parameter target to point, box or any)"
+            )
+        self.frames.sensor_frames.add(msg.header.frame_id)
+        pose = self.frames.pose(
+            config.planning_frame,
+            msg.header.frame_id,
+            end_effector.pose_from_xyz_quat(config.camera_pose),
+            msg.header.stamp,
+        )
+        clouds = scene.object_clouds(points, pose, config, self.plans, labels)
+        if clouds[0].downsampled_from:
             self.get_logger().info(
-                f"clouds of {cloud.downsampled_from} points are downsampled to "
+                f"clouds of {clouds[0].downsampled_from} points are downsampled to "
                 f"{config.max_points} (max_points)",
                 throttle_duration_sec=60.0,
             )
+        self.segmentation_warning = clouds[0].warning
+        if clouds[0].warning:
+            self.get_logger().warning(clouds[0].warning, throttle_duration_sec=WARN_EVERY)
         header = Header(stamp=msg.header.stamp, frame_id=self._planning_frame(msg.header))
-        self.pub_planned_cloud.publish(xyz_to_cloud(cloud.points, header))
-        if not len(cloud.points):
-            return self._reject("cloud", cloud.reason or "no finite points")
-        self.planner.remember(stamp_ns(header), header.frame_id, cloud.points)
-        self.latest_cloud = (header, cloud)
-        if self._p("plan_on_cloud"):
-            self._plan(header, cloud)
+        if len(clouds[0].points):
+            self.planner.remember(stamp_ns(header), header.frame_id, _planned_points(clouds))
+        return header, clouds
 
-    def _plan(self, header: Header, cloud: scene.SceneCloud) -> str:
+    def plan_clouds(
+        self, header: Header, clouds: list[scene.SceneCloud], publish: bool = True, config=None
+    ) -> tuple[str, cell.CellPlan | None, np.ndarray]:
+        """Plan on ``clouds`` (``cell.plan_targets``) and publish the plan unless ``publish``
+        is False; returns what happened, for a human, the plan (None if refused) and its ids."""
+        none = np.zeros(0, dtype=np.uint32)
         if self.planner.policy is None:
-            self._reject("cloud", self.model_error)
-            return f"rejected: {self.model_error}"
-        config = parameters.current(self)
+            self.reject("cloud", self.model_error)
+            return f"rejected: {self.model_error}", None, none
+        config = config or parameters.current(self)
         try:
-            plan = cell.plan_cloud(self.planner, cloud, config, self.plans)
+            plan = cell.plan_targets(self.planner, clouds, config, self.plans)
         except ValueError as err:
-            self._reject("cloud", str(err))
-            return f"rejected: {err}"
+            self.reject("cloud", str(err))
+            return f"rejected: {err}", None, none
         result, link = plan.result, plan.link_poses
         poses, widths, scores = result.poses, result.widths, result.scores
         self.plans += 1
         self.last_latency_ms, self.last_context_size = result.latency_ms, result.context_size
         self.last_trace = result.trace
-        self.pub_trace.publish(String(data=trace_json(result.trace, header)))
         ids = self.history.add(stamp_ns(header), header.frame_id, poses, widths)
-        self.pub_widths.publish(floats(widths))
-        self.pub_scores.publish(floats(scores))
-        self.pub_grasps.publish(poses_to_array(link, header))
-        self.pub_plan.publish(plan_to_cloud(link, widths, scores, ids, header))
-        self.pub_markers.publish(gripper_markers(poses, widths, scores, header))
-        return f"planned {len(widths)} grasps in {result.latency_ms:.0f} ms"
+        if publish:
+            self.pub_trace.publish(String(data=trace_json(result.trace, header)))
+            self.pub_widths.publish(floats(widths))
+            self.pub_scores.publish(floats(scores))
+            self.pub_grasps.publish(poses_to_array(link, header))
+            self.pub_plan.publish(plan_to_cloud(link, widths, scores, ids, header, plan.clusters))
+            self.pub_markers.publish(gripper_markers(poses, widths, scores, header))
+        return f"planned {len(widths)} grasps in {result.latency_ms:.0f} ms", plan, ids
 
     def _srv_plan(self, request, response):
         if self.latest_cloud is None:
             response.success, response.message = False, "no cloud received yet"
         else:
-            response.message = self._plan(*self.latest_cloud)
+            response.message = self.plan_clouds(*self.latest_cloud)[0]
             response.success = response.message.startswith("planned")
         return response
 
@@ -278,6 +305,7 @@ class PlannerNode(Node):
             KeyValue(key="plans", value=str(self.plans)),
             KeyValue(key="seconds_since_cloud", value=f"{silent:.1f}"),
             KeyValue(key="context_db", value=str(self.planner.store.path or "memory")),
+            KeyValue(key="segmentation", value=self.segmentation_warning or "ok"),
             *stage_values(self.last_trace),
         ]
         arr = DiagnosticArray(status=[status])
@@ -308,9 +336,9 @@ class PlannerNode(Node):
             key, frame, pose, width = found()
             entry = self.planner.outcome(key, frame, pose, width, success)
         except ValueError as err:
-            return self._reject(kind, str(err))
+            return self.reject(kind, str(err))
         except sqlite3.Error as err:
-            return self._reject(kind, f"the context database failed ({err})")
+            return self.reject(kind, f"the context database failed ({err})")
         self.get_logger().info(
             f"{kind} stored (entry {entry.id}); context size {self.planner.store.count()}"
         )
@@ -341,6 +369,11 @@ class PlannerNode(Node):
     def destroy_node(self):
         self.planner.store.close()
         return super().destroy_node()
+
+
+def _planned_points(clouds: list[scene.SceneCloud]) -> np.ndarray:
+    """Every target's points (the planned cloud; one target but with ``target: any``)."""
+    return np.concatenate([c.points for c in clouds])
 
 
 def _width_from_cloud(planner: GraspPlanner, key: int, pose: np.ndarray) -> float:

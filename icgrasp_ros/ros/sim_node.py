@@ -1,6 +1,7 @@
 """ROS 2 sim node ``icgrasp_sim``: the MuJoCo twin that shows an object and executes grasps.
 
-It publishes the object's cloud (simulated depth camera, frame ``world``, the table at z = 0),
+It publishes the object's cloud (simulated depth camera, frame ``world``, the table at z = 0;
+with ``clutter`` neighbours around the object, the whole scene with a ``label`` field),
 executes the best ``execute_top_k`` of each received PoseArray in the executor and publishes
 each outcome on ``grasp_success`` / ``grasp_failure`` with the PoseArray's header, so the
 planner's context fills by itself. A PoseArray whose stamp is not that of a cloud of the
@@ -34,9 +35,16 @@ from icgrasp_ros.ros.conversions import (
     xyz_to_cloud,
 )
 from icgrasp_ros.ros.entry import spin_node
-from icgrasp_ros.sim.camera import DepthCamera, capture_cloud
-from icgrasp_ros.sim.executor import GraspExecutor, GraspResult, Scene, settle_on_table
-from icgrasp_ros.sim.objects import BrokenMeshError, load_object
+from icgrasp_ros.sim.camera import DepthCamera, capture_labelled_cloud
+from icgrasp_ros.sim.clutter import ClutterSettings, Placed, cluttered, place_neighbours
+from icgrasp_ros.sim.executor import (
+    NEIGHBOUR,
+    GraspExecutor,
+    GraspResult,
+    Scene,
+    settle_on_table,
+)
+from icgrasp_ros.sim.objects import BrokenMeshError, load_object, resolve_objects
 from icgrasp_ros.sim.regions import grasp_hits, task_region_mask
 
 FRAME = "world"
@@ -124,6 +132,17 @@ class SimNode(Node):
             ),
         )
         self.declare_parameter(
+            "clutter",
+            0,
+            ParameterDescriptor(
+                description="neighbours stood around the object each episode, 1-5 cm from it "
+                "(objects drawn from 'objects', else the catalogue's training families); with "
+                "any, the cloud is the whole scene, table included, with a 'label' field (0 the "
+                "object, k a neighbour, -1 the table), and touching a neighbour fails a grasp",
+                integer_range=[IntegerRange(from_value=0, to_value=6, step=1)],
+            ),
+        )
+        self.declare_parameter(
             "republish_after",
             0.0,
             ParameterDescriptor(
@@ -201,10 +220,14 @@ class SimNode(Node):
                 SURFACE_POINTS, np.random.default_rng([self.get_parameter("seed").value])
             )
             self.region = self._region(self.get_parameter("task_region").value)
-            self.executor_ = GraspExecutor(Scene(obj, pose, table=True))
+            self.executor_ = GraspExecutor(cluttered(Scene(obj, pose), self._neighbours(obj, rng)))
         cam = DepthCamera(noise_std=self.get_parameter("noise_std").value)
-        self.cloud = capture_cloud(
-            self.executor_, self.get_parameter("camera_views").value, rng, cam
+        self.cloud, self.labels = capture_labelled_cloud(
+            self.executor_,
+            self.get_parameter("camera_views").value,
+            rng,
+            cam,
+            scene=bool(self.executor_.scene.neighbours),
         )
         if self.episode is not None:
             self.history.append(self.episode)
@@ -215,6 +238,16 @@ class SimNode(Node):
         )
         self.publish_cloud()
         return f"episode {number}: {name}, {len(self.cloud)} points"
+
+    def _neighbours(self, obj, rng: np.random.Generator) -> list[Placed]:
+        """``clutter`` neighbours placed around ``obj`` (none while it is 0)."""
+        count = self.get_parameter("clutter").value
+        if count == 0:
+            return []
+        names = [n for n in self._object_list() if n != obj.name] or resolve_objects("proc:1")
+        others = [load_object(n) for n in names]
+        settings = ClutterSettings(neighbours=(count, count))
+        return place_neighbours(obj, self.object_pose, others, settings, rng)
 
     def _region(self, spec: str) -> np.ndarray | None:
         """The task region's mask on the object's surface samples; None in plain mode or if the
@@ -245,7 +278,8 @@ class SimNode(Node):
                 throttle_duration_sec=60.0,
             )
         self.episode.cloud_stamps.add(stamp_ns(header))
-        self.pub_points.publish(xyz_to_cloud(self.cloud, header))
+        labels = self.labels if self.executor_.scene.neighbours else None
+        self.pub_points.publish(xyz_to_cloud(self.cloud, header, labels))
         self.published_at = time.monotonic()
         self._batches_at_publish = self.batches
 
@@ -320,6 +354,8 @@ class SimNode(Node):
             if ep.task_region
             else ""
         )
+        struck = sum(r.reason == NEIGHBOUR for r in ep.executed)
+        task += f", {struck} struck a neighbour" if self.executor_.scene.neighbours else ""
         self.get_logger().info(
             f"episode {ep.number} ({ep.object}): {len(ep.executed)} executed, "
             f"lift success {ep.success_rate:.2f}{task}"

@@ -7,27 +7,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import rclpy
+from cell_rig import CAMERA_IN_BASE, TABLE, latched, poses_of
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseArray, PoseStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from ros_helpers import header, spin_until
-from scenes import R, T, make_scene, to_table
+from scenes import make_scene, to_table
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Float32MultiArray
 
-from icgrasp_ros.geometry import end_effector, gripper, make_pose, pose_inverse
+from icgrasp_ros.geometry import end_effector, gripper, pose_inverse
 from icgrasp_ros.planning.refinement import above_plane
-from icgrasp_ros.ros import frames
-from icgrasp_ros.ros.conversions import cloud_to_xyz, matrix_to_pose, pose_to_matrix, xyz_to_cloud
+from icgrasp_ros.ros.conversions import cloud_to_xyz, matrix_to_pose, xyz_to_cloud
 from icgrasp_ros.ros.plan_message import cloud_to_plan
-from icgrasp_ros.ros.planner_node import PlannerNode
-
-# the camera frame is the scene's (its table tilted 40 degrees); base_link is the table's own
-CAMERA_IN_BASE = pose_inverse(make_pose(R, T))
-B_CENTRE = np.array([-0.15, 0.05, 0.03])  # object B (the box) in base_link
-TABLE = np.array([0.0, 0.0, 1.0, 0.0])  # base_link: z = 0, up
 
 
 @pytest.fixture(scope="module")
@@ -35,90 +27,18 @@ def scene():
     return make_scene(n_table=6000)
 
 
-def cell_params(**extra) -> list[Parameter]:
-    values = (
-        dict(
-            checkpoint="base",
-            context_db="",
-            num_grasps=16,
-            flow_steps=8,
-            plane_topup=0,
-            planning_frame="base_link",
-            camera_pose=list(_xyz_quat(CAMERA_IN_BASE)),
-            segmentation="plane_cluster",
-            target_point=list(B_CENTRE),
-            crop_box=[-0.6, 0.6, -0.6, 0.6, -0.05, 0.5],
-        )
-        | extra
-    )
-    return [Parameter(k, value=v) for k, v in values.items()]
-
-
-def _xyz_quat(T4: np.ndarray) -> np.ndarray:
-    pose = matrix_to_pose(T4)
-    q = pose.orientation
-    return np.array([pose.position.x, pose.position.y, pose.position.z, q.x, q.y, q.z, q.w])
-
-
-class Cell:
-    """A planner node with a camera publisher and a late subscriber to the plan message."""
-
-    def __init__(self, context, **params):
-        self.node = PlannerNode(context=context, parameter_overrides=cell_params(**params))
-        self.probe = rclpy.create_node("cell_probe", context=context)
-        self.grasps: list[PoseArray] = []
-        self.widths: list = []
-        self.scores: list = []
-        self.probe.create_subscription(PoseArray, "grasps", self.grasps.append, 10)
-        self.probe.create_subscription(Float32MultiArray, "grasps/widths", self.widths.append, 10)
-        self.probe.create_subscription(Float32MultiArray, "grasps/scores", self.scores.append, 10)
-        self.ex = SingleThreadedExecutor(context=context)
-        self.ex.add_node(self.node)
-        self.ex.add_node(self.probe)
-
-    def plan(self, points: np.ndarray, sec: int = 10) -> PoseArray:
-        before = len(self.grasps)
-        self.node._on_cloud(xyz_to_cloud(points, header("camera", sec=sec)))
-        assert spin_until(self.ex, lambda: len(self.grasps) > before, timeout=10)
-        return self.grasps[-1]
-
-    def close(self):
-        self.ex.shutdown()
-        self.probe.destroy_node()
-        self.node.destroy_node()
-
-
-@pytest.fixture
-def cell(context, monkeypatch):
-    # camera_pose, not /tf, places the camera here, also where tf2 imports
-    monkeypatch.setattr(frames, "tf2_ros", None)
-    made = []
-
-    def make(**params) -> Cell:
-        made.append(Cell(context, **params))
-        return made[-1]
-
-    yield make
-    for c in made:
-        c.close()
-
-
-def _poses(msg: PoseArray) -> np.ndarray:
-    return np.stack([pose_to_matrix(p) for p in msg.poses])
-
-
 def test_a_scene_cloud_gives_grasps_on_the_target_object_in_the_base_frame(cell, scene):
     c = cell()
     msg = c.plan(scene.points)
     assert msg.header.frame_id == "base_link" and len(msg.poses) > 0
-    poses = _poses(msg)
+    poses = poses_of(msg)
     tcp = gripper.tcp_positions(poses)
     b, a = to_table(scene.b), to_table(scene.a)
     near_b = np.linalg.norm(tcp[:, None] - b[None], axis=-1).min(1)
     near_a = np.linalg.norm(tcp[:, None] - a[None], axis=-1).min(1)
     assert np.all(near_b < 0.05) and np.all(near_a > 0.1)
     assert np.all(above_plane(poses, np.full(len(poses), gripper.MAX_WIDTH), TABLE))
-    planned = cloud_to_xyz(_latched(c, "/icgrasp_planner/planned_cloud", PointCloud2))
+    planned = cloud_to_xyz(latched(c, "/icgrasp_planner/planned_cloud", PointCloud2))
     lo, hi = b.min(0) - 0.01, b.max(0) + 0.01
     assert len(planned) and np.all((planned >= lo) & (planned <= hi))
 
@@ -132,9 +52,9 @@ def test_a_scene_with_only_a_table_is_a_warning_not_a_plan(cell, scene):
 
 
 def test_franka_hand_poses_are_the_design_poses_times_its_offset(cell, scene):
-    design = _poses(cell().plan(scene.points))
+    design = poses_of(cell().plan(scene.points))
     franka = cell(ee_frame="franka_hand")
-    hand = _poses(franka.plan(scene.points))
+    hand = poses_of(franka.plan(scene.points))
     offset = end_effector.offset("franka_hand")
     np.testing.assert_allclose(hand, design @ offset, atol=1e-6)
     # an outcome reported in the hand's frame lands in the context as the planned grasp
@@ -146,7 +66,7 @@ def test_franka_hand_poses_are_the_design_poses_times_its_offset(cell, scene):
 
 def test_an_outcome_in_the_camera_frame_is_transformed_not_rejected(cell, scene):
     c = cell()
-    planned = _poses(c.plan(scene.points))[0]
+    planned = poses_of(c.plan(scene.points))[0]
     in_camera = pose_inverse(CAMERA_IN_BASE) @ planned
     c.node.outcome_inputs._pose(
         PoseStamped(header=header("camera", sec=10), pose=matrix_to_pose(in_camera)), True
@@ -159,10 +79,10 @@ def test_an_outcome_in_the_camera_frame_is_transformed_not_rejected(cell, scene)
 def test_the_plan_message_agrees_with_the_pose_array_and_names_grasps_for_outcomes(cell, scene):
     c = cell(ee_frame="robotiq_2f85")
     msg = c.plan(scene.points)
-    plan = _latched(c, "/grasps/plan", PointCloud2)  # a late subscriber gets the last plan
+    plan = latched(c, "/grasps/plan", PointCloud2)  # a late subscriber gets the last plan
     assert plan.header.frame_id == msg.header.frame_id and plan.header.stamp == msg.header.stamp
-    poses, widths, scores, ids = cloud_to_plan(plan)
-    np.testing.assert_allclose(poses, _poses(msg), atol=1e-5)
+    poses, widths, scores, ids, _ = cloud_to_plan(plan)
+    np.testing.assert_allclose(poses, poses_of(msg), atol=1e-5)
     assert len(set(ids.tolist())) == len(ids) == len(msg.poses)
     assert np.all(np.diff(scores) <= 1e-6) and np.all(widths > 0)
     assert spin_until(c.ex, lambda: c.widths and c.scores, timeout=5)
@@ -182,7 +102,7 @@ def test_the_plan_message_agrees_with_the_pose_array_and_names_grasps_for_outcom
 def test_grasps_wider_than_the_stroke_are_dropped(cell, scene):
     narrow = cell(max_width=0.02)
     msg = narrow.plan(scene.points)
-    _, widths, _, _ = cloud_to_plan(_latched(narrow, "/grasps/plan", PointCloud2))
+    _, widths, _, _, _ = cloud_to_plan(latched(narrow, "/grasps/plan", PointCloud2))
     assert np.all(widths <= 0.02) and len(msg.poses) == len(widths)
     assert len(widths) < narrow.node.get_parameter("num_grasps").value
 
@@ -207,16 +127,6 @@ def test_diagnostics_warn_without_clouds_and_error_without_a_model(cell):
         xyz_to_cloud(np.random.default_rng(0).normal(size=(500, 3)) * 0.05, header("base_link"))
     )
     assert broken.node.rejected == rejected + 1  # up, and saying why
-
-
-def _latched(c: Cell, topic: str, kind):
-    """The last message on a transient-local topic, as a subscriber that joins late gets it."""
-    got: list = []
-    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    sub = c.probe.create_subscription(kind, topic, got.append, qos)
-    assert spin_until(c.ex, lambda: bool(got), timeout=10), topic
-    c.probe.destroy_subscription(sub)
-    return got[-1]
 
 
 def test_the_sim_does_not_send_its_cloud_again_to_a_planner_that_has_it(context):

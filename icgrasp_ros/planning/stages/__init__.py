@@ -10,6 +10,7 @@ from typing import Protocol
 
 from icgrasp_ros.planning.stages.avoid import Avoid, Recall
 from icgrasp_ros.planning.stages.clear import Clear
+from icgrasp_ros.planning.stages.collide import Collide
 from icgrasp_ros.planning.stages.context import ChooseContext, choose_context, explores
 from icgrasp_ros.planning.stages.encode import Encode
 from icgrasp_ros.planning.stages.order import Rank, Select, Spread, Stroke
@@ -29,6 +30,7 @@ __all__ = [
     "Avoid",
     "ChooseContext",
     "Clear",
+    "Collide",
     "Draw",
     "Encode",
     "Flow",

@@ -23,7 +23,9 @@ class Scene:
     """One plan's input: ``points`` (M, 3) finite, at least ``MIN_POINTS``, in the planning
     frame; the support ``plane`` (a, b, c, d; a·x + b·y + c·z + d ≥ 0 above it) or None;
     ``seen`` (M', 3), what the policy encodes (the points, and the support patch under them if
-    the policy was trained with one); the plan's ``seed``, grasp count and flow steps."""
+    the policy was trained with one); the plan's ``seed``, grasp count and flow steps;
+    ``obstacles`` (K, 3) the rest of the scene (not the target) as voxel centroids
+    (``scene_collision.voxel_centroids``), empty when none was given."""
 
     points: np.ndarray
     plane: np.ndarray | None
@@ -31,6 +33,7 @@ class Scene:
     seed: int
     num_grasps: int
     steps: int
+    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def _no_poses() -> np.ndarray:

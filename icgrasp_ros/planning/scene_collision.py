@@ -1,0 +1,120 @@
+"""Grasps against the whole scene: every point that is not the target's, and the support plane.
+
+The ``clear`` stage fits each grasp to the target's own cloud; what stands around the target
+(the neighbours of a cluttered table, the parts of the scene segmentation left out) is checked
+here, once the opening is final. Four volumes of the hand are tested, each grown by a clearance:
+
+- ``palm``: the palm box;
+- ``fingers``: both finger boxes at the opening the executor uses (width + ``OPEN_MARGIN``);
+- ``closing``: the volume between the pads that closing sweeps (a neighbour there is grasped);
+- ``corridor``: the palm's cross-section swept back along the approach axis by ``corridor``
+  metres, where the hand comes from (also tested against the support plane).
+
+The scene is voxelised first: its points collapse to one centroid per occupied voxel of edge
+``VOXEL``, and the clearance is widened by the largest distance a centroid can lie from its
+voxel's points (the voxel's half diagonal), so no point the boxes hold is missed. All grasps
+are tested at once against all centroids (one matrix product, then box tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icgrasp_ros.geometry import gripper
+from icgrasp_ros.geometry.segmentation import voxel_index
+from icgrasp_ros.planning.refinement import OPEN_MARGIN
+
+VOXEL = 0.003  # m, edge of the voxels the scene collapses to
+REASONS = ("palm", "fingers", "closing", "corridor")
+DROPPED = {
+    "palm": "palm strikes the scene",
+    "fingers": "a finger strikes the scene",
+    "closing": "closes on another object",
+    "corridor": "approach corridor blocked",
+}
+CLEAR = -1  # the reason index of a grasp that clears the scene
+_CHUNK = 1 << 20  # grasp x centroid pairs tested at once: bounds the temporaries to ~100 MB
+
+
+def voxel_centroids(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
+    """One centroid (M, 3) per occupied voxel of edge ``voxel`` (m) of ``points`` (N, 3)."""
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    index, m = voxel_index(points, voxel)
+    counts = np.bincount(index, minlength=m)
+    sums = np.stack([np.bincount(index, points[:, k], m) for k in range(3)], axis=1)
+    return sums / counts[:, None]
+
+
+def _boxes(local: np.ndarray, opening: np.ndarray, corridor: float, m: float) -> np.ndarray:
+    """Per grasp and point (G, M), the first of REASONS whose volume holds the point (grown by
+    ``m``), or CLEAR; ``local`` (G, M, 3) points in the gripper frames, ``opening`` (G,)."""
+    x, y, z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
+    ph, pc = gripper.PALM_HALF, gripper.PALM_CENTER
+    in_palm_xy = (x <= ph[0] + m) & (y <= ph[1] + m)
+    palm = in_palm_xy & (np.abs(z - pc[2]) <= ph[2] + m)
+    back = pc[2] - ph[2]
+    behind = in_palm_xy & (z < back) & (z >= back - corridor - m)
+    half = opening[:, None] / 2
+    along = np.abs(z - gripper.FINGER_CENTER_Z) <= gripper.FINGER_HALF[2] + m
+    finger_y = y <= gripper.FINGER_HALF[1] + m
+    fingers = (np.abs(x - half - gripper.FINGER_THICK / 2) <= gripper.FINGER_HALF[0] + m) & along
+    fingers &= finger_y
+    between = (x < half) & finger_y & along
+    out = np.full(x.shape, CLEAR, dtype=np.int8)
+    for k, hit in reversed(list(enumerate((palm, fingers, between, behind)))):
+        out[hit] = k
+    return out
+
+
+def _first_reason(codes: np.ndarray) -> np.ndarray:
+    """Per grasp (G,), the smallest reason index over its points (G, M), or CLEAR."""
+    hit = codes >= 0
+    first = np.where(hit, codes, len(REASONS)).min(axis=1, initial=len(REASONS))
+    return np.where(first == len(REASONS), CLEAR, first)
+
+
+def _corridor_below_plane(
+    poses: np.ndarray, corridor: float, plane: np.ndarray | None
+) -> np.ndarray:
+    """(G,) whether the far end of the approach corridor (the palm's back face moved back by
+    ``corridor``, its four corners) lies below ``plane``."""
+    if plane is None or corridor <= 0:
+        return np.zeros(len(poses), dtype=bool)
+    ph, pc = gripper.PALM_HALF, gripper.PALM_CENTER
+    z = pc[2] - ph[2] - corridor
+    corners = np.array([[sx * ph[0], sy * ph[1], z] for sx in (-1, 1) for sy in (-1, 1)])
+    world = corners @ np.swapaxes(poses[:, :3, :3], 1, 2) + poses[:, None, :3, 3]
+    return np.any(world @ plane[:3] + plane[3] < 0, axis=1)
+
+
+def scene_collisions(
+    centroids: np.ndarray,
+    poses: np.ndarray,
+    widths: np.ndarray,
+    corridor: float,
+    clearance: float,
+    plane: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per grasp (G,), the index in REASONS of the first hand volume (module docstring) that
+    holds a scene point, or CLEAR.
+
+    ``centroids`` (M, 3): the scene minus the target, voxelised (``voxel_centroids``), in the
+    poses' frame; ``poses`` (G, 4, 4) gripper-base poses; ``widths`` (G,) published openings
+    (m); ``corridor`` (m) how far back the approach is kept free; ``clearance`` (m) the margin
+    every box is grown by (plus the voxel's half diagonal); ``plane`` (4,) the support plane
+    the corridor must stay above, or None."""
+    g = len(poses)
+    out = np.full(g, CLEAR, dtype=np.int64)
+    if g == 0:
+        return out
+    opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
+    margin = clearance + VOXEL * np.sqrt(3) / 2
+    per_chunk = max(1, _CHUNK // max(len(centroids), 1))
+    for start in range(0, g if len(centroids) else 0, per_chunk):
+        part = slice(start, start + per_chunk)
+        local = gripper.in_gripper_frames(centroids, poses[part])
+        out[part] = _first_reason(_boxes(local, opening[part], corridor, margin))
+    blocked = (out == CLEAR) & _corridor_below_plane(poses, corridor, plane)
+    out[blocked] = REASONS.index("corridor")
+    return out
