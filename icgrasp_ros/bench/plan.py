@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from icgrasp_ros.geometry import make_pose, random_rotations
+from icgrasp_ros.geometry.segmentation import remove_support
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.context_transfer import transfer_grasps
@@ -22,6 +23,35 @@ def profile_cloud(points: int, obj: str = PROFILE_OBJECT, seed: int = 0) -> np.n
     (N, 3), in metres."""
     cloud, _ = load_object(obj).sample_surface(points, np.random.default_rng(seed))
     return cloud
+
+
+def scene_obstacles(points: int, obj: str = PROFILE_OBJECT, seed: int = 0) -> np.ndarray:
+    """The obstacles of a scene cloud of ``points`` points: a cluttered table around ``obj``
+    (four neighbours, ``sim.clutter``) seen from robot camera views, the table removed by
+    segmentation, and what is left that is not ``obj``'s own (K, 3), in the frame of
+    ``profile_cloud`` (``obj`` at the origin): what the ``collide`` stage checks against."""
+    from icgrasp_ros.geometry import pose_inverse
+    from icgrasp_ros.geometry.transforms import transform_points
+    from icgrasp_ros.sim.camera import OBJECT, RobotView
+    from icgrasp_ros.sim.clutter import ClutterSettings, cluttered, place_neighbours
+    from icgrasp_ros.sim.executor import GraspExecutor, Scene, settle_on_table
+    from icgrasp_ros.sim.objects import resolve_objects
+
+    target = load_object(obj)
+    pose = settle_on_table(target, np.eye(3))
+    rng = np.random.default_rng(seed)
+    others = [load_object(n) for n in resolve_objects("proc:1") if n != obj]
+    placed = place_neighbours(target, pose, others, ClutterSettings(neighbours=(4, 4)), rng)
+    executor = GraspExecutor(cluttered(Scene(target, pose), placed))
+    clouds, labels = [], []
+    while sum(map(len, clouds)) < points:
+        cloud, label = RobotView().capture_scene(executor, rng)
+        clouds.append(cloud), labels.append(label)
+    keep = rng.choice(sum(map(len, clouds)), points, replace=False)
+    cloud, label = np.concatenate(clouds)[keep], np.concatenate(labels)[keep]
+    above = remove_support(cloud, "plane", seed=seed)
+    rest = above.rest[label[above.index] != OBJECT]
+    return transform_points(pose_inverse(pose), rest)
 
 
 def bench_context(policy, obj, size: int, seed: int):

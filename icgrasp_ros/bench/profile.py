@@ -96,7 +96,12 @@ def _evaluation_parts(per_plan: list[dict[str, float]]) -> dict[str, float]:
 
 
 def profiled_planner(
-    policy, context: int, transfer_t: float, sample_factor: int, sampler: str
+    policy,
+    context: int,
+    transfer_t: float,
+    sample_factor: int,
+    sampler: str,
+    scene_collision: bool = False,
 ) -> GraspPlanner:
     """A planner with the given settings whose store holds ``context`` successes on the
     profiled object (``bench.plan.bench_context``), chosen as its context; for 0 an empty store
@@ -110,6 +115,7 @@ def profiled_planner(
         transfer_t=transfer_t,
         sample_factor=sample_factor,
         sampler=sampler,
+        scene_collision=scene_collision,
     )
 
 
@@ -120,17 +126,18 @@ def profile_plan(
     steps: int,
     repeats: int = 10,
     seed: int = 0,
+    obstacles: np.ndarray | None = None,
 ) -> dict:
     """Profile ``repeats`` plans of ``planner`` on ``cloud`` (N, 3; each plan another seed,
-    after one warm-up): the plan's p50 ms, per stage its p50 ms and share of that, the flow's
-    evaluations per plan with the p50 ms of one, and per part of one evaluation its p50 ms and
-    share of an evaluation."""
-    planner.plan(cloud, num_grasps, steps, seed)
+    after one warm-up; ``obstacles`` (K, 3) the rest of the scene): the plan's p50 ms, per stage
+    its p50 ms and share of that, the flow's evaluations per plan with the p50 ms of one, and
+    per part of one evaluation its p50 ms and share of an evaluation."""
+    planner.plan(cloud, num_grasps, steps, seed, obstacles=obstacles)
     traces, latencies, per_plan = [], [], []
     for r in range(repeats):
         seconds: dict[str, float] = defaultdict(float)
         with _timed_parts(planner.policy, seconds):
-            result = planner.plan(cloud, num_grasps, steps, seed + r)
+            result = planner.plan(cloud, num_grasps, steps, seed + r, obstacles=obstacles)
         traces.append(result.trace)
         latencies.append(result.latency_ms)
         per_plan.append(seconds)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from icgrasp_ros.cli.bench_plan import add_plan_parser
 from icgrasp_ros.cli.bench_quality import add_quality_parsers
 from icgrasp_ros.cli.bench_steering import add_steering_parser
 from icgrasp_ros.cli.common import (
@@ -55,67 +56,6 @@ def _cmd_bench_layers(args: argparse.Namespace) -> int:
         f"{result['ours_fwdbwd_ms']:.1f} vs {result['e3nn_fwdbwd_ms']:.1f} ms "
         f"({result['fwdbwd_ratio']:.1f}x)",
     )
-
-
-def _cmd_bench_plan(args: argparse.Namespace) -> int:
-    from icgrasp_ros.bench.plan import bench_plan
-
-    policy = load_policy(args.checkpoint, args.threads)
-    args.steps = args.steps or policy.config.flow_steps  # 0: the checkpoint's own
-    ints = lambda s: tuple(int(x) for x in s.split(","))
-    if args.profile:
-        first = lambda s: ints(s)[0]
-        return _profile_plan(
-            policy, first(args.grasps), first(args.points), first(args.context), args
-        )
-    result = bench_plan(
-        policy,
-        ints(args.grasps),
-        ints(args.points),
-        args.steps,
-        args.repeats,
-        context_sizes=ints(args.context),
-        transfer_t=args.transfer_t,
-        ranked=args.ranked,
-    )
-    return report(
-        result,
-        args.json,
-        "\n".join(
-            f"{c['num_grasps']:4d} grasps, {c['points']:5d} points, context {c['context']:2d} "
-            "(transfer "
-            f"{c['transfer_t']:g}), {c['steps']} steps: p50 {c['p50_ms']:.0f} ms, p95 "
-            f"{c['p95_ms']:.0f} ms"
-            + (
-                f" (without the scorer p50 {c['p50_ms_without_scorer']:.0f} ms)"
-                if "p50_ms_without_scorer" in c
-                else ""
-            )
-            for c in result["configs"]
-        ),
-    )
-
-
-def _profile_plan(
-    policy, num_grasps: int, points: int, context: int, args: argparse.Namespace
-) -> int:
-    from icgrasp_ros.bench.plan import profile_cloud
-    from icgrasp_ros.bench.profile import profile_plan, profile_table, profiled_planner
-
-    planner = profiled_planner(policy, context, args.transfer_t, args.sample_factor, args.sampler)
-    result = profile_plan(planner, profile_cloud(points), num_grasps, args.steps, args.repeats)
-    result.update(
-        checkpoint=args.checkpoint,
-        num_grasps=num_grasps,
-        points=points,
-        context=context,
-        transfer_t=args.transfer_t if context else 0.0,
-        steps=args.steps,
-        sampler=args.sampler,
-        sample_factor=args.sample_factor,
-        threads=args.threads,
-    )
-    return report(result, args.json, profile_table(result))
 
 
 def _cmd_bench_transfer(args: argparse.Namespace) -> int:
@@ -231,9 +171,6 @@ def _cmd_bench_ros(args: argparse.Namespace) -> int:
 
 def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     """The ``bench`` command and its subcommands."""
-    from icgrasp_ros.model.flow_matching import SAMPLERS
-    from icgrasp_ros.planning.assignment import argument_type
-    from icgrasp_ros.planning.config import DEFAULTS
 
     bench = sub.add_parser("bench", help="benchmarks that print figures")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -263,57 +200,7 @@ def add_bench_parser(sub: argparse._SubParsersAction) -> None:
     bl.add_argument("--threads", type=int, default=1)
     bl.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     bl.set_defaults(func=_cmd_bench_layers)
-    bp = bench_sub.add_parser("plan", help="planning latency p50/p95, cloud in to grasps out")
-    bp.add_argument(
-        "--checkpoint",
-        default=DEFAULT_CHECKPOINT,
-        help="shipped name (incontext, base, fast, table) or path",
-    )
-    bp.add_argument("--grasps", default="8,32,128", help="comma-separated grasp counts")
-    bp.add_argument("--points", default="512,1024,4096", help="comma-separated cloud sizes")
-    bp.add_argument("--steps", type=int, default=DEFAULTS.flow_steps, help="flow steps")
-    bp.add_argument(
-        "--context",
-        default="0,40",
-        help="comma-separated context sizes (encoded once, as the planner caches them; "
-        "sizes > 0 only for a checkpoint with a context encoder)",
-    )
-    bp.add_argument(
-        "--transfer-t",
-        type=float,
-        default=DEFAULTS.context_transfer,
-        help="with context: include context transfer from this flow time, as the planner node "
-        "does "
-        "(0: the learned context encoder alone)",
-    )
-    bp.add_argument(
-        "--ranked",
-        action="store_true",
-        help="time the planner's whole plan (flow, clearance, ranking with the success scorer if "
-        "the checkpoint has one) instead of the flow alone; context 0 only",
-    )
-    bp.add_argument(
-        "--profile",
-        action="store_true",
-        help="profile the planner's whole plan at the first --grasps, --points and --context: "
-        "time per stage, per network evaluation of the flow and per part of one, with shares",
-    )
-    bp.add_argument(
-        "--sample-factor",
-        type=argument_type("sample_factor"),
-        default=DEFAULTS.sample_factor,
-        help="with --profile: the planner's sample_factor",
-    )
-    bp.add_argument(
-        "--sampler",
-        default=DEFAULTS.flow_sampler,
-        choices=SAMPLERS,
-        help="with --profile: the flow integrator",
-    )
-    bp.add_argument("--repeats", type=int, default=10)
-    bp.add_argument("--threads", type=int, default=2, help="torch threads")
-    bp.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
-    bp.set_defaults(func=_cmd_bench_plan)
+    add_plan_parser(bench_sub)
     bt = bench_sub.add_parser(
         "transfer",
         help="context transfer on the in-context evaluation's region tasks: "

@@ -5,12 +5,123 @@ from __future__ import annotations
 import argparse
 import sys
 
-from icgrasp_ros.cli.common import emit_json, load_policy
+from icgrasp_ros.cli.common import DEFAULT_DATASET, emit_json, load_policy
+from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
+from icgrasp_ros.planning.assignment import add_param_argument, argument_type
+from icgrasp_ros.planning.config import DEFAULTS, REPO
+
+TABLE_PRESET = REPO / "config" / "planner_table.yaml"
+
+
+def add_eval_parser(sub) -> None:
+    """The ``icgrasp eval`` command on the subparsers ``sub``."""
+    ev = sub.add_parser(
+        "eval",
+        help="success and coverage beside the antipodal baseline; with a context encoder, "
+        "the paper's Tables I and II by context size",
+    )
+    ev.add_argument(
+        "--checkpoint",
+        default=DEFAULT_CHECKPOINT,
+        help="shipped name (incontext, base, fast, table) or path",
+    )
+    ev.add_argument(
+        "--objects",
+        default="id;ood",
+        help="object sets separated by ';' (each a selection as in dataset build)",
+    )
+    ev.add_argument(
+        "--scenes",
+        type=int,
+        default=200,
+        help="scenes per set (objects cycle, each scene a new random pose)",
+    )
+    ev.add_argument(
+        "--context-sizes",
+        default="0,2,4,10,20,40",
+        help="context sizes for a checkpoint with a context encoder (Tables I and II)",
+    )
+    ev.add_argument(
+        "--baseline",
+        default="base",
+        help="checkpoint without a context encoder for the `wo` column ('' to skip)",
+    )
+    ev.add_argument(
+        "--transfer-t",
+        type=float,
+        default=DEFAULTS.context_transfer,
+        help="context transfer: flow time at which planning starts near the context grasps "
+        "carried onto "
+        "the cloud, as the planner node does (0: pure noise, the learned context encoder alone)",
+    )
+    ev.add_argument("--plot", default=None, help="PNG of hit rate and success by context size")
+    ev.add_argument(
+        "--examples",
+        default=None,
+        help="PNG of three scenes of the first set: grasps at context 0, and at the largest size "
+        "without and with transfer",
+    )
+    ev.add_argument("--grasps", type=int, default=32, help="grasps planned and executed per scene")
+    ev.add_argument(
+        "--clouds",
+        default="full,partial",
+        help="cloud kinds, comma-separated: full (surface samples), partial (one camera view "
+        "of the floating object), table (at rest on the table, one robot-camera view, the "
+        "planner's published grasps; for any checkpoint), clutter (a target among 2-4 "
+        "neighbours on the table, the whole scene in view, planned with --params-file)",
+    )
+    ev.add_argument(
+        "--dataset",
+        default=DEFAULT_DATASET,
+        help="dataset folder: coverage reference, and the verified grasps the context is drawn "
+        "from",
+    )
+    ev.add_argument(
+        "--flow-steps",
+        type=int,
+        default=DEFAULTS.flow_steps,
+        help="flow steps of the planner in the table evaluation (default: the planner's)",
+    )
+    ev.add_argument(
+        "--sample-factor",
+        type=argument_type("sample_factor"),
+        default=DEFAULTS.sample_factor,
+        help="planner sample_factor in the table evaluation (default: the planner's)",
+    )
+    ev.add_argument(
+        "--edge-mix",
+        type=float,
+        default=0.0,
+        help="table evaluation: share of the object's edge pixels whose depth mixes with the "
+        "table behind them (flying pixels; 0: none)",
+    )
+    ev.add_argument(
+        "--params-file",
+        default=str(TABLE_PRESET),
+        metavar="FILE",
+        help="clutter evaluation: the planner's parameter file (default: the table preset)",
+    )
+    add_param_argument(ev, "clutter evaluation: a planner parameter over the file's; repeatable")
+    ev.add_argument("--threads", type=int, default=2, help="torch threads")
+    ev.add_argument(
+        "--hold-time",
+        type=float,
+        default=0.0,
+        help="s the executor holds still after the shake before its last check: a stricter "
+        "protocol "
+        "than the documented one (0), for checkpoints without a context encoder",
+    )
+    ev.add_argument("--seed", type=int, default=0)
+    ev.add_argument("--json", default=None, help="write the JSON result to this file too")
+    ev.add_argument("--no-progress", action="store_true")
+    ev.set_defaults(func=run_eval)
 
 
 def run_eval(args: argparse.Namespace) -> int:
-    """``--clouds table`` runs the table evaluation for any checkpoint; the other cloud kinds the
-    base evaluation (no context encoder) or Tables I and II (with one)."""
+    """``--clouds table`` and ``clutter`` run the table and clutter evaluations for any
+    checkpoint; the other cloud kinds the base evaluation (no context encoder) or Tables I and
+    II (with one)."""
+    from icgrasp_ros.evaluation.clutter import CLUTTER
     from icgrasp_ros.evaluation.table import TABLE
 
     policy = load_policy(args.checkpoint, args.threads)
@@ -18,7 +129,9 @@ def run_eval(args: argparse.Namespace) -> int:
     kinds = tuple(args.clouds.split(","))
     if TABLE in kinds:
         _eval_table(policy, args, result)
-    kinds = tuple(k for k in kinds if k != TABLE)
+    if CLUTTER in kinds:
+        _eval_clutter(policy, args, result)
+    kinds = tuple(k for k in kinds if k not in (TABLE, CLUTTER))
     if kinds and policy.context_encoder is None:
         _eval_base(policy, args, kinds, result)
     elif kinds and args.hold_time:
@@ -77,6 +190,29 @@ def _eval_table(policy, args: argparse.Namespace, result: dict) -> None:
         result["table"][spec] = r
         _summary(f"{spec:>8s}   table", r)
         print(families_markdown(r), file=sys.stderr)
+
+
+def _eval_clutter(policy, args: argparse.Namespace, result: dict) -> None:
+    """The clutter evaluation (``evaluation.clutter``) of every object set, planned with the
+    parameter file and ``-p`` (the checkpoint is ``--checkpoint``'s), in ``result["clutter"]``."""
+    from icgrasp_ros.evaluation.clutter import evaluate_clutter
+    from icgrasp_ros.planning.assignment import read_params_file
+    from icgrasp_ros.sim.objects import resolve_objects
+
+    config = DEFAULTS.replace(**read_params_file(args.params_file)).replace(**dict(args.param))
+    config = config.replace(checkpoint=args.checkpoint)
+    result["clutter"] = {"params_file": args.params_file, "params": dict(args.param)}
+    for spec in args.objects.split(";"):
+        r = evaluate_clutter(
+            policy,
+            resolve_objects(spec),
+            args.scenes,
+            config,
+            args.seed,
+            progress=not args.no_progress,
+        )
+        result["clutter"][spec] = r
+        _summary(f"{spec:>8s} clutter", r)
 
 
 def _eval_context(policy, args: argparse.Namespace, result: dict) -> None:

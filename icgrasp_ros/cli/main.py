@@ -10,8 +10,7 @@ from pathlib import Path
 from icgrasp_ros.allocator import keep_freed_memory
 from icgrasp_ros.cli.bench import add_bench_parser
 from icgrasp_ros.cli.common import DEFAULT_DATASET, JSON_HELP, emit_json
-from icgrasp_ros.cli.evaluate import run_eval
-from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
+from icgrasp_ros.cli.evaluate import add_eval_parser
 from icgrasp_ros.provenance import record_start
 
 
@@ -210,101 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
     steering_arguments(tst)
     tst.set_defaults(func=_emitting("icgrasp_ros.training.steering"))
 
-    from icgrasp_ros.planning.assignment import argument_type
-    from icgrasp_ros.planning.config import DEFAULTS
-
-    ev = sub.add_parser(
-        "eval",
-        help="success and coverage beside the antipodal baseline; with a context encoder, "
-        "the paper's Tables I and II by context size",
-    )
-    ev.add_argument(
-        "--checkpoint",
-        default=DEFAULT_CHECKPOINT,
-        help="shipped name (incontext, base, fast, table) or path",
-    )
-    ev.add_argument(
-        "--objects",
-        default="id;ood",
-        help="object sets separated by ';' (each a selection as in dataset build)",
-    )
-    ev.add_argument(
-        "--scenes",
-        type=int,
-        default=200,
-        help="scenes per set (objects cycle, each scene a new random pose)",
-    )
-    ev.add_argument(
-        "--context-sizes",
-        default="0,2,4,10,20,40",
-        help="context sizes for a checkpoint with a context encoder (Tables I and II)",
-    )
-    ev.add_argument(
-        "--baseline",
-        default="base",
-        help="checkpoint without a context encoder for the `wo` column ('' to skip)",
-    )
-    ev.add_argument(
-        "--transfer-t",
-        type=float,
-        default=DEFAULTS.context_transfer,
-        help="context transfer: flow time at which planning starts near the context grasps "
-        "carried onto "
-        "the cloud, as the planner node does (0: pure noise, the learned context encoder alone)",
-    )
-    ev.add_argument("--plot", default=None, help="PNG of hit rate and success by context size")
-    ev.add_argument(
-        "--examples",
-        default=None,
-        help="PNG of three scenes of the first set: grasps at context 0, and at the largest size "
-        "without and with transfer",
-    )
-    ev.add_argument("--grasps", type=int, default=32, help="grasps planned and executed per scene")
-    ev.add_argument(
-        "--clouds",
-        default="full,partial",
-        help="cloud kinds, comma-separated: full (surface samples), partial (one camera view "
-        "of the floating object), table (at rest on the table, one robot-camera view, the "
-        "planner's published grasps; for any checkpoint)",
-    )
-    ev.add_argument(
-        "--dataset",
-        default=DEFAULT_DATASET,
-        help="dataset folder: coverage reference, and the verified grasps the context is drawn "
-        "from",
-    )
-    ev.add_argument(
-        "--flow-steps",
-        type=int,
-        default=DEFAULTS.flow_steps,
-        help="flow steps of the planner in the table evaluation (default: the planner's)",
-    )
-    ev.add_argument(
-        "--sample-factor",
-        type=argument_type("sample_factor"),
-        default=DEFAULTS.sample_factor,
-        help="planner sample_factor in the table evaluation (default: the planner's)",
-    )
-    ev.add_argument(
-        "--edge-mix",
-        type=float,
-        default=0.0,
-        help="table evaluation: share of the object's edge pixels whose depth mixes with the "
-        "table behind them (flying pixels; 0: none)",
-    )
-    ev.add_argument("--threads", type=int, default=2, help="torch threads")
-    ev.add_argument(
-        "--hold-time",
-        type=float,
-        default=0.0,
-        help="s the executor holds still after the shake before its last check: a stricter "
-        "protocol "
-        "than the documented one (0), for checkpoints without a context encoder",
-    )
-    ev.add_argument("--seed", type=int, default=0)
-    ev.add_argument("--json", default=None, help="write the JSON result to this file too")
-    ev.add_argument("--no-progress", action="store_true")
-    ev.set_defaults(func=run_eval)
+    add_eval_parser(sub)
 
     de = sub.add_parser(
         "demo", help="closed loop: planner + MuJoCo sim nodes in one process, a table per episode"

@@ -33,3 +33,20 @@ def test_the_profile_counts_the_flows_evaluations_and_leaves_the_policy_as_it_wa
     assert not policy.flow_head._forward_hooks and not policy.gripper_encoder._forward_hooks
     table = profile_table(out)
     assert "| `flow` |" in table and "| gather from the scene |" in table
+
+
+def test_the_scene_obstacles_are_the_clutter_around_the_profiled_object():
+    from icgrasp_ros.bench.plan import profile_cloud, scene_obstacles
+
+    obstacles = scene_obstacles(6000)
+    mug = profile_cloud(2048)
+    # the table is segmented away and the mug's own points are not obstacles
+    assert 0 < len(obstacles) < 6000
+    assert obstacles[:, 2].min() > mug[:, 2].min() - 0.01
+    gap = np.linalg.norm(obstacles[:, None] - mug[None, ::8], axis=-1).min()
+    assert gap > 0.005
+    torch.manual_seed(0)
+    policy = GraspPolicy(tiny_config(flow_steps=2)).eval()
+    planner = GraspPlanner(policy, ContextStore(None), scene_collision=True)
+    out = profile_plan(planner, mug, num_grasps=4, steps=2, repeats=1, obstacles=obstacles)
+    assert "collide" in out["stages"]
