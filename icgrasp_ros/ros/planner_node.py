@@ -3,9 +3,10 @@ context.
 
 A thin shell over ``planning.planner.GraspPlanner``, ``planning.scene`` and ``planning.cell``
 (the same plan as ``icgrasp plan``): it moves each cloud into the planning frame, crops and
-segments it, plans, maps the grasps onto the user's gripper link and publishes them, one
-message per plan; it declares and validates parameters, reports its health on /diagnostics
-once a second and logs why it rejects an input. No input can stop it.
+segments it into its target(s) and the rest of the scene, plans, maps the grasps onto the
+user's gripper link and publishes them, one message per plan, or answers ``~/plan_grasps``
+with them (``plan_service``); it declares and validates parameters, reports its health on
+/diagnostics once a second and logs why it rejects an input. No input can stop it.
 """
 
 from __future__ import annotations
