@@ -47,3 +47,24 @@ def checkpoint(tmp_path_factory):
     from ros_helpers import tiny_checkpoint
 
     return tiny_checkpoint(tmp_path_factory.mktemp("ckpt") / "tiny.pt")
+
+
+@pytest.fixture
+def cell(context, monkeypatch):
+    """A maker of planner nodes in a robot cell (``ros/cell_rig.Cell``, for the tests in
+    test/ros), each with the given parameters; closed after the test."""
+    from cell_rig import Cell
+
+    from icgrasp_ros.ros import frames
+
+    # camera_pose, not /tf, places the camera here, also where tf2 imports
+    monkeypatch.setattr(frames, "tf2_ros", None)
+    made = []
+
+    def make(**params):
+        made.append(Cell(context, **params))
+        return made[-1]
+
+    yield make
+    for c in made:
+        c.close()

@@ -194,8 +194,13 @@ def test_settings_are_the_defaults_then_the_params_file_then_p(capsys):
     table = str(REPO / "config" / "planner_table.yaml")
     args = parser.parse_args(["plan", "c.ply", "--params-file", table, "-p", "flow_steps=7"])
     config = planner_config(args)
-    assert (config.checkpoint, config.segmentation, config.flow_steps) == ("table", "plane", 7)
-    assert config.sample_factor == 4 and config.num_grasps == DEFAULTS.num_grasps
+    assert (config.checkpoint, config.segmentation, config.flow_steps) == (
+        "table",
+        "plane_cluster",
+        7,
+    )
+    assert config.sample_factor == 4 and config.scene_collision
+    assert config.num_grasps == DEFAULTS.num_grasps
     shipped = read_params_file(YAML_PATH)
     # every parameter but the per-user context_db
     assert shipped["support_plane"] == DEFAULTS.support_plane and len(shipped) == len(FIELDS) - 1
