@@ -11,10 +11,10 @@ split into targets, each with the scene points that are not its own (its obstacl
 - ``any``: every cluster, each a target of its own (bin picking).
 
 Clusters link points within ``cluster_radius`` (2 cm), at which objects a centimetre or two
-apart merge. A cluster that comes apart at half the link distance into two or more large pieces
-is taken as that many objects; one wider than ``max_object_size`` is split again at half the
-link distance; and one still too wide is reported as merged (``Targets.warning``), never planned
-on silently as one object.
+apart merge. A cluster that comes apart at half the link distance into two large pieces is
+taken as two objects; one wider than ``max_object_size`` is split at half the link distance;
+each part is split again the same way, at most ``SPLITS`` levels deep; and one still too wide is
+reported (``Targets.warning``): objects may have merged into it.
 """
 
 from __future__ import annotations
@@ -91,29 +91,34 @@ def _extent(points: np.ndarray) -> float:
     return float(np.hypot(*span))
 
 
+def _with_nearest(points: np.ndarray, labels: np.ndarray, kept: np.ndarray) -> list[np.ndarray]:
+    """One index array per label in ``kept``: its points, and every point of another label
+    (a piece too small to be an object, or noise) with the kept piece nearest it, so a split
+    loses no point of the cluster to the obstacles."""
+    gaps = np.stack([cKDTree(points[labels == k]).query(points)[0] for k in kept], axis=1)
+    owner = kept[np.argmin(gaps, axis=1)]
+    own = np.isin(labels, kept)
+    owner[own] = labels[own]
+    return [np.flatnonzero(owner == k) for k in kept]
+
+
 def _large_pieces(points: np.ndarray, settings: SegmentationSettings) -> list[np.ndarray]:
-    """``points`` (one cluster) split at half the link distance when that leaves two or more
-    pieces of at least LARGE_PIECE of its points each (two objects a centimetre or two apart):
-    one index array per large piece, every other point with the large piece nearest it; else
-    one array of all points (one object whose sparse parts come apart: a handle, an edge seen
-    edge-on)."""
+    """``points`` (one cluster) split at half the link distance when that leaves two pieces of
+    at least LARGE_PIECE of its points each (two objects a centimetre or two apart): one index
+    array per large piece (``_with_nearest``); else one array of all points (one object whose
+    sparse parts come apart: a handle, an edge seen edge-on)."""
     finer = replace(settings, cluster_radius=settings.cluster_radius / 2, min_cluster_points=1)
     labels = clusters(points, finer)
-    sizes = np.bincount(labels, minlength=1)
-    large = np.flatnonzero(sizes >= LARGE_PIECE * len(points))
-    if len(large) < 2:
-        return [np.arange(len(points))]
-    gaps = np.stack([cKDTree(points[labels == k]).query(points)[0] for k in large], axis=1)
-    owner = large[np.argmin(gaps, axis=1)]
-    owner[np.isin(labels, large)] = labels[np.isin(labels, large)]
-    return [np.flatnonzero(owner == k) for k in large]
+    large = np.flatnonzero(np.bincount(labels) >= LARGE_PIECE * len(points))
+    return _with_nearest(points, labels, large) if len(large) > 1 else [np.arange(len(points))]
 
 
 def split_clusters(
     points: np.ndarray, settings: SegmentationSettings, max_size: float, splits: int = SPLITS
 ) -> list[tuple[np.ndarray, float]]:
     """``points``' clusters as (index array, extent in m), largest first, each split further
-    where it looks like several objects (``_split``)."""
+    where it looks like several objects (``_split``); points of no cluster (noise) are in
+    none."""
     labels = clusters(points, settings)
     out = []
     for k in range(labels.max(initial=-1) + 1):
@@ -126,9 +131,10 @@ def split_clusters(
 def _split(
     points: np.ndarray, settings: SegmentationSettings, max_size: float, splits: int
 ) -> list[tuple[np.ndarray, float]]:
-    """One cluster as (index array, extent) parts: its large pieces (``_large_pieces``), each
-    split again; else, if wider than ``max_size``, its clusters at half the link distance;
-    else whole. Whole, too, once ``splits`` are used up or nothing is left of it."""
+    """One cluster as (index array, extent) parts that hold all its points: its large pieces
+    (``_large_pieces``), each split again; else, if wider than ``max_size``, its clusters at half
+    the link distance (every other point with the one nearest it), each split again at that
+    distance; else whole. Whole, too, once ``splits`` are used up."""
     whole = [(np.arange(len(points)), _extent(points))]
     if splits == 0:
         return whole
@@ -142,7 +148,15 @@ def _split(
     if whole[0][1] <= max_size:
         return whole
     finer = replace(settings, cluster_radius=settings.cluster_radius / 2)
-    return split_clusters(points, finer, max_size, splits - 1) or whole
+    labels = clusters(points, finer)
+    kept = np.arange(labels.max(initial=-1) + 1)
+    if len(kept) < 2:
+        return whole
+    return [
+        (piece[p], size)
+        for piece in _with_nearest(points, labels, kept)
+        for p, size in _split(points[piece], finer, max_size, splits - 1)
+    ]
 
 
 def _nearest(points: np.ndarray, groups: list, target: np.ndarray) -> list:

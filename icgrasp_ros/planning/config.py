@@ -287,9 +287,10 @@ class PlannerConfig:
     )
     scene_collision: bool = param(
         False,
-        "drop grasps whose palm, fingers (at the published opening), closing volume or "
-        "approach corridor hold a point of the scene that is not the target's (the neighbours "
-        "segmentation left out), or whose corridor crosses the support plane",
+        "drop grasps whose palm, fingers (opened as the executor opens them: width + 1 cm), "
+        "closing volume or approach corridor hold a point of the scene that is not the "
+        "target's (the neighbours segmentation left out), or whose corridor crosses the "
+        "support plane",
     )
     approach_corridor: float = param(
         0.05,

@@ -37,7 +37,7 @@ from icgrasp_ros.planning.context_affinity import DescriptorCentre
 from icgrasp_ros.planning.context_cache import ContextCache
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.learned_steering import SteeringCache, shipped_steering
-from icgrasp_ros.planning.scene_collision import voxel_centroids
+from icgrasp_ros.planning.scene_collision import voxel_centres
 from icgrasp_ros.planning.trace import PlanTrace
 
 MAX_CONTEXT_DISTANCE = 0.10  # m from the fingertip centre to the nearest cloud point
@@ -137,16 +137,15 @@ class GraspPlanner:
         self.cache = ContextCache()
         self.centre = DescriptorCentre()
         self.history = history
-        self.clouds: OrderedDict[int, tuple[str, np.ndarray]] = OrderedDict()
+        self.clouds: OrderedDict[int, tuple[str, list[np.ndarray]]] = OrderedDict()
         self.latest: int | None = None
 
-    def remember(self, key: int, frame_id: str, points: np.ndarray) -> None:
-        """Keep a (downsampled) copy of a cloud under ``key`` (its stamp in nanoseconds)."""
+    def remember(self, key: int, frame_id: str, *targets: np.ndarray) -> None:
+        """Keep a (downsampled) copy of a cloud's targets (each (N, 3); one but with
+        ``target: any``) under ``key`` (its stamp in nanoseconds)."""
         rng = np.random.default_rng(key & 0xFFFFFFFF)
-        self.clouds[key] = (
-            frame_id,
-            downsample(points, CONTEXT_CLOUD_POINTS, rng).astype(np.float32),
-        )
+        kept = [downsample(t, CONTEXT_CLOUD_POINTS, rng).astype(np.float32) for t in targets]
+        self.clouds[key] = (frame_id, kept)
         self.clouds.move_to_end(key)
         self.latest = key
         while len(self.clouds) > self.history:
@@ -195,7 +194,7 @@ class GraspPlanner:
         margin = self.policy.config.support_margin
         seen = with_support(pts, support_plane, margin, seed)
         rest = np.zeros((0, 3)) if obstacles is None else np.asarray(obstacles, float)
-        rest = voxel_centroids(rest[np.all(np.isfinite(rest), axis=1)])
+        rest = voxel_centres(rest[np.all(np.isfinite(rest), axis=1)])
         return st.Scene(pts, support_plane, seen, seed, num_grasps, steps, rest)
 
     def stages(self) -> list[st.Stage]:
@@ -239,15 +238,24 @@ class GraspPlanner:
             self.policy, self.store, self.cache, self.centre, self.context_size, self.selection
         )
 
+    def cloud_of(self, key: int, pose: np.ndarray) -> tuple[str, np.ndarray]:
+        """The frame and the remembered target cloud (N, 3) a grasp at ``pose`` (4, 4) was
+        planned on: of the cloud ``key`` (0: the latest), the target nearest its fingertip
+        centre. ValueError if no cloud has that key."""
+        key = self.latest if key == 0 else key
+        if key is None or key not in self.clouds:
+            raise ValueError(f"no cloud with stamp {key} in the last {self.history} clouds")
+        frame, targets = self.clouds[key]
+        tcp = gripper.tcp_positions(pose)
+        gaps = [np.linalg.norm(t - tcp, axis=1).min(initial=np.inf) for t in targets]
+        return frame, targets[int(np.argmin(gaps))]
+
     def outcome(
         self, key: int, frame_id: str, pose: np.ndarray, width: float, success: bool
     ) -> ContextEntry:
         """Validate and store an executed grasp. ``key`` 0 means the latest cloud. ValueError
         with the reason if the cloud is unknown, the frame differs or the pose is far off."""
-        key = self.latest if key == 0 else key
-        if key is None or key not in self.clouds:
-            raise ValueError(f"no cloud with stamp {key} in the last {self.history} clouds")
-        cloud_frame, cloud = self.clouds[key]
+        cloud_frame, cloud = self.cloud_of(key, pose)
         if frame_id and frame_id != cloud_frame:
             raise ValueError(
                 f"frame '{frame_id}' does not match the cloud's frame '{cloud_frame}'"

@@ -65,7 +65,9 @@ def object_clouds(
     ``sensor_pose`` (4, 4) in the planning frame, one per target (``config.target``; one
     empty cloud with the reason when there is none); ``labels`` (N,) the cloud's per-point
     labels, for ``target: label``. The support plane is the one segmentation found, else
-    ``config.support_plane`` (all zero: none). ValueError for a bad cloud or settings."""
+    ``config.support_plane`` (all zero: none). The targets' size is bounded by
+    ``config.max_points``, their obstacles' is not (the ``collide`` stage voxelises them).
+    ValueError for a bad cloud or settings."""
     finite = np.all(np.isfinite(points) & (np.abs(points) < MAX_COORDINATE), axis=1)
     kept = points[finite]
     moved = transform_points(sensor_pose, kept) if len(kept) else kept.reshape(0, 3)
@@ -82,16 +84,8 @@ def object_clouds(
     out = []
     for k in range(len(found.members)):
         target, dropped = _bounded(found.points(k), config.max_points, seed)
-        obstacles, _ = _bounded(found.obstacles(k), config.max_points, seed)
-        out.append(SceneCloud(target, plane, "", dropped, obstacles, k, found.warning))
+        out.append(SceneCloud(target, plane, "", dropped, found.obstacles(k), k, found.warning))
     return out
-
-
-def object_cloud(
-    points: np.ndarray, sensor_pose: np.ndarray, config: PlannerConfig, seed: int = 0
-) -> SceneCloud:
-    """The first of ``object_clouds`` (the one target of every mode but ``any``)."""
-    return object_clouds(points, sensor_pose, config, seed)[0]
 
 
 def _configured_plane(config: PlannerConfig) -> np.ndarray | None:

@@ -10,10 +10,12 @@ here, once the opening is final. Four volumes of the hand are tested, each grown
 - ``corridor``: the palm's cross-section swept back along the approach axis by ``corridor``
   metres, where the hand comes from (also tested against the support plane).
 
-The scene is voxelised first: its points collapse to one centroid per occupied voxel of edge
-``VOXEL``, and the clearance is widened by the largest distance a centroid can lie from its
-voxel's points (the voxel's half diagonal), so no point the boxes hold is missed. All grasps
-are tested at once against all centroids (one matrix product, then box tests).
+The scene is voxelised first: its points collapse to the centre of each occupied voxel of edge
+``VOXEL``, and the clearance is widened by the farthest a point can lie from its voxel's centre
+(half the voxel's diagonal), so no point the boxes hold is missed. All grasps are tested at once
+against all voxel centres (one matrix product, then box tests). The corridor's far end is also
+tested against the support plane, as it is (not grown): the ``clear`` stage already keeps the
+palm and fingers above it.
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ from __future__ import annotations
 import numpy as np
 
 from icgrasp_ros.geometry import gripper
-from icgrasp_ros.geometry.segmentation import voxel_index
 from icgrasp_ros.planning.refinement import OPEN_MARGIN
 
 VOXEL = 0.003  # m, edge of the voxels the scene collapses to
@@ -33,17 +34,17 @@ DROPPED = {
     "corridor": "approach corridor blocked",
 }
 CLEAR = -1  # the reason index of a grasp that clears the scene
-_CHUNK = 1 << 20  # grasp x centroid pairs tested at once: bounds the temporaries to ~100 MB
+_CHUNK = 1 << 20  # grasp x voxel pairs tested at once: bounds the temporaries to ~100 MB
 
 
-def voxel_centroids(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
-    """One centroid (M, 3) per occupied voxel of edge ``voxel`` (m) of ``points`` (N, 3)."""
+def voxel_centres(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
+    """The centre (M, 3) of every voxel of edge ``voxel`` (m) that holds one of ``points``
+    (N, 3); every point lies within half a voxel diagonal of its voxel's centre."""
     if len(points) == 0:
         return np.zeros((0, 3))
-    index, m = voxel_index(points, voxel)
-    counts = np.bincount(index, minlength=m)
-    sums = np.stack([np.bincount(index, points[:, k], m) for k in range(3)], axis=1)
-    return sums / counts[:, None]
+    origin = points.min(axis=0)
+    cells = np.unique(np.floor((points - origin) / voxel).astype(np.int64), axis=0)
+    return origin + (cells + 0.5) * voxel
 
 
 def _boxes(local: np.ndarray, opening: np.ndarray, corridor: float, m: float) -> np.ndarray:
@@ -78,9 +79,12 @@ def _corridor_below_plane(
     poses: np.ndarray, corridor: float, plane: np.ndarray | None
 ) -> np.ndarray:
     """(G,) whether the far end of the approach corridor (the palm's back face moved back by
-    ``corridor``, its four corners) lies below ``plane``."""
-    if plane is None or corridor <= 0:
+    ``corridor``, its four corners) lies below ``plane`` (a, b, c, d; a zero normal is no
+    plane)."""
+    norm = 0.0 if plane is None else float(np.linalg.norm(plane[:3]))
+    if norm < 1e-12 or corridor <= 0:
         return np.zeros(len(poses), dtype=bool)
+    plane = np.asarray(plane, float) / norm
     ph, pc = gripper.PALM_HALF, gripper.PALM_CENTER
     z = pc[2] - ph[2] - corridor
     corners = np.array([[sx * ph[0], sy * ph[1], z] for sx in (-1, 1) for sy in (-1, 1)])
@@ -89,7 +93,7 @@ def _corridor_below_plane(
 
 
 def scene_collisions(
-    centroids: np.ndarray,
+    centres: np.ndarray,
     poses: np.ndarray,
     widths: np.ndarray,
     corridor: float,
@@ -99,7 +103,7 @@ def scene_collisions(
     """Per grasp (G,), the index in REASONS of the first hand volume (module docstring) that
     holds a scene point, or CLEAR.
 
-    ``centroids`` (M, 3): the scene minus the target, voxelised (``voxel_centroids``), in the
+    ``centres`` (M, 3): the scene minus the target, voxelised (``voxel_centres``), in the
     poses' frame; ``poses`` (G, 4, 4) gripper-base poses; ``widths`` (G,) published openings
     (m); ``corridor`` (m) how far back the approach is kept free; ``clearance`` (m) the margin
     every box is grown by (plus the voxel's half diagonal); ``plane`` (4,) the support plane
@@ -110,10 +114,10 @@ def scene_collisions(
         return out
     opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
     margin = clearance + VOXEL * np.sqrt(3) / 2
-    per_chunk = max(1, _CHUNK // max(len(centroids), 1))
-    for start in range(0, g if len(centroids) else 0, per_chunk):
+    per_chunk = max(1, _CHUNK // max(len(centres), 1))
+    for start in range(0, g if len(centres) else 0, per_chunk):
         part = slice(start, start + per_chunk)
-        local = gripper.in_gripper_frames(centroids, poses[part])
+        local = gripper.in_gripper_frames(centres, poses[part])
         out[part] = _first_reason(_boxes(local, opening[part], corridor, margin))
     blocked = (out == CLEAR) & _corridor_below_plane(poses, corridor, plane)
     out[blocked] = REASONS.index("corridor")

@@ -10,6 +10,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from icgrasp_ros.geometry import gripper, make_pose, matrix_to_quat_xyzw, quat_xyzw_to_matrix
 
+NO_LABEL = np.iinfo(np.int64).min  # a point whose float label is NaN or infinite
 _NUMPY_TYPES = {
     PointField.INT8: "i1",
     PointField.UINT8: "u1",
@@ -70,8 +71,9 @@ def _points(msg: PointCloud2, dtype: np.dtype) -> np.ndarray:
 
 def cloud_labels(msg: PointCloud2, name: str = "label") -> np.ndarray | None:
     """The integer per-point field ``name`` (H*W,) int64 of a PointCloud2 (a segmentation
-    node's object labels; any integer or float type, floats rounded), or None when the cloud
-    has no such field. ValueError for a field the points cannot hold."""
+    node's object labels; any integer or float type, floats rounded, a NaN or infinite one
+    NO_LABEL), or None when the cloud has no such field. ValueError for a field the points
+    cannot hold."""
     fields = {f.name: f for f in msg.fields}
     if name not in fields:
         return None

@@ -30,13 +30,20 @@ def offer(node) -> bool:
 
 
 def _config(node, request):
-    """The node's settings with the request's target and grasp count in place."""
+    """The node's settings with the request's target and grasp count in place: a label (it
+    takes precedence over a target point), or the cluster nearest a target point (clustering
+    what segmentation "plane" leaves). ValueError for a target point without a support plane
+    to cluster above, or values out of range."""
     config = parameters.current(node)
     if request.label >= 0:
         config = config.replace(target="label", target_label=int(request.label))
     elif request.use_target_point:
+        if config.segmentation == "none":
+            raise ValueError("use_target_point needs segmentation plane or plane_cluster")
         p = request.target_point
-        config = config.replace(target="point", target_point=(p.x, p.y, p.z))
+        config = config.replace(
+            target="point", target_point=(p.x, p.y, p.z), segmentation="plane_cluster"
+        )
     if request.num_grasps > 0:
         config = config.replace(num_grasps=int(request.num_grasps))
     return config

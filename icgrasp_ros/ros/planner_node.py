@@ -213,7 +213,7 @@ class PlannerNode(Node):
         downsampled cloud, a merged cluster. The clouds are remembered for outcomes. ValueError
         for a cloud that cannot be read or segmented with these settings."""
         points = cloud_to_xyz(msg)
-        labels = cloud_labels(msg)
+        labels = cloud_labels(msg) if config.target == "label" else None
         if config.target == "label" and labels is None:
             raise ValueError(
                 "target is label, but the cloud has no 'label' field (publish one, or set the "
@@ -238,7 +238,7 @@ class PlannerNode(Node):
             self.get_logger().warning(clouds[0].warning, throttle_duration_sec=WARN_EVERY)
         header = Header(stamp=msg.header.stamp, frame_id=self._planning_frame(msg.header))
         if len(clouds[0].points):
-            self.planner.remember(stamp_ns(header), header.frame_id, _planned_points(clouds))
+            self.planner.remember(stamp_ns(header), header.frame_id, *(c.points for c in clouds))
         return header, clouds
 
     def plan_clouds(
@@ -380,7 +380,10 @@ def _planned_points(clouds: list[scene.SceneCloud]) -> np.ndarray:
 def _width_from_cloud(planner: GraspPlanner, key: int, pose: np.ndarray) -> float:
     """The opening that encloses the cloud between the pads at ``pose`` (PoseStamped has no
     width): the span of the enclosed points along the jaw axis, or the maximum if none."""
-    cloud = planner.clouds.get(planner.latest if key == 0 else key, ("", np.zeros((0, 3))))[1]
+    try:
+        cloud = planner.cloud_of(key, pose)[1]
+    except ValueError:  # an unknown cloud: ``outcome`` says so
+        cloud = np.zeros((0, 3))
     local = (cloud - pose[:3, 3]) @ pose[:3, :3]
     inside = gripper.points_between_fingers(local, gripper.MAX_WIDTH)
     return (

@@ -240,12 +240,19 @@ class SimNode(Node):
         return f"episode {number}: {name}, {len(self.cloud)} points"
 
     def _neighbours(self, obj, rng: np.random.Generator) -> list[Placed]:
-        """``clutter`` neighbours placed around ``obj`` (none while it is 0)."""
+        """``clutter`` neighbours drawn from the other ``objects`` (else the catalogue's
+        training families) and placed around ``obj``; one whose mesh is broken is left out,
+        logged."""
         count = self.get_parameter("clutter").value
-        if count == 0:
-            return []
         names = [n for n in self._object_list() if n != obj.name] or resolve_objects("proc:1")
-        others = [load_object(n) for n in names]
+        others = []
+        for name in rng.choice(names, count) if count else ():
+            try:
+                others.append(load_object(str(name)))
+            except BrokenMeshError as err:
+                self.get_logger().error(f"neighbour left out: {err}")
+        if not others:
+            return []
         settings = ClutterSettings(neighbours=(count, count))
         return place_neighbours(obj, self.object_pose, others, settings, rng)
 

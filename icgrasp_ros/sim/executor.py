@@ -171,6 +171,7 @@ class GraspExecutor:
         self.data = mujoco.MjData(self.model)
         # pad contacts at the last phase's final steps
         self._touches: list[tuple[bool, bool]] = []
+        self._struck = False  # the hand touched a neighbour during the last phase
         self._ids()
 
     def _ids(self) -> None:

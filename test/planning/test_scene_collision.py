@@ -15,7 +15,7 @@ from icgrasp_ros.planning.scene_collision import (
     DROPPED,
     REASONS,
     scene_collisions,
-    voxel_centroids,
+    voxel_centres,
 )
 
 WIDTH = 0.04
@@ -32,7 +32,7 @@ def patch(centre, half=0.004, n=6) -> np.ndarray:
 
 def reason(points: np.ndarray, plane=None, corridor=CORRIDOR) -> str:
     code = scene_collisions(
-        voxel_centroids(points), POSE, np.array([WIDTH]), corridor, CLEARANCE, plane
+        voxel_centres(points), POSE, np.array([WIDTH]), corridor, CLEARANCE, plane
     )[0]
     return "clear" if code == CLEAR else REASONS[code]
 
@@ -64,7 +64,7 @@ def test_the_corridor_must_stay_above_the_support_plane():
 def test_every_grasp_is_judged_on_its_own_pose():
     poses = np.stack([np.eye(4), make_pose(np.eye(3), np.array([1.0, 0.0, 0.0]))])
     points = patch([1.0, 0.0, gripper.TCP_Z], half=0.003)
-    codes = scene_collisions(voxel_centroids(points), poses, np.full(2, WIDTH), 0.05, 0.003)
+    codes = scene_collisions(voxel_centres(points), poses, np.full(2, WIDTH), 0.05, 0.003)
     assert codes.tolist() == [CLEAR, REASONS.index("closing")]
 
 

@@ -246,7 +246,8 @@ def test_unusual_but_valid_clouds_are_planned(rig):
     planner.set_parameters([Parameter("max_points", value=5000)])
     big = np.vstack([box_cloud(1_000_000, seed=1)])
     assert send_cloud(probe, ex, xyz_to_cloud(big, header(sec=31)))
-    assert len(planner.planner.clouds[31 * 10**9][1]) <= 2048
+    (kept,) = planner.planner.clouds[31 * 10**9][1]
+    assert len(kept) <= 2048
 
 
 @pytest.mark.parametrize(

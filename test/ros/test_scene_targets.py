@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 from cell_rig import latched, poses_of
+from diagnostic_msgs.msg import KeyValue
 from rclpy.parameter import Parameter
 from ros_helpers import header, spin_until
 from scenes import make_scene
@@ -18,9 +19,15 @@ from sensor_msgs.msg import PointCloud2
 
 from icgrasp_ros.geometry import end_effector
 from icgrasp_ros.geometry.transforms import transform_points
-from icgrasp_ros.planning.scene_collision import CLEAR, scene_collisions, voxel_centroids
+from icgrasp_ros.planning.scene_collision import CLEAR, scene_collisions, voxel_centres
 from icgrasp_ros.ros import interfaces, plan_service
-from icgrasp_ros.ros.conversions import cloud_labels, cloud_to_xyz, pose_to_matrix, xyz_to_cloud
+from icgrasp_ros.ros.conversions import (
+    NO_LABEL,
+    cloud_labels,
+    cloud_to_xyz,
+    pose_to_matrix,
+    xyz_to_cloud,
+)
 from icgrasp_ros.ros.plan_message import cloud_to_plan
 
 A, B = 1, 2  # the cylinder's and the box's labels; -1 the table
@@ -95,7 +102,7 @@ def test_scene_collision_checks_the_grasps_against_the_other_object(cell, labell
     record = c.node.last_trace["collide"]
     assert len(msg.poses) and record.grasps_in == record.grasps_out + sum(record.dropped.values())
     poses, widths, _, _, _ = cloud_to_plan(latched(c, "/grasps/plan", PointCloud2))
-    codes = scene_collisions(voxel_centroids(a_in_base), poses, widths, 0.05, 0.003)
+    codes = scene_collisions(voxel_centres(a_in_base), poses, widths, 0.05, 0.003)
     assert np.all(codes == CLEAR)
 
 
@@ -131,18 +138,23 @@ def test_the_service_answers_with_the_grasps_the_topics_publish(cell, labelled):
 
 
 @needs_interfaces
-def test_a_service_request_that_cannot_be_planned_says_why(cell):
+def test_a_service_request_that_cannot_be_planned_says_why(cell, labelled):
     _, srv = interfaces.load()
-    c = cell()
+    c = cell(segmentation="none")
     client = c.probe.create_client(
         srv.PlanGrasps, plan_service.SERVICE.replace("~", "/icgrasp_planner")
     )
-    table_only = make_scene(n_table=6000, objects=False).points
-    future = client.call_async(
-        srv.PlanGrasps.Request(cloud=xyz_to_cloud(table_only, header("camera", sec=12)))
-    )
-    assert spin_until(c.ex, future.done, timeout=20)
-    assert not future.result().grasps and future.result().reason
+
+    def ask(**request) -> object:
+        future = client.call_async(srv.PlanGrasps.Request(**request))
+        assert spin_until(c.ex, future.done, timeout=20)
+        return future.result()
+
+    empty = xyz_to_cloud(np.full((50, 3), np.nan), header("camera", sec=12))
+    assert not ask(cloud=empty).grasps and ask(cloud=empty).reason
+    scene = xyz_to_cloud(labelled[0], header("camera", sec=13))
+    answer = ask(cloud=scene, use_target_point=True)
+    assert not answer.grasps and "segmentation" in answer.reason
 
 
 def test_without_the_interfaces_the_node_says_why_once_and_serves_its_topics(
@@ -162,3 +174,26 @@ def test_an_install_that_is_not_there_is_a_reason_not_a_crash(tmp_path):
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True)
     # where the package is importable as it is (a sourced workspace) it loads from there
     assert "not built" in out.stdout or "icgrasp_msgs.msg" in out.stdout, out.stderr
+
+
+def test_an_outcome_on_one_of_many_targets_keeps_that_targets_cloud(cell, labelled):
+    points, labels = labelled
+    c = cell(target="any", num_grasps=32)
+    c.plan(points)
+    _, _, _, ids, clusters = cloud_to_plan(latched(c, "/grasps/plan", PointCloud2))
+    _, clouds = c.node.latest_cloud
+    for k in (0, 1):
+        grasp = int(ids[np.flatnonzero(clusters == k)[0]])
+        c.node.outcome_inputs._by_id(KeyValue(key=str(grasp), value="success"))
+        entry = c.node.planner.store.entries()[-1]
+        near = cKDTree(clouds[k].points).query(entry.cloud)[0]
+        assert near.max() < 1e-5  # every stored point is one of target k's
+
+
+def test_nan_labels_name_no_object():
+    cloud = xyz_to_cloud(np.zeros((3, 3)), header("camera"))
+    cloud.fields[0].name = "label"  # x read as a float label
+    raw = np.frombuffer(bytes(cloud.data), "<f4").copy().reshape(3, 3)
+    raw[:, 0] = [2.0, np.nan, np.inf]
+    cloud.data = raw.tobytes()
+    assert cloud_labels(cloud).tolist() == [2, NO_LABEL, NO_LABEL]
