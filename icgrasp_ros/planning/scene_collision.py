@@ -43,8 +43,11 @@ def voxel_centres(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
     if len(points) == 0:
         return np.zeros((0, 3))
     origin = points.min(axis=0)
-    cells = np.unique(np.floor((points - origin) / voxel).astype(np.int64), axis=0)
-    return origin + (cells + 0.5) * voxel
+    cells = np.floor((points - origin) / voxel).astype(np.int64)
+    dims = tuple(int(d) for d in cells.max(axis=0) + 1)
+    # one flat key per cell (a scene's extent in 3 mm cells fits int64 many times over)
+    keys = np.unique(np.ravel_multi_index(tuple(cells.T), dims))
+    return origin + (np.stack(np.unravel_index(keys, dims), axis=1) + 0.5) * voxel
 
 
 def _boxes(local: np.ndarray, opening: np.ndarray, corridor: float, m: float) -> np.ndarray:

@@ -14,6 +14,7 @@ from icgrasp_ros.planning.scene_collision import (
     CLEAR,
     DROPPED,
     REASONS,
+    VOXEL,
     scene_collisions,
     voxel_centres,
 )
@@ -88,3 +89,14 @@ def test_the_collide_stage_drops_grasps_that_strike_the_rest_by_reason(planner):
     assert record.grasps_in == record.grasps_out + sum(record.dropped.values())
     kept = gripper.tcp_positions(struck.poses)
     assert np.linalg.norm(kept[:, None] - tcp[None], axis=-1).min() > 0.003
+
+
+def test_every_point_lies_within_half_a_voxel_diagonal_of_a_voxel_centre():
+    points = np.random.default_rng(1).uniform(-0.02, 0.02, (800, 3))
+    centres = voxel_centres(points)
+    assert len(centres) <= len(points) and len(np.unique(centres, axis=0)) == len(centres)
+    gap = np.linalg.norm(points[:, None] - centres[None], axis=-1).min(1)
+    assert gap.max() <= VOXEL * np.sqrt(3) / 2 + 1e-12
+    # each centre is the centre of a cell of the grid on the points' corner
+    cells = (centres - points.min(0)) / VOXEL - 0.5
+    np.testing.assert_allclose(cells, np.round(cells), atol=1e-9)
