@@ -115,16 +115,23 @@ def above_plane(
     """Mask of grasps whose palm and fingers, opened as the executor opens them, stay on the
     positive side of ``plane`` (a, b, c, d with a·x + b·y + c·z + d ≥ 0, (a, b, c) of any
     length), e.g. a table under the object, by at least ``clearance`` (m)."""
+    opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
+    return corners_above_plane(poses, gripper.box_corners(opening), plane, clearance)
+
+
+def corners_above_plane(
+    poses: np.ndarray, corners: np.ndarray, plane: np.ndarray, clearance: float = 0.0
+) -> np.ndarray:
+    """Mask (G,) of poses (G, 4, 4) whose ``corners`` (G, C, 3 or C, 3, in the pose's frame)
+    all lie on the positive side of ``plane`` (a, b, c, d, (a, b, c) of any length) by at least
+    ``clearance`` (m); a zero normal is no plane: all true."""
     n, d = np.asarray(plane[:3], float), float(plane[3])
     norm = np.linalg.norm(n)
     if norm == 0 or not len(poses):
         return np.ones(len(poses), dtype=bool)
-    opening = np.minimum(np.asarray(widths, float) + OPEN_MARGIN, gripper.MAX_WIDTH)
-    corners = (
-        np.einsum("gij,gcj->gci", poses[:, :3, :3], gripper.box_corners(opening))
-        + poses[:, None, :3, 3]
-    )
-    return np.all((corners @ n + d) / norm >= clearance, axis=1)
+    local = np.broadcast_to(corners, (len(poses), *np.shape(corners)[-2:]))
+    world = np.einsum("gij,gcj->gci", poses[:, :3, :3], local) + poses[:, None, :3, 3]
+    return np.all((world @ n + d) / norm >= clearance, axis=1)
 
 
 def turnable_above_plane(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray) -> np.ndarray:

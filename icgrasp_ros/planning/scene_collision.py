@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from icgrasp_ros.geometry import gripper
-from icgrasp_ros.planning.refinement import OPEN_MARGIN
+from icgrasp_ros.geometry.segmentation import voxel_index
+from icgrasp_ros.planning.refinement import OPEN_MARGIN, corners_above_plane
 
 VOXEL = 0.003  # m, edge of the voxels the scene collapses to
 REASONS = ("palm", "fingers", "closing", "corridor")
@@ -42,12 +43,11 @@ def voxel_centres(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
     (N, 3); every point lies within half a voxel diagonal of its voxel's centre."""
     if len(points) == 0:
         return np.zeros((0, 3))
+    index, m = voxel_index(points, voxel)
+    one = np.empty(m, dtype=np.int64)
+    one[index] = np.arange(len(points))  # a point of each voxel
     origin = points.min(axis=0)
-    cells = np.floor((points - origin) / voxel).astype(np.int64)
-    dims = tuple(int(d) for d in cells.max(axis=0) + 1)
-    # one flat key per cell (a scene's extent in 3 mm cells fits int64 many times over)
-    keys = np.unique(np.ravel_multi_index(tuple(cells.T), dims))
-    return origin + (np.stack(np.unravel_index(keys, dims), axis=1) + 0.5) * voxel
+    return origin + (np.floor((points[one] - origin) / voxel) + 0.5) * voxel
 
 
 def _boxes(local: np.ndarray, opening: np.ndarray, corridor: float, m: float) -> np.ndarray:
@@ -55,16 +55,12 @@ def _boxes(local: np.ndarray, opening: np.ndarray, corridor: float, m: float) ->
     ``m``), or CLEAR; ``local`` (G, M, 3) points in the gripper frames, ``opening`` (G,)."""
     x, y, z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
     ph, pc = gripper.PALM_HALF, gripper.PALM_CENTER
-    in_palm_xy = (x <= ph[0] + m) & (y <= ph[1] + m)
-    palm = in_palm_xy & (np.abs(z - pc[2]) <= ph[2] + m)
+    palm = gripper.points_in_palm(local, m)
+    fingers = gripper.points_in_fingers(local, opening, m)
     back = pc[2] - ph[2]
-    behind = in_palm_xy & (z < back) & (z >= back - corridor - m)
-    half = opening[:, None] / 2
+    behind = (x <= ph[0] + m) & (y <= ph[1] + m) & (z < back) & (z >= back - corridor - m)
     along = np.abs(z - gripper.FINGER_CENTER_Z) <= gripper.FINGER_HALF[2] + m
-    finger_y = y <= gripper.FINGER_HALF[1] + m
-    fingers = (np.abs(x - half - gripper.FINGER_THICK / 2) <= gripper.FINGER_HALF[0] + m) & along
-    fingers &= finger_y
-    between = (x < half) & finger_y & along
+    between = (x < opening[:, None] / 2) & (y <= gripper.FINGER_HALF[1] + m) & along
     out = np.full(x.shape, CLEAR, dtype=np.int8)
     for k, hit in reversed(list(enumerate((palm, fingers, between, behind)))):
         out[hit] = k
@@ -84,15 +80,12 @@ def _corridor_below_plane(
     """(G,) whether the far end of the approach corridor (the palm's back face moved back by
     ``corridor``, its four corners) lies below ``plane`` (a, b, c, d; a zero normal is no
     plane)."""
-    norm = 0.0 if plane is None else float(np.linalg.norm(plane[:3]))
-    if norm < 1e-12 or corridor <= 0:
+    if plane is None or corridor <= 0:
         return np.zeros(len(poses), dtype=bool)
-    plane = np.asarray(plane, float) / norm
     ph, pc = gripper.PALM_HALF, gripper.PALM_CENTER
     z = pc[2] - ph[2] - corridor
     corners = np.array([[sx * ph[0], sy * ph[1], z] for sx in (-1, 1) for sy in (-1, 1)])
-    world = corners @ np.swapaxes(poses[:, :3, :3], 1, 2) + poses[:, None, :3, 3]
-    return np.any(world @ plane[:3] + plane[3] < 0, axis=1)
+    return ~corners_above_plane(poses, corners, plane)
 
 
 def scene_collisions(
