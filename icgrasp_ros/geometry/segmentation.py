@@ -1,10 +1,11 @@
-"""From a depth camera's whole scene to the one object cloud the grasp policy should see.
+"""From a depth camera's whole scene to what stands on its support surface.
 
 The scene cloud (table, clutter and objects; metres, in the planning frame) is cut to a crop box,
 the dominant plane (the support surface) is found by RANSAC and removed together with everything
-below it, and what is left is split into Euclidean clusters, of which one is kept: the one nearest
-a target point, or the largest. Every step is seeded and vectorised; nothing here raises for an
-empty or degenerate scene, which comes back as an empty cloud with the reason.
+below it (``remove_support``), and what is left can be split into Euclidean clusters
+(``clusters``); ``geometry.targets`` picks the object to plan on from them. Every step is seeded
+and vectorised; nothing here raises for an empty or degenerate scene, which comes back empty
+with the reason.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from scipy.spatial import cKDTree
 __all__ = [
     "SEGMENTATIONS",
     "SegmentationSettings",
-    "Segmented",
     "Support",
     "voxel_index",
     "box_mask",
@@ -29,7 +29,6 @@ __all__ = [
     "orient_plane",
     "clusters",
     "remove_support",
-    "segment",
     "check_target_point",
 ]
 
@@ -49,7 +48,7 @@ _VOXEL_PER_RADIUS = 0.5
 
 @dataclass(frozen=True)
 class SegmentationSettings:
-    """Tuning of :func:`segment`; lengths in metres.
+    """Tuning of :func:`remove_support` and :func:`clusters`; lengths in metres.
 
     Raises ValueError for a non-positive distance (``above_plane`` may be 0), no RANSAC
     iteration, or a RANSAC subset of fewer than 3 points."""
@@ -68,19 +67,6 @@ class SegmentationSettings:
             raise ValueError(f"segmentation distances must be positive (above_plane >= 0): {self}")
         if self.plane_iterations < 1 or self.max_points_for_ransac < 3:
             raise ValueError(f"RANSAC needs an iteration and 3 points to fit on: {self}")
-
-
-@dataclass(frozen=True)
-class Segmented:
-    """What :func:`segment` kept.
-
-    ``points``: the object cloud (M, 3), M = 0 when nothing was found; ``plane``: the oriented
-    support plane (a, b, c, d) with unit normal pointing at the objects, or None when none was
-    fitted; ``reason``: "" when an object was found, else why not, for a human."""
-
-    points: np.ndarray
-    plane: np.ndarray | None
-    reason: str
 
 
 def box_mask(points: np.ndarray, box: Sequence[float]) -> np.ndarray:
@@ -232,22 +218,6 @@ def clusters(points: np.ndarray, settings: SegmentationSettings) -> np.ndarray:
     return labels
 
 
-def _pick_cluster(points: np.ndarray, labels: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """The rows of the cluster (labels >= 0 present) whose centroid is nearest ``target`` (3,),
-    or of the largest (label 0) when ``target`` is all NaN."""
-    if np.all(np.isnan(target)):
-        return points[labels == 0]
-    count = labels.max() + 1
-    sums = np.stack([np.bincount(labels + 1, points[:, k], count + 1)[1:] for k in range(3)], 1)
-    centroids = sums / np.bincount(labels + 1, minlength=count + 1)[1:, None]
-    nearest = int(np.argmin(np.linalg.norm(centroids - target, axis=1)))
-    return points[labels == nearest]
-
-
-def _empty(plane: np.ndarray | None, reason: str) -> Segmented:
-    return Segmented(np.empty((0, 3)), plane, reason)
-
-
 @dataclass(frozen=True)
 class Support:
     """What :func:`remove_support` leaves: ``rest`` (M, 3) the scene's points above the support
@@ -309,33 +279,6 @@ def remove_support(
     if not np.any(above):
         return _no_support(plane, "nothing above the support plane")
     return Support(cropped[above], index[above], plane, "")
-
-
-def segment(
-    points: np.ndarray,
-    mode: str = "none",
-    box: Sequence[float] = (0.0,) * 6,
-    target_point: Sequence[float] = (np.nan, np.nan, np.nan),
-    settings: SegmentationSettings = SegmentationSettings(),
-    seed: int = 0,
-) -> Segmented:
-    """The object cloud of a scene ``points`` (..., 3): :func:`remove_support`, and for ``mode``
-    "plane_cluster" then the Euclidean cluster whose centroid is nearest ``target_point`` (3,),
-    or the largest when ``target_point`` is all NaN. Deterministic for a given ``seed``. An
-    empty or degenerate scene is no error: it returns an empty cloud with the reason.
-
-    Raises ValueError for a ``mode`` not in SEGMENTATIONS, a bad box, a ``target_point`` that is
-    not three numbers all finite or all NaN, or ``points`` whose last axis is not 3."""
-    target = check_target_point(target_point)
-    support = remove_support(points, mode, box, settings, seed)
-    if support.reason or mode != "plane_cluster":
-        return Segmented(support.rest, support.plane, support.reason)
-    labels = clusters(support.rest, settings)
-    if labels.max() < 0:
-        return _empty(
-            support.plane, f"no cluster of at least {settings.min_cluster_points} points"
-        )
-    return Segmented(_pick_cluster(support.rest, labels, target), support.plane, "")
 
 
 def check_target_point(target_point: Sequence[float]) -> np.ndarray:

@@ -1,5 +1,7 @@
 """Scene segmentation: a tilted table with two objects on it, cut down to the object to grasp."""
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 from scenes import BAND, NORMAL, OFFSET, Scene, T, make_scene, to_planning, to_table
@@ -12,8 +14,32 @@ from icgrasp_ros.geometry.segmentation import (
     crop,
     fit_plane,
     orient_plane,
-    segment,
+    remove_support,
 )
+from icgrasp_ros.geometry.targets import TargetSettings, choose_targets
+
+
+class Segmented(NamedTuple):
+    points: np.ndarray
+    plane: np.ndarray | None
+    reason: str
+
+
+def segment(
+    points,
+    mode="none",
+    box=(0.0,) * 6,
+    target_point=(np.nan,) * 3,
+    settings=SegmentationSettings(),
+    seed=0,
+) -> Segmented:
+    """The object cloud as the planner cuts it out of a scene: the support removed, then for
+    ``plane_cluster`` the cluster nearest ``target_point`` (or the largest)."""
+    target = TargetSettings(target_point=tuple(np.asarray(target_point, float).reshape(-1)))
+    support = remove_support(points, mode, box, settings, seed)
+    found = choose_targets(support, mode == "plane_cluster", target, settings)
+    kept = found.points(0) if found.members else np.zeros((0, 3))
+    return Segmented(kept, support.plane, found.reason)
 
 
 @pytest.fixture(scope="module")
