@@ -102,17 +102,6 @@ def _with_nearest(points: np.ndarray, labels: np.ndarray, kept: np.ndarray) -> l
     return [np.flatnonzero(owner == k) for k in kept]
 
 
-def _large_pieces(points: np.ndarray, settings: SegmentationSettings) -> list[np.ndarray]:
-    """``points`` (one cluster) split at half the link distance when that leaves two pieces of
-    at least LARGE_PIECE of its points each (two objects a centimetre or two apart): one index
-    array per large piece (``_with_nearest``); else one array of all points (one object whose
-    sparse parts come apart: a handle, an edge seen edge-on)."""
-    finer = replace(settings, cluster_radius=settings.cluster_radius / 2, min_cluster_points=1)
-    labels = clusters(points, finer)
-    large = np.flatnonzero(np.bincount(labels) >= LARGE_PIECE * len(points))
-    return _with_nearest(points, labels, large) if len(large) > 1 else [np.arange(len(points))]
-
-
 def split_clusters(
     points: np.ndarray, settings: SegmentationSettings, max_size: float, splits: int = SPLITS
 ) -> list[tuple[np.ndarray, float]]:
@@ -131,31 +120,32 @@ def split_clusters(
 def _split(
     points: np.ndarray, settings: SegmentationSettings, max_size: float, splits: int
 ) -> list[tuple[np.ndarray, float]]:
-    """One cluster as (index array, extent) parts that hold all its points: its large pieces
-    (``_large_pieces``), each split again; else, if wider than ``max_size``, its clusters at half
-    the link distance (every other point with the one nearest it), each split again at that
-    distance; else whole. Whole, too, once ``splits`` are used up."""
+    """One cluster as (index array, extent) parts that hold all its points, from its pieces at
+    half the link distance: two pieces of at least LARGE_PIECE of its points each are two
+    objects a centimetre or two apart, each split again; else, if it is wider than
+    ``max_size``, its pieces of at least ``min_cluster_points`` are, each split again at that
+    distance; the other pieces go with the part nearest them (``_with_nearest``). Else whole:
+    one object whose sparse parts come apart (a handle, an edge seen edge-on), and whole, too,
+    once ``splits`` are used up."""
     whole = [(np.arange(len(points)), _extent(points))]
     if splits == 0:
         return whole
-    pieces = _large_pieces(points, settings)
-    if len(pieces) > 1:
-        return [
-            (piece[p], size)
-            for piece in pieces
-            for p, size in _split(points[piece], settings, max_size, splits - 1)
-        ]
-    if whole[0][1] <= max_size:
-        return whole
     finer = replace(settings, cluster_radius=settings.cluster_radius / 2)
-    labels = clusters(points, finer)
-    kept = np.arange(labels.max(initial=-1) + 1)
+    labels = clusters(points, replace(finer, min_cluster_points=1))
+    sizes = np.bincount(labels)
+    large = np.flatnonzero(sizes >= LARGE_PIECE * len(points))
+    if len(large) > 1:
+        kept, within = large, settings
+    elif whole[0][1] > max_size:
+        kept, within = np.flatnonzero(sizes >= settings.min_cluster_points), finer
+    else:
+        return whole
     if len(kept) < 2:
         return whole
     return [
-        (piece[p], size)
-        for piece in _with_nearest(points, labels, kept)
-        for p, size in _split(points[piece], finer, max_size, splits - 1)
+        (part[p], size)
+        for part in _with_nearest(points, labels, kept)
+        for p, size in _split(points[part], within, max_size, splits - 1)
     ]
 
 
