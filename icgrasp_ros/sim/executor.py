@@ -191,6 +191,7 @@ class GraspExecutor:
         self.neighbour_geoms = {g for g in range(m.ngeom) if gbody[g] in bodies}
         self.is_neighbour_geom = np.isin(np.arange(m.ngeom), sorted(self.neighbour_geoms))
         self.is_gripper_geom = np.isin(np.arange(m.ngeom), sorted(self.gripper_geoms))
+        self.is_finger_geom = [np.arange(m.ngeom) == f for f in self.finger_geoms]
         self.q_neighbours = [
             m.jnt_qposadr[m.joint(f"neighbour{k}").id] for k in range(len(bodies))
         ]
@@ -228,11 +229,16 @@ class GraspExecutor:
                 return True
         return False
 
+    def _in_contact(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether a geom of ``a`` touches one of ``b`` now (masks by geom id; array ops: this
+        runs at every control step)."""
+        pairs = self.data.contact.geom  # (ncon, 2) geom ids
+        in_a, in_b = a[pairs], b[pairs]
+        return bool(np.any((in_a[:, 0] & in_b[:, 1]) | (in_a[:, 1] & in_b[:, 0])))
+
     def _touching_neighbour(self) -> bool:
-        """Whether palm or a finger touches a neighbour now (array ops: checked every step)."""
-        pairs = self.data.contact.geom
-        hand, other = self.is_gripper_geom[pairs], self.is_neighbour_geom[pairs]
-        return bool(np.any((hand[:, 0] & other[:, 1]) | (hand[:, 1] & other[:, 0])))
+        """Whether palm or a finger touches a neighbour now."""
+        return self._in_contact(self.is_gripper_geom, self.is_neighbour_geom)
 
     def _fingers_touched(self) -> tuple[bool, bool]:
         """Whether each pad touched the object at some control step of the last phase's final
@@ -240,20 +246,9 @@ class GraspExecutor:
         return any(left for left, _ in self._touches), any(right for _, right in self._touches)
 
     def _fingers_touching(self) -> tuple[bool, bool]:
-        """Whether each pad touches the object now (array ops: this runs at every step of a
-        window)."""
-        pairs = self.data.contact.geom  # (ncon, 2) geom ids
-        on_object = self.is_object_geom[pairs]
-
-        def touches(finger: int) -> bool:
-            return bool(
-                np.any(
-                    ((pairs[:, 0] == finger) & on_object[:, 1])
-                    | ((pairs[:, 1] == finger) & on_object[:, 0])
-                )
-            )
-
-        return touches(self.finger_geoms[0]), touches(self.finger_geoms[1])
+        """Whether each pad touches the object now."""
+        left, right = (self._in_contact(f, self.is_object_geom) for f in self.is_finger_geom)
+        return left, right
 
     def _run(self, duration: float, target: Callable[[float], tuple[float, float, float]]) -> None:
         """Step for ``duration`` s, setting the x/y/z position targets from ``target(t)``."""
