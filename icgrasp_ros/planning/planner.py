@@ -37,7 +37,6 @@ from icgrasp_ros.planning.context_affinity import DescriptorCentre
 from icgrasp_ros.planning.context_cache import ContextCache
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
 from icgrasp_ros.planning.learned_steering import SteeringCache, shipped_steering
-from icgrasp_ros.planning.scene_collision import voxel_centres
 from icgrasp_ros.planning.trace import PlanTrace
 
 MAX_CONTEXT_DISTANCE = 0.10  # m from the fingertip centre to the nearest cloud point
@@ -188,13 +187,12 @@ class GraspPlanner:
         obstacles: np.ndarray | None = None,
     ) -> st.Scene:
         """The plan's input, validated once: the points, the support patch the policy sees
-        under them if it was trained so, and the obstacles voxelised (non-finite rows
-        dropped)."""
+        under them if it was trained so, and the obstacles (non-finite rows dropped)."""
         pts = validate_cloud(points)
         margin = self.policy.config.support_margin
         seen = with_support(pts, support_plane, margin, seed)
         rest = np.zeros((0, 3)) if obstacles is None else np.asarray(obstacles, float)
-        rest = voxel_centres(rest[np.all(np.isfinite(rest), axis=1)])
+        rest = rest[np.all(np.isfinite(rest), axis=1)]
         return st.Scene(pts, support_plane, seen, seed, num_grasps, steps, rest)
 
     def stages(self) -> list[st.Stage]:

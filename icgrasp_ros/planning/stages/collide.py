@@ -1,9 +1,9 @@
 """The ``collide`` stage: each grasp against the rest of the scene, once its opening is final.
 
 Reads the grasps and the scene's obstacles (``Scene.obstacles``: every point not the target's,
-voxelised) and support plane; drops every grasp whose palm, fingers, closing volume or approach
-corridor holds an obstacle point (``scene_collision.scene_collisions``), counted by the hand
-volume that struck first.
+voxelised here, the one stage that reads them) and support plane; drops every grasp whose palm,
+fingers, closing volume or approach corridor holds an obstacle point
+(``scene_collision.scene_collisions``), counted by the hand volume that struck first.
 """
 
 from __future__ import annotations
@@ -12,7 +12,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from icgrasp_ros.planning.scene_collision import CLEAR, DROPPED, REASONS, scene_collisions
+from icgrasp_ros.planning.scene_collision import (
+    CLEAR,
+    DROPPED,
+    REASONS,
+    scene_collisions,
+    voxel_centres,
+)
 from icgrasp_ros.planning.stages.state import PlanState
 from icgrasp_ros.planning.trace import StageRecord
 
@@ -25,8 +31,9 @@ class Collide:
 
     def __call__(self, state: PlanState, record: StageRecord) -> None:
         scene = state.scene
+        centres = voxel_centres(scene.obstacles)
         reasons = scene_collisions(
-            scene.obstacles, state.poses, state.widths, self.corridor, self.clearance, scene.plane
+            centres, state.poses, state.widths, self.corridor, self.clearance, scene.plane
         )
         for k, reason in enumerate(REASONS):
             record.drop(DROPPED[reason], int((reasons == k).sum()))

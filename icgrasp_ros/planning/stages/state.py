@@ -24,8 +24,8 @@ class Scene:
     frame; the support ``plane`` (a, b, c, d; a·x + b·y + c·z + d ≥ 0 above it) or None;
     ``seen`` (M', 3), what the policy encodes (the points, and the support patch under them if
     the policy was trained with one); the plan's ``seed``, grasp count and flow steps;
-    ``obstacles`` (K, 3) the rest of the scene (not the target) as voxel centres
-    (``scene_collision.voxel_centres``), empty when none was given."""
+    ``obstacles`` (K, 3) the rest of the scene (not the target), finite, empty when none was
+    given."""
 
     points: np.ndarray
     plane: np.ndarray | None
