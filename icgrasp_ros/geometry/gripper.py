@@ -62,34 +62,20 @@ def query_positions(width: np.ndarray | float) -> np.ndarray:
     return np.concatenate([pads, origin], axis=-2)
 
 
-def points_in_palm(points_gripper: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Mask (..., N) of points (..., N, 3, gripper frame) inside the palm box grown by
-    ``margin``."""
-    return np.all(np.abs(np.asarray(points_gripper) - PALM_CENTER) <= PALM_HALF + margin, axis=-1)
-
-
-def points_in_fingers(
-    points_gripper: np.ndarray, width: np.ndarray | float, margin: float = 0.0
-) -> np.ndarray:
-    """Mask (..., N) of points (..., N, 3, gripper frame) inside a finger opened to ``width``
-    (a scalar or one per leading index), the boxes grown by ``margin``."""
-    p = np.asarray(points_gripper)
-    half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)[..., None]
-    along = (np.abs(p[..., 1]) <= FINGER_HALF[1] + margin) & (
-        np.abs(p[..., 2] - FINGER_CENTER_Z) <= FINGER_HALF[2] + margin
-    )
-    x_finger = half_w + FINGER_THICK / 2
-    return (np.abs(np.abs(p[..., 0]) - x_finger) <= FINGER_HALF[0] + margin) & along
-
-
 def points_in_gripper(
     points_gripper: np.ndarray, width: np.ndarray | float, margin: float = 0.0
 ) -> np.ndarray:
     """Mask (..., N) of points (..., N, 3, gripper frame) inside the palm or a finger opened to
     ``width`` (a scalar or one per leading index), boxes grown by ``margin``."""
-    return points_in_palm(points_gripper, margin) | points_in_fingers(
-        points_gripper, width, margin
+    p = np.asarray(points_gripper)
+    half_w = 0.5 * np.clip(np.asarray(width, dtype=np.float64), 0.0, MAX_WIDTH)[..., None]
+    palm = np.all(np.abs(p - PALM_CENTER) <= PALM_HALF + margin, axis=-1)
+    along = (np.abs(p[..., 1]) <= FINGER_HALF[1] + margin) & (
+        np.abs(p[..., 2] - FINGER_CENTER_Z) <= FINGER_HALF[2] + margin
     )
+    x_finger = half_w + FINGER_THICK / 2
+    fingers = (np.abs(np.abs(p[..., 0]) - x_finger) <= FINGER_HALF[0] + margin) & along
+    return palm | fingers
 
 
 def points_between_fingers(points_gripper: np.ndarray, width: np.ndarray | float) -> np.ndarray:

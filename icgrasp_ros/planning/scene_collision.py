@@ -53,14 +53,20 @@ def voxel_centres(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
 def _boxes(local: np.ndarray, opening: np.ndarray, corridor: float, m: float) -> np.ndarray:
     """Per grasp and point (G, M), the first of REASONS whose volume holds the point (grown by
     ``m``), or CLEAR; ``local`` (G, M, 3) points in the gripper frames, ``opening`` (G,)."""
+    # the palm and finger boxes of gripper.points_in_gripper, written out so that the four
+    # volumes share |x| and |y| (calling it here makes the stage three times slower)
     x, y, z = np.abs(local[..., 0]), np.abs(local[..., 1]), local[..., 2]
     ph, pc = gripper.PALM_HALF, gripper.PALM_CENTER
-    palm = gripper.points_in_palm(local, m)
-    fingers = gripper.points_in_fingers(local, opening, m)
+    in_palm_xy = (x <= ph[0] + m) & (y <= ph[1] + m)
+    palm = in_palm_xy & (np.abs(z - pc[2]) <= ph[2] + m)
     back = pc[2] - ph[2]
-    behind = (x <= ph[0] + m) & (y <= ph[1] + m) & (z < back) & (z >= back - corridor - m)
+    behind = in_palm_xy & (z < back) & (z >= back - corridor - m)
+    half = opening[:, None] / 2
     along = np.abs(z - gripper.FINGER_CENTER_Z) <= gripper.FINGER_HALF[2] + m
-    between = (x < opening[:, None] / 2) & (y <= gripper.FINGER_HALF[1] + m) & along
+    finger_y = y <= gripper.FINGER_HALF[1] + m
+    fingers = (np.abs(x - half - gripper.FINGER_THICK / 2) <= gripper.FINGER_HALF[0] + m) & along
+    fingers &= finger_y
+    between = (x < half) & finger_y & along
     out = np.full(x.shape, CLEAR, dtype=np.int8)
     for k, hit in reversed(list(enumerate((palm, fingers, between, behind)))):
         out[hit] = k
