@@ -27,6 +27,7 @@ from tqdm import tqdm
 from icgrasp_ros.bench.plan import successes_store
 from icgrasp_ros.evaluation.context import RegionTask, make_region_tasks
 from icgrasp_ros.evaluation.cross_instance import make_instance_tasks, make_stretch_tasks
+from icgrasp_ros.evaluation.everyday import make_everyday_tasks
 from icgrasp_ros.model.context_scorer import ContextScorer
 from icgrasp_ros.planning.config import DEFAULTS
 from icgrasp_ros.planning.planner import GraspPlanner
@@ -36,15 +37,25 @@ MODES = {
     "learned": {"transfer_t": 0.0, "learned_steering": True},
     "registration": {"transfer_t": DEFAULTS.context_transfer, "learned_steering": False},
 }
-CONTEXT_FROM = ("same", "instance", "stretch")
+CONTEXT_FROM = ("same", "instance", "stretch", "everyday")
 
 
 def region_tasks(
-    source: str, objects: list[str], count: int, seed: int, dataset, min_hits: int
+    source: str,
+    objects: list[str],
+    count: int,
+    seed: int,
+    dataset,
+    min_hits: int,
+    regions: str = "half",
 ) -> list[RegionTask]:
     """``count`` tasks whose context is made on the scene's object (``same``), on another
-    procedural instance (``instance``; ``objects`` unused) or on the original of a stretched
-    twin (``stretch``)."""
+    procedural instance (``instance``; ``objects`` unused), on the original of a stretched
+    twin (``stretch``), or on the everyday protocol (``everyday``: executed context grasps
+    on a stretched twin or, for household objects, every other task on another instance; the
+    ``regions`` kind of ``evaluation.everyday``)."""
+    if source == "everyday":
+        return make_everyday_tasks(objects, count, seed, regions, "mixed")
     if source == "same":
         return make_region_tasks(objects, count, seed, dataset, min_hits)
     if source == "instance":
@@ -63,8 +74,9 @@ def _run(
     view: bool,
     settings: dict,
     steering: ContextScorer | None = None,
-) -> tuple[float, list]:
-    """Hit rate and per-grasp success of one plan with ``size`` context entries in ``mode``, on
+) -> tuple[np.ndarray, np.ndarray, list]:
+    """Hit mask, turned-image hit mask (``RegionTask.turned_hits``) and per-grasp success of
+    one plan with ``size`` context entries in ``mode``, on
     full clouds or (``view``) single camera views of the scene and of every context entry;
     ``settings``: more ``GraspPlanner`` keyword arguments; ``steering``: the learned mode's
     scorer if not the shipped one."""
@@ -77,7 +89,8 @@ def _run(
     cloud = task.world_cloud(view)
     result = planner.plan(cloud, grasps, policy.config.flow_steps, task.scene.seed)
     outcomes = task.scene.executor().execute_many(result.poses, result.widths)
-    return float(task.hits(result.poses, result.widths).mean()), [r.success for r in outcomes]
+    P, W = result.poses, result.widths
+    return task.hits(P, W), task.turned_hits(P, W), [r.success for r in outcomes]
 
 
 def bench_steering(
@@ -94,13 +107,17 @@ def bench_steering(
     views: bool = False,
     settings: dict | None = None,
     steering: str | Path | None = None,
+    regions: str = "half",
 ) -> dict:
-    """Hit rates (with standard errors) and success by set, mode and context size (keys
-    ``<mode>_<size>``; at size 0 every mode plans the same, so it is planned once); ``views``:
-    single camera views instead of full clouds; ``settings``: planner keyword arguments every
-    mode plans with (the learned steering's ``steer_rounds``, ...); ``steering``: a scorer file
-    the learned mode uses instead of the shipped one. ValueError for an unknown mode, or a
-    scorer not trained on ``policy``'s ϕ."""
+    """Hit rates (with standard errors), the share of tasks without a hit and success by set,
+    mode and context size (keys ``<mode>_<size>``; at size 0 every mode plans the same, so it
+    is planned once), with each task's hit rates (``per_task``) and, where a task's shape cannot
+    tell its region from a turned image (the everyday protocol), the symmetric and the other
+    tasks apart (``_split``); ``views``: single camera views instead of full clouds;
+    ``settings``: planner keyword arguments every mode plans with (the learned steering's
+    ``steer_rounds``, ...); ``steering``: a scorer file the learned mode uses instead of the
+    shipped one; ``regions``: the everyday protocol's region kind. ValueError for an unknown
+    mode, or a scorer not trained on ``policy``'s ϕ."""
     unknown = set(modes) - set(MODES)
     if unknown or not modes:
         raise ValueError(f"steering modes must be among {tuple(MODES)}, got {modes}")
@@ -115,25 +132,74 @@ def bench_steering(
         "steering": str(steering) if steering else "shipped",
         "sets": {},
     }
+    if context_from == "everyday":
+        result["regions"] = regions
     scorer = ContextScorer.load(steering) if steering else None
     if scorer is not None:
         scorer.check(policy)
+    keys = [f"{m}_{k}" for m in modes for k in sizes]
     for name, objects in sets.items():
-        todo = region_tasks(context_from, objects, tasks, seed, dataset, max(sizes))
-        hits = {f"{m}_{k}": [] for m in modes for k in sizes}
-        success = {key: [] for key in hits}
+        todo = region_tasks(context_from, objects, tasks, seed, dataset, max(sizes), regions)
+        rows = []
         for task in tqdm(todo, desc=f"steering {name}", disable=not progress):
+            row = {"object": task.scene.obj.name, "symmetric": task.symmetric}
+            row["hit"], row["turned"], row["ok"] = {}, {}, {}
             for k in sizes:
                 run = lambda m: _run(policy, task, k, m, grasps, views, settings or {}, scorer)
                 once = run(modes[0]) if not k else None
                 for m in modes:
-                    hit, ok = once or run(m)
-                    hits[f"{m}_{k}"].append(hit)
-                    success[f"{m}_{k}"] += ok
-        result["sets"][name] = {
-            "tasks": len(todo),
-            "hit": {key: float(np.mean(v)) for key, v in hits.items()},
-            "hit_sem": {key: float(np.std(v) / np.sqrt(len(v))) for key, v in hits.items()},
-            "success": {key: float(np.mean(v)) if v else None for key, v in success.items()},
-        }
+                    hit, turned, ok = once or run(m)
+                    rate = lambda mask: float(mask.mean()) if len(mask) else 0.0
+                    key = f"{m}_{k}"
+                    row["hit"][key], row["turned"][key], row["ok"][key] = (
+                        rate(hit),
+                        rate(turned),
+                        ok,
+                    )
+            rows.append(row)
+        result["sets"][name] = _summary(rows, keys)
     return result
+
+
+def _summary(rows: list[dict], keys: list[str]) -> dict:
+    """A set's figures from its tasks' rows (``bench_steering``)."""
+    hits = {key: np.array([r["hit"][key] for r in rows]) for key in keys}
+    success = {key: sum((r["ok"][key] for r in rows), []) for key in keys}
+    mean = lambda v: float(np.mean(v)) if len(v) else None
+    out = {
+        "tasks": len(rows),
+        "hit": {key: mean(v) for key, v in hits.items()},
+        "hit_sem": {
+            key: float(np.std(v) / np.sqrt(len(v))) if len(v) else None for key, v in hits.items()
+        },
+        "zero_hit": {key: mean(v == 0) for key, v in hits.items()},
+        "success": {key: mean(v) for key, v in success.items()},
+    }
+    if any(r["symmetric"] for r in rows):
+        out |= _split(rows, keys)
+    out["per_task"] = [
+        {k: r[k] for k in ("object", "symmetric")}
+        | {"hit": {key: round(r["hit"][key], 4) for key in keys}}
+        for r in rows
+    ]
+    return out
+
+
+def _split(rows: list[dict], keys: list[str]) -> dict:
+    """Hit and zero-hit share of the tasks whose shape tells the region apart (``asymmetric``)
+    and of the others (``symmetric``, with the hit rate on a turned image of the region)."""
+    out = {}
+    for part, sym in (("asymmetric", False), ("symmetric", True)):
+        sub = [r for r in rows if r["symmetric"] is sym]
+        hit = lambda key: np.array([r["hit"][key] for r in sub])
+        out[part] = {
+            "tasks": len(sub),
+            "hit": {key: float(hit(key).mean()) if sub else None for key in keys},
+            "zero_hit": {key: float((hit(key) == 0).mean()) if sub else None for key in keys},
+        }
+        if sym:
+            out[part]["turned_hit"] = {
+                key: float(np.mean([r["turned"][key] for r in sub])) if sub else None
+                for key in keys
+            }
+    return out

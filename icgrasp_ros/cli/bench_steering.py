@@ -40,12 +40,14 @@ def _cmd_bench_steering(args: argparse.Namespace) -> int:
             "steer_seeds": args.steer_seeds,
         },
         args.steering,
+        args.regions,
     )
     fmt = lambda v: "–" if v is None or v != v else f"{v:.3f}"
     lines = [
         f"{name} context {k}: "
         + ", ".join(
-            f"{m} hit {fmt(r['hit'][f'{m}_{k}'])} success {fmt(r['success'][f'{m}_{k}'])}"
+            f"{m} hit {fmt(r['hit'][f'{m}_{k}'])} zero-hit {fmt(r['zero_hit'][f'{m}_{k}'])} "
+            f"success {fmt(r['success'][f'{m}_{k}'])}"
             for m in modes
         )
         + f" ({r['tasks']} tasks)"
@@ -103,10 +105,19 @@ def add_steering_parser(bench_sub) -> None:
     bst.add_argument(
         "--context-from",
         default="same",
-        choices=("same", "instance", "stretch"),
+        choices=("same", "instance", "stretch", "everyday"),
         help="where the context grasps were made: the scene's object, a training instance of "
-        "its procedural family (scenes on instances 10-19, named regions), or the original of "
-        "the stretched twin the scene shows",
+        "its procedural family (scenes on instances 10-19, named regions), the original of "
+        "the stretched twin the scene shows, or the everyday protocol (grasps executed on a "
+        "twin stretched ±10 %% per axis or, for every other household task, on another "
+        "instance; symmetric shapes reported apart)",
+    )
+    bst.add_argument(
+        "--regions",
+        default="half",
+        choices=("half", "patch", "named"),
+        help="everyday protocol's target regions: the side of a random plane through the "
+        "object's centre, Table I's random patch, or a family's named part",
     )
     bst.add_argument(
         "--clouds",

@@ -54,6 +54,14 @@ class RegionTask:
     # the object the context grasps were made on (another instance, a stretched twin); None:
     # the scene's own object
     source: GraspObject | None = None
+    # (S, P) images of the region under turns that land the scene's object on itself
+    # (``geometry.symmetry``); None or empty: the shape tells the region apart
+    turned: np.ndarray | None = None
+
+    @property
+    def symmetric(self) -> bool:
+        """Whether the shape cannot tell the region from one of its turned images."""
+        return self.turned is not None and len(self.turned) > 0
 
     def world_cloud(self, view: bool = False) -> np.ndarray:
         """The scene's cloud: the task's surface points in the scene pose, or with ``view`` one
@@ -67,6 +75,14 @@ class RegionTask:
         """Hit mask of world-frame grasps (the one hit definition, in the object frame)."""
         local = np.linalg.inv(self.scene.pose) @ poses
         return grasp_hits(self.surface, self.region, local, widths)
+
+    def turned_hits(self, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
+        """Mask of world-frame grasps that miss the region but hit one of its turned images."""
+        local = np.linalg.inv(self.scene.pose) @ poses
+        hit = np.zeros(len(widths), bool)
+        for image in self.turned if self.symmetric else ():
+            hit |= grasp_hits(self.surface, image, local, widths)
+        return hit & ~grasp_hits(self.surface, self.region, local, widths)
 
     def context(
         self, size: int, view: bool = False

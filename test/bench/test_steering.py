@@ -68,3 +68,24 @@ def test_a_scorer_file_replaces_the_shipped_one_in_learned_mode(monkeypatch, tmp
     ContextScorer(candidate.dim, fingerprint="other weights").save(tmp_path / "other.pt")
     with pytest.raises(ValueError, match="trained on ϕ weights"):
         run(tmp_path / "other.pt")
+
+
+def test_symmetric_tasks_are_reported_apart_with_their_turned_hits():
+    row = lambda sym, hit, turned: {
+        "object": "x",
+        "symmetric": sym,
+        "hit": {"registration_4": hit},
+        "turned": {"registration_4": turned},
+        "ok": {"registration_4": [True, False]},
+    }
+    rows = [row(False, 1.0, 0.0), row(False, 0.0, 0.0), row(True, 0.0, 1.0), row(True, 0.5, 0.5)]
+    out = steering._summary(rows, ["registration_4"])
+    assert out["hit"]["registration_4"] == pytest.approx(0.375)
+    assert out["zero_hit"]["registration_4"] == pytest.approx(0.5)
+    assert out["success"]["registration_4"] == pytest.approx(0.5)
+    assert out["asymmetric"]["tasks"] == 2 and out["symmetric"]["tasks"] == 2
+    assert out["asymmetric"]["hit"]["registration_4"] == pytest.approx(0.5)
+    assert out["symmetric"]["zero_hit"]["registration_4"] == pytest.approx(0.5)
+    assert out["symmetric"]["turned_hit"]["registration_4"] == pytest.approx(0.75)
+    # without a symmetric task there is no split
+    assert "symmetric" not in steering._summary(rows[:2], ["registration_4"])
