@@ -14,6 +14,10 @@ steps: 3000
 episodes: 32                # episodes per step
 queries: 128                # query grasps per episode
 flow_queries: 0             # flow samples per object as the queries (0: other verified grasps)
+outcomes: null              # an outcome bank whose executed samples are the queries (in region and held)
+outcome_scenes: 0           # or collect one: training scenes per kind (0: none) ...
+outcome_kinds: [full, partial]  # ... of these kinds
+outcome_grasps: 64          # ... with this many executed flow samples each
 max_context: 16             # K ~ U{1..16} context grasps per episode
 hidden: 256
 embed: 64

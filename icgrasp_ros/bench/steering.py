@@ -74,9 +74,10 @@ def _run(
     view: bool,
     settings: dict,
     steering: ContextScorer | None = None,
-) -> tuple[np.ndarray, np.ndarray, list]:
-    """Hit mask, turned-image hit mask (``RegionTask.turned_hits``) and per-grasp success of
-    one plan with ``size`` context entries in ``mode``, on
+) -> tuple[np.ndarray, np.ndarray, list, dict]:
+    """Hit mask, turned-image hit mask (``RegionTask.turned_hits``), per-grasp success and the
+    ``transfer`` stage's notes (the fit and the steering decision; empty without it) of one
+    plan with ``size`` context entries in ``mode``, on
     full clouds or (``view``) single camera views of the scene and of every context entry;
     ``settings``: more ``GraspPlanner`` keyword arguments; ``steering``: the learned mode's
     scorer if not the shipped one."""
@@ -90,7 +91,8 @@ def _run(
     result = planner.plan(cloud, grasps, policy.config.flow_steps, task.scene.seed)
     outcomes = task.scene.executor().execute_many(result.poses, result.widths)
     P, W = result.poses, result.widths
-    return task.hits(P, W), task.turned_hits(P, W), [r.success for r in outcomes]
+    notes = result.trace["transfer"].notes if "transfer" in result.trace.names() else {}
+    return task.hits(P, W), task.turned_hits(P, W), [r.success for r in outcomes], notes
 
 
 def bench_steering(
@@ -143,12 +145,12 @@ def bench_steering(
         rows = []
         for task in tqdm(todo, desc=f"steering {name}", disable=not progress):
             row = {"object": task.scene.obj.name, "symmetric": task.symmetric}
-            row["hit"], row["turned"], row["ok"] = {}, {}, {}
+            row["hit"], row["turned"], row["ok"], row["notes"] = {}, {}, {}, {}
             for k in sizes:
                 run = lambda m: _run(policy, task, k, m, grasps, views, settings or {}, scorer)
                 once = run(modes[0]) if not k else None
                 for m in modes:
-                    hit, turned, ok = once or run(m)
+                    hit, turned, ok, notes = once or run(m)
                     rate = lambda mask: float(mask.mean()) if len(mask) else 0.0
                     key = f"{m}_{k}"
                     row["hit"][key], row["turned"][key], row["ok"][key] = (
@@ -178,7 +180,7 @@ def _summary(rows: list[dict], keys: list[str]) -> dict:
     if any(r["symmetric"] for r in rows):
         out |= _split(rows, keys)
     out["per_task"] = [
-        {k: r[k] for k in ("object", "symmetric")}
+        {k: r[k] for k in ("object", "symmetric", "notes")}
         | {"hit": {key: round(r["hit"][key], 4) for key in keys}}
         for r in rows
     ]

@@ -159,10 +159,25 @@ class PlannerConfig:
     )
     learned_steering: bool = param(
         True,
-        "with context_transfer 0, steer by the learned context steering "
-        "(the shipped checkpoints/steering*.pt trained on the policy's ϕ, if any): the flow "
-        "samples steer_factor times num_grasps and the grasps the learned comparison with the "
-        "context ranks best are kept",
+        "steer by the learned locator (the shipped checkpoints/steering*.pt on the policy's ϕ, "
+        "if any) where registration's fit is poor or ambiguous, and always with "
+        "context_transfer 0: of steer_factor times num_grasps flow samples, the learned "
+        "comparison with the context keeps the best",
+    )
+    steer_max_residual: float = param(
+        0.004,
+        "a registration fit whose residual (two-way mean distance of the clouds) is above this "
+        "hands the plan to the learned locator",
+        lo=0.0,
+        hi=1.0,
+        unit="m",
+    )
+    steer_min_rival: float = param(
+        1.1,
+        "a registration fit is ambiguous, and hands the plan to the learned locator, when another "
+        "motion carrying the grasps 2 cm or more elsewhere fits within this factor; 1: never",
+        lo=1.0,
+        hi=10.0,
     )
     steer_factor: int = param(
         4,
@@ -324,28 +339,25 @@ class PlannerConfig:
 DEFAULTS = PlannerConfig()
 FIELDS = {f.name: f for f in fields(PlannerConfig)}
 POSES = ("camera_pose", "ee_offset")  # x, y, z, qx, qy, qz, qw
-# parameter -> GraspPlanner attribute: the planner is built with these and, in the node,
-# changed in place when the parameter is set
-PLANNER_ATTRIBUTES = {
-    "context_size": "context_size",
+# parameter -> GraspPlanner attribute (of the same name where not renamed): the planner is
+# built with these and, in the node, changed in place when the parameter is set
+_RENAMED = {
     "context_selection": "selection",
     "context_ranking": "rank_by_context",
     "context_transfer": "transfer_t",
     "plane_topup": "topup",
-    "explore_factor": "explore_factor",
-    "sample_factor": "sample_factor",
-    "steer_factor": "steer_factor",
-    "steer_rounds": "steer_rounds",
-    "steer_restart_t": "steer_restart_t",
-    "steer_seeds": "steer_seeds",
     "flow_sampler": "sampler",
-    "max_width": "max_width",
-    "avoid_failures": "avoid_failures",
-    "failure_radius": "failure_radius",
-    "failure_angle": "failure_angle",
-    "scene_collision": "scene_collision",
-    "approach_corridor": "approach_corridor",
-    "scene_clearance": "scene_clearance",
+}
+PLANNER_ATTRIBUTES = {
+    name: _RENAMED.get(name, name)
+    for name in (
+        *("context_size", "context_selection", "context_ranking", "context_transfer"),
+        *("plane_topup", "explore_factor", "sample_factor", "flow_sampler", "max_width"),
+        *("steer_factor", "steer_rounds", "steer_restart_t", "steer_seeds"),
+        *("steer_max_residual", "steer_min_rival"),
+        *("avoid_failures", "failure_radius", "failure_angle"),
+        *("scene_collision", "approach_corridor", "scene_clearance"),
+    )
 }
 
 

@@ -10,6 +10,8 @@ matching; with several entries, the transferred grasps vote (``carry_grasps``).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from icgrasp_ros.geometry import gripper
@@ -21,6 +23,7 @@ from icgrasp_ros.planning.registration import (
     feasible_choice,
     register_entries,
 )
+from icgrasp_ros.planning.steering_decision import TransferFit, transfer_fit
 
 MAX_ENTRIES = 8  # entries transferred per plan (the newest; each costs one registration)
 RESIDUAL_SLACK = 2.0  # entries whose residual is within this factor of the best one are kept
@@ -32,6 +35,12 @@ FALLBACK_T = 0.5
 def transferred_entries(count: int) -> range:
     """Indices of the entries a transfer registers, of ``count``: the newest MAX_ENTRIES."""
     return range(max(0, count - MAX_ENTRIES), count)
+
+
+def kept_entries(regs: list[Registration]) -> list[int]:
+    """Indices of the registrations that fit about as well as the best one (RESIDUAL_SLACK)."""
+    best = min(r.residual for r in regs)
+    return [i for i, r in enumerate(regs) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
 
 
 def carry_grasps(
@@ -47,8 +56,7 @@ def carry_grasps(
     lands alone."""
     if feasible is not None:
         regs = [feasible_choice(r, P, float(w), feasible) for r, P, w in zip(regs, poses, widths)]
-    best = min(r.residual for r in regs)
-    keep = [i for i, r in enumerate(regs) if r.residual <= RESIDUAL_SLACK * best + 1e-6]
+    keep = kept_entries(regs)
     P, W = np.stack([regs[i].T @ poses[i] for i in keep]), widths[keep]
     if len(P) > 2:
         tcp = gripper.tcp_positions(P)
@@ -56,6 +64,49 @@ def carry_grasps(
         agree = support >= support.max()
         P, W = P[agree], W[agree]
     return P, W
+
+
+@dataclass(frozen=True)
+class Carried:
+    """Context grasps carried onto a cloud: poses (K, 4, 4) in its frame, widths (K,), and the
+    registrations' fit (``steering_decision.transfer_fit``; None without an entry)."""
+
+    poses: np.ndarray
+    widths: np.ndarray
+    fit: TransferFit | None
+
+
+def carry(
+    cloud: np.ndarray,
+    entry_clouds: list[np.ndarray],
+    poses: np.ndarray,
+    widths: np.ndarray,
+    seed: int = 0,
+    feasible: Feasible | None = None,
+    up: np.ndarray | None = None,
+    checked: bool = False,
+) -> Carried:
+    """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
+    ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``
+    and ``up``, as on a support; ``cloud`` validated unless ``checked``) and carried
+    (``carry_grasps``, with ``feasible`` if given), K ≥ 1 if B ≥ 1, with their fit."""
+    chosen = list(transferred_entries(len(entry_clouds)))
+    if not chosen:
+        return Carried(np.zeros((0, 4, 4)), np.zeros(0), None)
+    widths = np.asarray(widths)[chosen]
+    regs = register_entries(
+        cloud,
+        [entry_clouds[i] for i in chosen],
+        poses[chosen],
+        seed,
+        chosen,
+        widths,
+        feasible,
+        up,
+        checked,
+    )
+    P, W = carry_grasps(regs, poses[chosen], widths, feasible)
+    return Carried(P, W, transfer_fit(regs, poses[chosen], kept_entries(regs)))
 
 
 def transfer_grasps(
@@ -68,26 +119,9 @@ def transfer_grasps(
     up: np.ndarray | None = None,
     checked: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The context grasps (poses (B, 4, 4) in their clouds' frames, widths (B,)) carried onto
-    ``cloud``: the ``transferred_entries`` registered (``register_entries``; with ``feasible``
-    and ``up``, as on a support; ``cloud`` validated unless ``checked``) and carried
-    (``carry_grasps``, with ``feasible`` if given).
-    Returns poses (K, 4, 4) in ``cloud``'s frame and widths (K,), K ≥ 1 if B ≥ 1."""
-    chosen = list(transferred_entries(len(entry_clouds)))
-    if not chosen:
-        return np.zeros((0, 4, 4)), np.zeros(0)
-    regs = register_entries(
-        cloud,
-        [entry_clouds[i] for i in chosen],
-        poses[chosen],
-        seed,
-        chosen,
-        np.asarray(widths)[chosen],
-        feasible,
-        up,
-        checked,
-    )
-    return carry_grasps(regs, poses[chosen], np.asarray(widths)[chosen], feasible)
+    """``carry``'s poses (K, 4, 4) and widths (K,) alone."""
+    carried = carry(cloud, entry_clouds, poses, widths, seed, feasible, up, checked)
+    return carried.poses, carried.widths
 
 
 def transfer_start(
@@ -97,18 +131,18 @@ def transfer_start(
     transfer_t: float,
     support_plane: np.ndarray | None = None,
     checked: bool = False,
-) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
-    """The grasps the planner's flow starts on and its start time: the chosen successes carried
-    onto ``points`` (``transfer_grasps``) at ``transfer_t``, turned off the support plane
-    (a, b, c, d) if given; if none can be, all of them at FALLBACK_T; None (pure noise) without
-    a context or with ``transfer_t`` 0. ``checked``: ``points`` already passed
-    ``validate_cloud``."""
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, float, TransferFit | None]:
+    """The grasps the planner's flow starts on, its start time and the registrations' fit: the
+    chosen successes carried onto ``points`` (``carry``) at ``transfer_t``, turned off the
+    support plane (a, b, c, d) if given; if none can be, all of them at FALLBACK_T; None (pure
+    noise, no fit) without a context or with ``transfer_t`` 0. ``checked``: ``points`` already
+    passed ``validate_cloud``."""
     if not chosen or transfer_t <= 0:
-        return None, transfer_t
+        return None, transfer_t, None
     feasible = (
         None if support_plane is None else lambda P, W: turnable_above_plane(P, W, support_plane)
     )
-    carried = transfer_grasps(
+    moved = carry(
         points,
         [e.cloud for e in chosen],
         np.stack([e.pose for e in chosen]),
@@ -118,9 +152,10 @@ def transfer_start(
         None if support_plane is None else support_plane[:3],
         checked,
     )
+    carried = moved.poses, moved.widths
     if support_plane is None:
-        return carried, transfer_t
+        return carried, transfer_t, moved.fit
     turned, keep = turn_above_plane(points, *carried, support_plane, np.random.default_rng(seed))
     if not keep.any():
-        return carried, min(FALLBACK_T, transfer_t)
-    return (turned[keep], carried[1][keep]), transfer_t
+        return carried, min(FALLBACK_T, transfer_t), moved.fit
+    return (turned[keep], carried[1][keep]), transfer_t, moved.fit

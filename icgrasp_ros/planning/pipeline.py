@@ -95,10 +95,17 @@ PIPELINE = (
     StageSpec(
         "transfer",
         "stages/propose.py",
-        "carries the chosen successes onto the cloud: where the flow starts (not near a failure)",
+        "carries the chosen successes onto the cloud (not near a failure); by its fit, "
+        "registration or the learned locator steers",
         "`context_transfer` 0",
         _transfer,
-        lambda p: st.Transfer(p.transfer_t, p.failure_radius, p.failure_angle),
+        lambda p: st.Transfer(
+            p.transfer_t,
+            p.failure_radius,
+            p.failure_angle,
+            p.steer_max_residual,
+            p.steer_min_rival,
+        ),
     ),
     StageSpec(
         "flow",
@@ -112,8 +119,8 @@ PIPELINE = (
         "steer",
         "stages/propose.py",
         "keeps what the learned comparison with the context ranks best, resamples near it",
-        "`learned_steering` false or `context_transfer` > 0",
-        lambda p: p.steering is not None and p.transfer_t <= 0,
+        "`learned_steering` false",
+        lambda p: p.steering is not None,
         _steer,
     ),
     StageSpec(

@@ -65,18 +65,19 @@ class GraspPlanner:
     how many times the asked number it samples always, for the ranking to choose from;
     ``learned_steering``: start with the shipped ``steering`` scorer if it fits the policy, and
     ``steer_factor``: how many times the asked number the flow samples for it to choose from,
-    ``steer_rounds``, ``steer_restart_t``, ``steer_seeds``: its resampling rounds, the flow time
-    each further round restarts at and on the paths to how many of the best grasps so far
-    (``learned_steering.resample``); ``sampler``: the flow's integrator
-    (``flow_matching.SAMPLERS``); ``max_width``: the user's gripper stroke (m; None: no
-    ``stroke`` stage); ``avoid_failures``, ``failure_radius``, ``failure_angle``: how many
-    stored failures the ``avoid`` stage carries onto the cloud and how near one a grasp loses
-    score; ``scene_collision``, ``approach_corridor``, ``scene_clearance``: whether the
-    ``collide`` stage drops grasps that strike the rest of the scene (the obstacles given to
-    ``plan``), how far back the approach is kept free and the margin (m). Ablations of a stage:
-    ``turn`` False drops grasps through the support plane instead of turning them; ``refine``
-    False publishes the grasps as the flow made them (ranked the same); ``use_scorer`` False
-    ranks by consensus and contact."""
+    ``steer_rounds``, ``steer_restart_t``, ``steer_seeds``: its resampling rounds, the flow
+    time each further round restarts at and on the paths to how many of the best grasps so far
+    (``learned_steering.resample``); ``steer_max_residual``, ``steer_min_rival``: where a
+    registration fit hands the plan to the locator (``steering_decision``); ``sampler``: the
+    flow's integrator (``flow_matching.SAMPLERS``); ``max_width``: the user's gripper stroke
+    (m; None: no ``stroke`` stage); ``avoid_failures``, ``failure_radius``, ``failure_angle``:
+    how many stored failures the ``avoid`` stage carries onto the cloud and how near one a
+    grasp loses score; ``scene_collision``, ``approach_corridor``, ``scene_clearance``: whether
+    the ``collide`` stage drops grasps that strike the rest of the scene (the obstacles given
+    to ``plan``), how far back the approach is kept free and the margin (m). Ablations of a
+    stage: ``turn`` False drops grasps through the support plane instead of turning them;
+    ``refine`` False publishes the grasps as the flow made them (ranked the same);
+    ``use_scorer`` False ranks by consensus and contact."""
 
     def __init__(
         self,
@@ -94,6 +95,8 @@ class GraspPlanner:
         steer_rounds: int = DEFAULTS.steer_rounds,
         steer_restart_t: float = DEFAULTS.steer_restart_t,
         steer_seeds: int = DEFAULTS.steer_seeds,
+        steer_max_residual: float = DEFAULTS.steer_max_residual,
+        steer_min_rival: float = DEFAULTS.steer_min_rival,
         learned_steering: bool = DEFAULTS.learned_steering,
         sampler: str = DEFAULTS.flow_sampler,
         max_width: float | None = None,
@@ -123,6 +126,8 @@ class GraspPlanner:
         self.steer_rounds = steer_rounds
         self.steer_restart_t = steer_restart_t
         self.steer_seeds = steer_seeds
+        self.steer_max_residual = steer_max_residual
+        self.steer_min_rival = steer_min_rival
         self.steering = shipped_steering(policy) if learned_steering else None
         self.steering_cache = SteeringCache()
         self.transfer_t = transfer_t
@@ -216,9 +221,10 @@ class GraspPlanner:
         self._steering, self._steering_policy = scorer, self.policy
 
     def active_steering(self) -> ContextScorer | None:
-        """The scorer if it steers a plan with a context (no transfer), else None; re-checked
-        against a replaced policy (ValueError if it does not fit)."""
-        if self._steering is None or self.transfer_t > 0:
+        """The scorer that may steer a plan with a context (with transfer, where the fit
+        decides for it, ``steering_decision``), else None; re-checked against a replaced policy
+        (ValueError if it does not fit)."""
+        if self._steering is None:
             return None
         if self.policy is not self._steering_policy:
             self.steering = self._steering

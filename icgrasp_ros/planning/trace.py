@@ -5,6 +5,7 @@ A stage that makes grasps (the flow) counts them as come in: for every stage and
 ``grasps_in == grasps_out + sum(dropped.values())``. Stages that only read or set the scene
 (the cloud, the context, the encoding) pass 0 in and 0 out. ``flagged`` counts grasps a stage
 kept but marked, by reason (a grasp that still collides is ranked last, not dropped).
+``notes`` holds what a stage decided, in words (which steering a plan took, and why).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ class StageRecord:
     dropped: dict[str, int] = field(default_factory=dict)
     flagged: dict[str, int] = field(default_factory=dict)
     ms: float = 0.0
+    notes: dict[str, str | float] = field(default_factory=dict)
 
     def add(self, count: int) -> None:
         """Count ``count`` grasps the stage made (they come in with those it was given)."""
@@ -36,6 +38,10 @@ class StageRecord:
         """Count ``count`` grasps dropped for ``reason`` (nothing if 0)."""
         if count:
             self.dropped[reason] = self.dropped.get(reason, 0) + int(count)
+
+    def note(self, key: str, value: str | float) -> None:
+        """Record what the stage decided under ``key``."""
+        self.notes[key] = value
 
     def flag(self, reason: str, count: int) -> None:
         """Count ``count`` kept grasps marked for ``reason`` (nothing if 0)."""

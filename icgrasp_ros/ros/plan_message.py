@@ -94,8 +94,9 @@ def trace_json(trace: PlanTrace, header: Header) -> str:
 
 def stage_values(trace: PlanTrace | None) -> list[KeyValue]:
     """Diagnostic values of the last plan's stages, one per stage (none before a plan):
-    ``stage.NAME`` = ``in/out dropped ms``, and ``stage.NAME.dropped`` = ``reason: count, ...``
-    for a stage that dropped grasps."""
+    ``stage.NAME`` = ``in/out dropped ms``, ``stage.NAME.dropped`` = ``reason: count, ...``
+    for a stage that dropped grasps, and ``stage.NAME.KEY`` for each of its notes (the
+    steering decision)."""
     if trace is None:
         return []
     out = []
@@ -106,4 +107,5 @@ def stage_values(trace: PlanTrace | None) -> list[KeyValue]:
         if dropped:
             reasons = ", ".join(f"{k}: {v}" for k, v in r.dropped.items())
             out.append(KeyValue(key=f"stage.{r.name}.dropped", value=reasons))
+        out += [KeyValue(key=f"stage.{r.name}.{k}", value=str(v)) for k, v in r.notes.items()]
     return out

@@ -5,7 +5,9 @@ bank (``steering_bank``), one of its random target regions with at least MIN_HIT
 grasps, K ~ U{1..max_context} of those grasps as context, both jaw twins, on cloud B (or the
 single view V, with probability VIEW_FRACTION), and ``queries`` other grasps on cloud A
 (A and B swapped at random, each query in a random twin), labelled hit or not; with the bank's
-flow samples (``flow_queries`` > 0) the queries are those instead, nearer what the planner ranks.
+flow samples (``flow_queries`` > 0) the queries are those instead, nearer what the planner ranks;
+on executed outcomes (``outcomes`` or ``outcome_scenes``, ``steering_outcomes``) they are the
+policy's own executed samples, labelled in the region and held.
 The loss is the binary cross-entropy of the scorer's logits; Adam on a cosine schedule, every
 draw seeded. The report has the mean loss of the last steps and the held-out AUROC (queries: the
 other grasps on A; context: K grasps of the region on B) for K = 2 and 8 on each held-out set,
@@ -24,7 +26,9 @@ import yaml
 from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
 from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
 from icgrasp_ros.planning import learned_steering
+from icgrasp_ros.training.outcome_bank import OutcomeBank
 from icgrasp_ros.training.steering_bank import Bank, build_bank
+from icgrasp_ros.training.steering_outcomes import collect_outcomes, outcome_steering_bank
 
 MIN_HITS = 4
 VIEW_FRACTION = 0.3
@@ -157,16 +161,19 @@ def train_steering(
     cfg = {**load_config(DEFAULT_CONFIG), **(cfg or {})}
     say = print if progress else None
     t0 = time.perf_counter()
-    bank = build_bank(
-        policy,
-        dataset,
-        objects["train"],
-        seed,
-        cfg["grasps"],
-        cfg["regions"],
-        progress,
-        cfg["flow_queries"],
-    )
+    if _uses_outcomes(cfg):
+        bank = _outcome_bank(policy, dataset, objects["train"], seed, cfg, out_path, progress)
+    else:
+        bank = build_bank(
+            policy,
+            dataset,
+            objects["train"],
+            seed,
+            cfg["grasps"],
+            cfg["regions"],
+            progress,
+            cfg["flow_queries"],
+        )
     fingerprint = phi_fingerprint(policy)
     scorer, losses = fit(bank, fingerprint, cfg, seed, steps, say)
     report = {
@@ -175,12 +182,41 @@ def train_steering(
         "train_objects": len(bank.names),
         "train_loss": round(float(np.mean(losses[-100:])), 4),
         "flow_queries": cfg["flow_queries"],
+        "queries_from": "outcomes"
+        if _uses_outcomes(cfg)
+        else ("flow" if cfg["flow_queries"] else "verified"),
         "fingerprint": fingerprint,
     }
     report |= held_out_report(scorer, policy, dataset, objects["held_out"], seed, cfg, progress)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     scorer.save(out_path, report)
     return report
+
+
+def _uses_outcomes(cfg: dict) -> bool:
+    return bool(cfg.get("outcomes") or cfg.get("outcome_scenes"))
+
+
+def _outcome_bank(policy, dataset, names, seed: int, cfg: dict, out_path, progress) -> Bank:
+    """The steering bank on executed outcomes (``steering_outcomes``): of the outcome bank file
+    ``outcomes``, else of one collected on ``outcome_scenes`` scenes per kind of
+    ``outcome_kinds`` over the training objects (written beside ``out_path``)."""
+    if cfg.get("outcomes"):
+        outcomes = OutcomeBank.load(cfg["outcomes"])
+    else:
+        outcomes = collect_outcomes(
+            policy,
+            names,
+            cfg["outcome_kinds"],
+            cfg["outcome_scenes"],
+            cfg["outcome_grasps"],
+            seed,
+            progress,
+        )
+        outcomes.save(Path(out_path).with_suffix(".outcomes.npz"))
+    return outcome_steering_bank(
+        policy, dataset, outcomes, seed, cfg["grasps"], cfg["regions"], progress
+    )
 
 
 def held_out_report(
@@ -239,7 +275,7 @@ def run(args) -> dict:
 
     torch.set_num_threads(args.threads)
     cfg = load_config(args.config)
-    for key in ("steps", "seed", "flow_queries"):
+    for key in ("steps", "seed", "flow_queries", "outcomes", "outcome_scenes"):
         if getattr(args, key) is not None:
             cfg[key] = getattr(args, key)
     policy = GraspPolicy.load(args.checkpoint)
@@ -284,6 +320,19 @@ def add_arguments(p) -> None:
         default=None,
         help="flow samples per object the scorer learns to rank, 0: verified grasps (default: "
         "config)",
+    )
+    p.add_argument(
+        "--outcomes",
+        default=None,
+        help="an outcome bank (.npz, icgrasp train-onpolicy's bank.npz) whose executed samples "
+        "are the queries, labelled in the region and held (default: config)",
+    )
+    p.add_argument(
+        "--outcome-scenes",
+        type=int,
+        default=None,
+        help="collect an outcome bank of the checkpoint's own executed samples on this many "
+        "training scenes per kind and train on it (written beside --out; default: config)",
     )
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")

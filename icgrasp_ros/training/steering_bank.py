@@ -119,10 +119,12 @@ def flow_entry(
     }
 
 
-def object_entry(
-    policy, dataset: Path, name: str, grasps: int, regions: int, rng, flow: int = 0
-) -> dict | None:
-    """One object's bank rows (module docstring), None without enough dataset grasps."""
+def verified_entry(
+    policy, dataset: Path, name: str, grasps: int, regions: int, rng
+) -> tuple[dict, np.ndarray, np.ndarray, object, np.ndarray] | None:
+    """One object's verified rows (module docstring) with what further rows share: cloud A
+    (object frame), the region masks on it (R, P), A encoded and three seeds; None without
+    enough dataset grasps."""
     path = file_for(dataset, name)
     if not path.exists():
         return None
@@ -147,13 +149,49 @@ def object_entry(
         "fV": fV,
         "has_view": view is not None,
         "hits": hit_matrix(enclosed, masks),
+        "anchors": (poses, widths),
     }
+    return row, A, masks, encoded_A, seeds
+
+
+def object_entry(
+    policy, dataset: Path, name: str, grasps: int, regions: int, rng, flow: int = 0
+) -> dict | None:
+    """One object's bank rows (module docstring), None without enough dataset grasps."""
+    verified = verified_entry(policy, dataset, name, grasps, regions, rng)
+    if verified is None:
+        return None
+    row, A, masks, encoded_A, seeds = verified
+    anchors = row.pop("anchors")
     if flow:
         # a generator of its own, so every object's verified rows are those of a bank without
         # flow samples
         flow_rng = np.random.default_rng([int(seeds[2]), 1])
-        row |= flow_entry(policy, A, encoded_A, (poses, widths), masks, flow, flow_rng)
+        row |= flow_entry(policy, A, encoded_A, anchors, masks, flow, flow_rng)
     return row
+
+
+def cache_path(settings: list) -> Path:
+    """Where the bank made with ``settings`` (JSON-able) is cached."""
+    key = json.dumps(settings)
+    return CACHE_DIR / f"bank_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
+
+
+def cached_bank(path: Path, keys: tuple[str, ...], make) -> Bank:
+    """The bank cached at ``path``, else ``make()`` (object names, rows: dicts of ``keys``)
+    stacked, cached and returned."""
+    if path.exists():
+        with np.load(path) as z:
+            return Bank(list(z["names"]), *(z[k] for k in keys))
+    kept, rows = make()
+    if not rows:
+        raise ValueError("no object of the selection made a bank row")
+    stack = {k: np.stack([r[k] for r in rows]) for k in keys}
+    CACHE_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, names=np.array(kept), **stack)
+    tmp.replace(path)
+    return Bank(kept, *(stack[k] for k in keys))
 
 
 def build_bank(
@@ -175,23 +213,16 @@ def build_bank(
     settings = [phi_fingerprint(policy), names, seed, grasps, regions, SURFACE_POINTS]
     if flow:  # the flow settings enter the key only when there are flow samples
         settings += [flow, FLOW_ANCHORS, DEFAULTS.steer_restart_t]
-    key = json.dumps(settings)
-    path = CACHE_DIR / f"bank_{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
-    keys = KEYS + (FLOW_KEYS if flow else ())
-    if path.exists():
-        with np.load(path) as z:
-            return Bank(list(z["names"]), *(z[k] for k in keys))
-    rng = np.random.default_rng(seed)
-    rows, kept = [], []
-    with torch.inference_mode():
-        for name in tqdm(names, desc="steering bank", unit="obj", disable=not progress):
-            row = object_entry(policy, Path(dataset), name, grasps, regions, rng, flow)
-            if row is not None:
-                rows.append(row)
-                kept.append(name)
-    stack = {k: np.stack([r[k] for r in rows]) for k in keys}
-    CACHE_DIR.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, names=np.array(kept), **stack)
-    tmp.replace(path)
-    return Bank(kept, *(stack[k] for k in keys))
+
+    def make():
+        rng = np.random.default_rng(seed)
+        rows, kept = [], []
+        with torch.inference_mode():
+            for name in tqdm(names, desc="steering bank", unit="obj", disable=not progress):
+                row = object_entry(policy, Path(dataset), name, grasps, regions, rng, flow)
+                if row is not None:
+                    rows.append(row)
+                    kept.append(name)
+        return kept, rows
+
+    return cached_bank(cache_path(settings), KEYS + (FLOW_KEYS if flow else ()), make)

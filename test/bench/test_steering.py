@@ -77,6 +77,7 @@ def test_symmetric_tasks_are_reported_apart_with_their_turned_hits():
         "hit": {"registration_4": hit},
         "turned": {"registration_4": turned},
         "ok": {"registration_4": [True, False]},
+        "notes": {},
     }
     rows = [row(False, 1.0, 0.0), row(False, 0.0, 0.0), row(True, 0.0, 1.0), row(True, 0.5, 0.5)]
     out = steering._summary(rows, ["registration_4"])

@@ -113,12 +113,12 @@ def test_transferred_grasps_no_turn_gets_off_the_support_plane_start_the_flow_ea
     # behind it, whatever the turn about that axis
     plane = np.append(jaw, -jaw @ tcp)
     planner = GraspPlanner(shipped, store, transfer_t=0.9)
-    start, start_t = transfer_start(cloud, store.entries(), 0, 0.9, plane)
+    start, start_t, _ = transfer_start(cloud, store.entries(), 0, 0.9, plane)
     assert start_t == FALLBACK_T
     np.testing.assert_allclose(gripper.tcp_positions(start[0])[0], tcp, atol=0.02)
     # far below
     below = np.append(-jaw, jaw @ tcp + 0.5)
-    kept, kept_t = transfer_start(cloud, store.entries(), 0, 0.9, below)
+    kept, kept_t, _ = transfer_start(cloud, store.entries(), 0, 0.9, below)
     assert kept_t == 0.9 and len(kept[0]) == 1
     used = []
     plan = shipped.plan

@@ -1,7 +1,9 @@
 """The propose stages: where the grasps come from.
 
 - ``transfer``: the chosen successes carried onto the cloud by registration
-  (``context_transfer.transfer_start``), where the flow starts (none without a context).
+  (``context_transfer.transfer_start``), where the flow starts (none without a context); with a
+  learned locator too, the one steering decision (``steering_decision.decide``): where the fit is
+  poor or ambiguous the locator steers and the flow starts from noise, else registration.
 - ``flow``: the flow's samples (paper eq. 2, integrated by ``flow_sampler``), started on the
   carried grasps at ``transfer_t`` if there are any, else from noise; with a support plane each
   grasp through it is turned about its jaw axis off it or dropped, and more batches are sampled
@@ -25,29 +27,46 @@ from icgrasp_ros.planning.learned_steering import STEER_SEED_STRIDE, SteeringCac
 from icgrasp_ros.planning.ranking import held_in_place, sample_above_plane
 from icgrasp_ros.planning.stages.avoid import near_any
 from icgrasp_ros.planning.stages.state import PlanState
+from icgrasp_ros.planning.steering_decision import LOCATOR, decide
 from icgrasp_ros.planning.trace import StageRecord
 
 THROUGH_PLANE = "through the support plane, no turn clears it"
 NOT_STEERED = "ranked below the kept ones by the learned steering"
 FAILED_HERE = "carried success near a carried failure: not a start"
+MAX_NOTED_RIVAL = 99.0  # a fit without a rival is noted as this (JSON has no infinity)
 
 
 @dataclass(frozen=True)
 class Transfer:
-    """``transfer``: reads the chosen successes and the carried failures; writes the flow's
-    start grasps and time, without the carried successes within ``radius`` (m) and ``angle``
-    (degrees) of a carried failure (``avoid``); none left: the flow starts from noise."""
+    """``transfer``: reads the chosen successes, the carried failures and the candidate learned
+    locator; writes the flow's start grasps and time, without the carried successes within
+    ``radius`` (m) and ``angle`` (degrees) of a carried failure (``avoid``; none left: the flow
+    starts from noise), and, with a locator, the decision (``max_residual`` m, ``min_rival``;
+    noted as ``decision`` in the record): the locator keeps steering and nothing is carried,
+    or registration steers and the locator is dropped."""
 
     transfer_t: float
     radius: float
     angle: float
+    max_residual: float = float("inf")
+    min_rival: float = 0.0
     name: str = "transfer"
 
     def __call__(self, state: PlanState, record: StageRecord) -> None:
         scene = state.scene
-        state.start, state.start_t = transfer_start(
+        state.start, state.start_t, fit = transfer_start(
             scene.points, state.chosen, scene.seed, self.transfer_t, scene.plane, checked=True
         )
+        if fit is not None:
+            record.note("residual_mm", round(1000 * fit.residual, 3))
+            record.note("rival", round(min(fit.rival, MAX_NOTED_RIVAL), 3))
+        if state.chosen:
+            choice = decide(fit, state.steering is not None, self.max_residual, self.min_rival)
+            record.note("decision", f"{choice.kind}: {choice.reason}")
+            if choice.kind == LOCATOR:
+                state.start = None
+                return
+            state.steering = None
         if state.start is None or not len(state.failures):
             return
         keep = ~near_any(state.start[0], state.failures, self.radius, self.angle)
