@@ -151,16 +151,19 @@ def bench_steering(
                 once = run(modes[0]) if not k else None
                 for m in modes:
                     hit, turned, ok, notes = once or run(m)
-                    rate = lambda mask: float(mask.mean()) if len(mask) else 0.0
                     key = f"{m}_{k}"
-                    row["hit"][key], row["turned"][key], row["ok"][key] = (
-                        rate(hit),
-                        rate(turned),
-                        ok,
-                    )
+                    row["hit"][key], row["turned"][key] = _rate(hit), _rate(turned)
+                    row["ok"][key] = ok
+                    if notes:
+                        row["notes"][key] = notes
             rows.append(row)
         result["sets"][name] = _summary(rows, keys)
     return result
+
+
+def _rate(mask: np.ndarray) -> float:
+    """Share of a plan's grasps in ``mask``; 0 for a plan without grasps."""
+    return float(mask.mean()) if len(mask) else 0.0
 
 
 def _summary(rows: list[dict], keys: list[str]) -> dict:

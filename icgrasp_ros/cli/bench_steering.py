@@ -78,6 +78,24 @@ def _cmd_bench_raw_steering(args: argparse.Namespace) -> int:
     return report(result, args.json, "raw hit " + line)
 
 
+def _cmd_bench_steering_rule(args: argparse.Namespace) -> int:
+    from icgrasp_ros.bench.steering_rule import steering_rule
+
+    try:
+        result = steering_rule(args.results, args.context)
+    except (OSError, ValueError, KeyError) as err:
+        raise SystemExit(f"bench steering-rule: {err}") from None
+    best = result["best"]
+    lines = [
+        f"{result['tasks']} tasks at context {args.context}: "
+        f"registration {result['registration']:.3f}, learned {result['learned']:.3f}, "
+        f"the better of the two per task {result['oracle']:.3f}",
+        f"best rule: locator above {best['residual_mm']:g} mm or rival below {best['rival']:g}: "
+        f"hit {best['hit']:.3f}, {best['locator']:.2f} of the tasks to the locator",
+    ]
+    return report(result, args.json, "\n".join(lines))
+
+
 def add_steering_parser(bench_sub) -> None:
     """``bench steering`` and ``bench raw-steering`` on the ``bench`` subparsers."""
     raw = bench_sub.add_parser(
@@ -150,3 +168,14 @@ def add_steering_parser(bench_sub) -> None:
         )
     registration_bench_args(bst, seed=0)
     bst.set_defaults(func=_cmd_bench_steering)
+    rule = bench_sub.add_parser(
+        "steering-rule",
+        help="the steering decision's thresholds measured on bench steering results planned "
+        "with both registration and learned: the rule's hit rate over a grid of them",
+    )
+    rule.add_argument("results", nargs="+", help="bench steering JSON files")
+    rule.add_argument("--context", type=int, default=4, help="context size of the tasks")
+    rule.add_argument(
+        "--json", nargs="?", const="-", default=None, help="print (and write) the JSON"
+    )
+    rule.set_defaults(func=_cmd_bench_steering_rule)

@@ -32,6 +32,7 @@ COMMANDS = [
     "bench view-pairs",
     "bench context-loss",
     "bench steering",
+    "bench steering-rule",
     "bench raw-steering",
     "bench sampler",
     "bench stages",
@@ -39,7 +40,7 @@ COMMANDS = [
 ]
 
 
-def icgrasp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+def icgrasp(*args: str, timeout: float = 300, check: bool = True) -> subprocess.CompletedProcess:
     env = dict(os.environ, OMP_NUM_THREADS="1")
     run = subprocess.run(
         [sys.executable, "-m", "icgrasp_ros.cli.main", *args],
@@ -49,7 +50,7 @@ def icgrasp(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
         timeout=timeout,
         env=env,
     )
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    assert run.returncode == 0 or not check, run.stdout[-2000:] + run.stderr[-3000:]
     return run
 
 
@@ -341,6 +342,21 @@ def test_bench_plan_times_the_whole_planner_with_a_context():
     result = last_json(icgrasp("bench", "plan", *args, "--json"))
     assert [c["context"] for c in result["configs"]] == [0, 2]
     assert all(c["ranked"] and c["p50_ms"] > 0 for c in result["configs"])
+
+
+def test_bench_steering_everyday_and_its_rule(tmp_path):
+    out = tmp_path / "everyday.json"
+    args = ["--context-from", "everyday", "--objects", "rand/0805", "--scenes", "1"]
+    args += ["--context", "0,2", "--grasps", "4", "--modes", "registration,learned"]
+    args += ["--steer-rounds", "2", "--no-progress", "--json", str(out)]
+    result = last_json(icgrasp("bench", "steering", *args))
+    s = result["sets"]["rand/0805"]
+    assert result["regions"] == "half" and s["tasks"] == 1 and "zero_hit" in s
+    assert "residual_mm" in s["per_task"][0]["notes"]["registration_2"]
+    rule = last_json(icgrasp("bench", "steering-rule", str(out), "--context", "2", "--json"))
+    assert rule["tasks"] == 1 and rule["best"]["hit"] >= min(rule["registration"], rule["learned"])
+    missing = icgrasp("bench", "steering-rule", str(out), "--context", "9", check=False)
+    assert missing.returncode != 0 and "no task planned" in missing.stderr
 
 
 def test_bench_stages_runs_the_chosen_variants_only():
