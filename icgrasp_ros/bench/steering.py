@@ -9,8 +9,9 @@ context size, its store holding the context grasps as successes, in three modes:
 - ``off``: registration off (``transfer_t`` 0) and no learned steering: the flow's own context
   encoder (eqs. 1–5) alone;
 - ``learned``: registration off, the shipped learned steering (``planning.learned_steering``);
-- ``registration``: the planner's defaults (context transfer by registration, where learned
-  steering does not act).
+- ``registration``: context transfer by registration alone (no learned steering);
+- ``defaults``: the planner's defaults, registration or the learned steering by the fit
+  (``planning.steering_decision``).
 
 Figures: target-region hit rate of the published grasps (mean and standard error over the
 tasks) and their success in the executor; on full clouds, or with ``views`` on one camera view
@@ -36,6 +37,7 @@ MODES = {
     "off": {"transfer_t": 0.0, "learned_steering": False},
     "learned": {"transfer_t": 0.0, "learned_steering": True},
     "registration": {"transfer_t": DEFAULTS.context_transfer, "learned_steering": False},
+    "defaults": {"transfer_t": DEFAULTS.context_transfer, "learned_steering": True},
 }
 CONTEXT_FROM = ("same", "instance", "stretch", "everyday")
 
@@ -83,7 +85,7 @@ def _run(
     scorer if not the shipped one."""
     store = successes_store(*task.context(size, view), capacity=64)
     planner = GraspPlanner(policy, store, **MODES[mode], **settings)
-    if mode == "learned" and steering is not None:
+    if mode in ("learned", "defaults") and steering is not None:
         planner.steering = steering
     if mode == "learned" and size and planner.steering is None:
         raise ValueError("no learned steering ships for this checkpoint")

@@ -147,7 +147,8 @@ def add_steering_parser(bench_sub) -> None:
         "--modes",
         default="off,learned,registration",
         help="comma-separated: off (context encoder alone), learned (learned steering), "
-        "registration (the planner's defaults)",
+        "registration (registration alone), defaults (the planner's: registration or learned "
+        "by the fit)",
     )
     bst.add_argument("--scenes", type=int, default=30, help="region tasks per set")
     bst.add_argument("--context", default="0,2,10", help="comma-separated context sizes")
@@ -156,8 +157,8 @@ def add_steering_parser(bench_sub) -> None:
     bst.add_argument(
         "--steering",
         default=None,
-        help="learned mode: a context scorer file (icgrasp train-steering --out) instead of "
-        "the shipped one",
+        help="learned and defaults modes: a context scorer file (icgrasp train-steering --out) "
+        "instead of the shipped one",
     )
     for name, kind in (("steer_rounds", int), ("steer_restart_t", float), ("steer_seeds", int)):
         bst.add_argument(
