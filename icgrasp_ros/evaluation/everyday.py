@@ -122,10 +122,25 @@ def everyday_task(
     rng = np.random.default_rng(seed)
     source_name, scale = _source_of(name, context_from, rng)
     source = load_object(source_name)
-    scene_obj = stretched(source, scale) if context_from == "stretch" else load_object(name)
+    shown = None if context_from == "stretch" else load_object(name)
+    return cross_shape_task(source, shown, scale, region, seed, rng)
+
+
+def cross_shape_task(
+    source: GraspObject,
+    shown: GraspObject | None,
+    scale: np.ndarray,
+    region: str,
+    seed: int,
+    rng: np.random.Generator,
+) -> RegionTask | None:
+    """A task whose context is executed on ``source`` and whose scene (posed by ``seed``) shows
+    ``shown``, or with None the twin of ``source`` stretched by ``scale`` (3,); None as for
+    ``everyday_task``."""
+    scene_obj = stretched(source, scale) if shown is None else shown
     source_pts, _ = source.sample_surface(SURFACE_POINTS, rng)
     scene_pts = source_pts * scale
-    if context_from != "stretch":
+    if shown is not None:
         scene_pts, _ = scene_obj.sample_surface(SURFACE_POINTS, rng)
     masks = region_pair(region, scene_obj, source, scene_pts, source_pts, rng)
     if masks is None:

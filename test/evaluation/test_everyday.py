@@ -83,3 +83,33 @@ def test_a_task_is_seeded_and_named_regions_need_a_named_part():
     assert region_pair("named", can, can, pts, pts, np.random.default_rng(0)) is None
     with pytest.raises(ValueError, match="region kind"):
         region_pair("corner", can, can, pts, pts, np.random.default_rng(0))
+
+
+def test_a_half_region_on_an_asymmetric_fixture_is_carried_across_a_stretch():
+    """Three arms of unequal length (no turn lands them on themselves), the half of one random
+    plane as the region, four grasps executed on the original in other poses: the planner's
+    defaults put most of 16 grasps on that half of a twin stretched by up to 12 %, far more than
+    without the context."""
+    from icgrasp_ros.bench.plan import successes_store
+    from icgrasp_ros.evaluation.everyday import cross_shape_task
+    from icgrasp_ros.model.policy import GraspPolicy
+    from icgrasp_ros.planning.planner import GraspPlanner
+
+    arms = [
+        box_at(np.array([0.12, 0.025, 0.025]), np.array([0.06, 0.0, 0.0])),
+        box_at(np.array([0.025, 0.08, 0.025]), np.array([0.0, 0.04, 0.0])),
+        box_at(np.array([0.025, 0.025, 0.05]), np.array([0.0, 0.0, 0.025])),
+    ]
+    _, fixture = _surface(arms)
+    policy = GraspPolicy.load("incontext")
+    for seed in (0, 3):
+        rng = np.random.default_rng(seed)
+        task = cross_shape_task(fixture, None, np.array([1.12, 0.9, 1.08]), "half", seed, rng)
+        assert task is not None and not task.symmetric
+
+        def hit(size):
+            planner = GraspPlanner(policy, successes_store(*task.context(size), capacity=64))
+            plan = planner.plan(task.world_cloud(), 16, 20, task.scene.seed)
+            return task.hits(plan.poses, plan.widths).mean()
+
+        assert hit(4) >= 0.8 and hit(4) > hit(0) + 0.3
