@@ -30,7 +30,7 @@ from icgrasp_ros.evaluation.context import SURFACE_POINTS, RegionTask
 from icgrasp_ros.geometry.symmetry import self_turns, turned_regions
 from icgrasp_ros.sim.antipodal import sample_antipodal
 from icgrasp_ros.sim.executor import GraspExecutor, Scene
-from icgrasp_ros.sim.objects import GraspObject, load_object, stretched
+from icgrasp_ros.sim.objects import BrokenMeshError, GraspObject, load_object, stretched
 from icgrasp_ros.sim.procedural import parse_procedural_name, procedural_name
 from icgrasp_ros.sim.regions import grasp_hits, named_region_mask, sample_region
 
@@ -163,7 +163,8 @@ def make_everyday_tasks(
 ) -> list[RegionTask]:
     """``num_tasks`` tasks over a seeded permutation of ``names`` (cycled), each seeded by its
     draw; ``context_from`` ``instance`` needs household (procedural) names, ``mixed`` alternates
-    stretch and instance where the name has instances. Draws that make no task are skipped."""
+    stretch and instance where the name has instances. Draws that make no task, and objects
+    whose mesh cannot be used, are skipped."""
     if context_from not in (*CONTEXT_FROM, "mixed"):
         raise ValueError(f"context source must be one of {CONTEXT_FROM} or mixed")
     order = list(np.random.default_rng(seed).permutation(names))
@@ -175,7 +176,10 @@ def make_everyday_tasks(
         source = context_from
         if context_from == "mixed":
             source = "instance" if k % 2 and name.startswith("proc/") else "stretch"
-        task = everyday_task(name, zlib.crc32(f"{seed}:everyday:{k}".encode()), region, source)
+        try:
+            task = everyday_task(name, zlib.crc32(f"{seed}:everyday:{k}".encode()), region, source)
+        except BrokenMeshError:  # an unusable mesh of the selection makes no task
+            continue
         if task is not None:
             tasks.append(task)
     return tasks

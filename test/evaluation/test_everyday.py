@@ -58,10 +58,13 @@ def test_the_half_of_a_box_has_the_other_half_as_its_turned_image():
 
 
 def test_everyday_tasks_hold_executed_context_grasps_that_hit_the_source_region():
-    tasks = make_everyday_tasks(["proc/jar_002", "rand/0805"], 3, seed=0, context_from="mixed")
+    # rand/0824 has a zero-volume mesh: skipped
+    names = ["proc/jar_002", "rand/0805", "rand/0824"]
+    tasks = make_everyday_tasks(names, 3, seed=0, context_from="mixed")
     assert len(tasks) == 3
     for task in tasks:
         source, shown = task.source, task.scene.obj
+        assert source.name != "rand/0824"
         assert len(task.grasp_widths) >= 2 and task.region.any() and not task.region.all()
         if shown.name.startswith(source.name + "*"):  # a stretched twin of the source
             scale = np.array([float(v) for v in shown.name.split("*")[1].split(",")])
