@@ -5,8 +5,11 @@ Each task of a result planned with both ``registration`` and ``learned`` modes a
 has both hit rates and the registration's fit (``residual_mm``, ``rival``, the ``transfer``
 stage's notes). For every pair of thresholds of a grid (``steer_max_residual`` in mm and
 ``steer_min_rival``), the rule's hit rate is the mean over the tasks of the locator's hit where
-the fit is poor or ambiguous (``steering_decision.decide``) and registration's elsewhere; the
-best pair, and the hit rates of either mode alone, come with it.
+the fit is poor or ambiguous (``steering_decision.decide``) and registration's elsewhere, with its
+paired gain over registration alone and the gain's standard error. The rule chosen (``best``) is
+the pair with the highest hit rate among those whose gain passes twice its standard error, else
+registration everywhere (no pair hands a task to the locator): a handover costs the locator's
+resampling rounds, and must buy more than noise.
 """
 
 from __future__ import annotations
@@ -16,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-RESIDUALS_MM = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 1000.0)
+RESIDUALS_MM = (2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 15.0, 20.0, 30.0, 50.0, 1000.0)
 RIVALS = (1.0, 1.02, 1.05, 1.1, 1.2, 1.5)
+NEVER = {"residual_mm": RESIDUALS_MM[-1], "rival": RIVALS[0]}  # no task to the locator
 
 
 def task_rows(results: list[dict], size: int) -> np.ndarray:
@@ -38,16 +42,32 @@ def task_rows(results: list[dict], size: int) -> np.ndarray:
 
 
 def rule_grid(rows: np.ndarray) -> dict:
-    """The rule's hit rate for every (residual, rival) pair of the grid, the best pair (ties:
-    the one handing fewer tasks to the locator) and either mode's own hit rate."""
+    """The rule's hit rate, share of tasks handed to the locator and paired gain (with its
+    standard error) for every (residual, rival) pair of the grid, the chosen pair (module
+    docstring; ties: the one handing fewer tasks over) and either mode's own hit rate."""
     reg, loc, residual, rival = rows.T
     grid = []
     for r in RESIDUALS_MM:
         for a in RIVALS:
             to_locator = (residual > r) | (rival < a)
-            hit = np.where(to_locator, loc, reg).mean()
-            grid.append({"residual_mm": r, "rival": a, "hit": hit, "locator": to_locator.mean()})
-    best = max(grid, key=lambda g: (round(g["hit"], 6), -g["locator"]))
+            gain = np.where(to_locator, loc - reg, 0.0)
+            grid.append(
+                {
+                    "residual_mm": r,
+                    "rival": a,
+                    "hit": float(reg.mean() + gain.mean()),
+                    "locator": float(to_locator.mean()),
+                    "gain": float(gain.mean()),
+                    "gain_sem": float(gain.std() / np.sqrt(len(gain))),
+                }
+            )
+    passing = [g for g in grid if g["gain"] > 2 * g["gain_sem"] > 0]
+    never = next(
+        g
+        for g in grid
+        if g["residual_mm"] == NEVER["residual_mm"] and g["rival"] == NEVER["rival"]
+    )
+    best = max(passing, key=lambda g: (round(g["hit"], 6), -g["locator"])) if passing else never
     return {
         "tasks": len(rows),
         "registration": float(reg.mean()),

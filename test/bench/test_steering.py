@@ -3,6 +3,7 @@ planner."""
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from icgrasp_ros.bench import steering
@@ -90,3 +91,21 @@ def test_symmetric_tasks_are_reported_apart_with_their_turned_hits():
     assert out["symmetric"]["turned_hit"]["registration_4"] == pytest.approx(0.75)
     # without a symmetric task there is no split
     assert "symmetric" not in steering._summary(rows[:2], ["registration_4"])
+
+
+def test_the_rule_hands_over_only_where_the_locator_wins_beyond_noise():
+    from icgrasp_ros.bench.steering_rule import NEVER, rule_grid
+
+    rng = np.random.default_rng(0)
+    residual = rng.uniform(2.0, 20.0, 400)
+    # registration holds below 9 mm and fails above it, where the locator holds
+    reg = (residual < 9.0).astype(float)
+    loc = np.full(400, 0.8)
+    rows = np.stack([reg, loc, residual, np.full(400, 99.0)], 1)
+    best = rule_grid(rows)["best"]
+    assert best["residual_mm"] == 8.0 and best["rival"] == 1.0
+    assert best["hit"] > reg.mean() + 0.2 and best["gain"] > 2 * best["gain_sem"]
+    # a locator no better than registration gets no task
+    same = np.stack([reg, reg, residual, np.full(400, 1.01)], 1)
+    out = rule_grid(same)["best"]
+    assert (out["residual_mm"], out["rival"]) == (NEVER["residual_mm"], NEVER["rival"])

@@ -75,12 +75,14 @@ def chiral():
 
 
 def planner_with(policy, scorer, context_cloud, **kw) -> GraspPlanner:
-    """Two context grasps on ``context_cloud`` (on the long arm), the locator ``scorer``."""
+    """Two context grasps on ``context_cloud`` (on the long arm), the locator ``scorer``, and a
+    rule that hands a fit above 4 mm or with a rival within 1.1 to it."""
     store = ContextStore(None, capacity=8)
     for x in (0.08, 0.10):
         pose = make_pose(np.eye(3), np.array([x, 0.0, -gripper.TCP_Z]))
         store.add(ContextEntry(context_cloud.astype(np.float32), pose, 0.03, "w", True))
-    planner = GraspPlanner(policy, store, learned_steering=False, transfer_t=0.9, **kw)
+    rule = dict(steer_max_residual=0.004, steer_min_rival=1.1)
+    planner = GraspPlanner(policy, store, learned_steering=False, transfer_t=0.9, **rule, **kw)
     planner.steering = scorer
     return planner
 
