@@ -24,8 +24,8 @@
     explore_factor: 4  # 1..16
     sample_factor: 1  # 1..16
     learned_steering: true
-    steer_max_residual: 0.004  # 0.0..1.0
-    steer_min_rival: 1.1  # 1.0..10.0
+    steer_max_residual: 0.0  # 0.0..1.0
+    steer_min_rival: 1.0  # 1.0..10.0
     steer_factor: 4  # 1..16
     steer_rounds: 5  # 1..16
     steer_restart_t: 0.7  # 0.0..0.99

@@ -165,15 +165,15 @@ class PlannerConfig:
         "comparison with the context keeps the best",
     )
     steer_max_residual: float = param(
-        0.004,
-        "a registration fit whose residual (two-way mean distance of the clouds) is above this "
-        "hands the plan to the learned locator",
+        0.0,
+        "a registration fit with a residual (two-way mean cloud distance) above this hands the "
+        "plan to the learned locator; 0: never (measured best: icgrasp bench steering-rule)",
         lo=0.0,
         hi=1.0,
         unit="m",
     )
     steer_min_rival: float = param(
-        1.1,
+        1.0,
         "a registration fit is ambiguous, and hands the plan to the learned locator, when another "
         "motion carrying the grasps 2 cm or more elsewhere fits within this factor; 1: never",
         lo=1.0,

@@ -7,7 +7,8 @@ fit says which: its residual (the two-way distance of the best motion, ``registr
 grows with the shape's difference, and a *rival* (another distinct motion that carries the
 grasp elsewhere, ``RIVAL_DISTANCE`` away, and fits nearly as well) marks a turn of a symmetric
 shape. ``decide`` takes the locator (``learned_steering``) when the residual passes
-``max_residual`` or a rival's residual is within ``min_rival`` times the best, else registration.
+``max_residual`` (> 0) or a rival's residual is within ``min_rival`` (> 1) times the best, else
+registration. The thresholds are measured (``bench.steering_rule``): a handover must buy hits.
 """
 
 from __future__ import annotations
@@ -64,13 +65,13 @@ def decide(
     fit: TransferFit | None, has_locator: bool, max_residual: float, min_rival: float
 ) -> Decision:
     """Registration unless a locator is there and the fit is poor (``fit.residual`` above
-    ``max_residual``, m) or ambiguous (``fit.rival`` below ``min_rival``)."""
+    ``max_residual``, m, if that is > 0) or ambiguous (``fit.rival`` below ``min_rival``)."""
     if not has_locator:
         return Decision(REGISTRATION, "no learned locator for this policy")
     if fit is None:
         return Decision(LOCATOR, "nothing was carried")
     mm = f"residual {1000 * fit.residual:.1f} mm, rival {min(fit.rival, 99.0):.2f}"
-    if fit.residual > max_residual:
+    if 0 < max_residual < fit.residual:
         return Decision(LOCATOR, f"poor fit ({mm})")
     if fit.rival < min_rival:
         return Decision(LOCATOR, f"ambiguous fit ({mm})")
