@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from icgrasp_ros.cli.common import load_policy, registration_bench_args, report
+from icgrasp_ros.cli.common import JSON_HELP, load_policy, registration_bench_args, report
 from icgrasp_ros.model.policy import DEFAULT_CHECKPOINT
 from icgrasp_ros.planning.config import DEFAULTS
 
@@ -176,7 +176,5 @@ def add_steering_parser(bench_sub) -> None:
     )
     rule.add_argument("results", nargs="+", help="bench steering JSON files")
     rule.add_argument("--context", type=int, default=4, help="context size of the tasks")
-    rule.add_argument(
-        "--json", nargs="?", const="-", default=None, help="print (and write) the JSON"
-    )
+    rule.add_argument("--json", nargs="?", const="-", default=None, help=JSON_HELP)
     rule.set_defaults(func=_cmd_bench_steering_rule)

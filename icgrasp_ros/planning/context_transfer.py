@@ -109,18 +109,9 @@ def carry(
     return Carried(P, W, transfer_fit(regs, poses[chosen], kept_entries(regs)))
 
 
-def transfer_grasps(
-    cloud: np.ndarray,
-    entry_clouds: list[np.ndarray],
-    poses: np.ndarray,
-    widths: np.ndarray,
-    seed: int = 0,
-    feasible: Feasible | None = None,
-    up: np.ndarray | None = None,
-    checked: bool = False,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``carry``'s poses (K, 4, 4) and widths (K,) alone."""
-    carried = carry(cloud, entry_clouds, poses, widths, seed, feasible, up, checked)
+def transfer_grasps(*args, **kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """``carry``'s poses (K, 4, 4) and widths (K,) alone; the same arguments."""
+    carried = carry(*args, **kwargs)
     return carried.poses, carried.widths
 
 

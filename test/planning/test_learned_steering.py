@@ -6,11 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from motions import MovedNoise as _MovedNoise
+from motions import moved_points as moved
+from motions import random_motion as motion
 from tiny_policy import tiny_config
 
 from icgrasp_ros.geometry import gripper, make_pose, random_rotations
 from icgrasp_ros.model.context_scorer import ContextScorer, phi_fingerprint
-from icgrasp_ros.model.flow_matching import FlowState, sample_prior
 from icgrasp_ros.model.irreps import num_components
 from icgrasp_ros.model.policy import GraspPolicy
 from icgrasp_ros.planning.context_store import ContextEntry, ContextStore
@@ -29,31 +31,7 @@ from icgrasp_ros.training.steering_bank import Bank, cloud_features, hit_matrix
 
 DATASET = Path(__file__).resolve().parents[2] / "data" / "grasps"
 TINY = tiny_config(flow_steps=3, context=True)
-
-
-def motion(seed):
-    rng = np.random.default_rng(seed)
-    return make_pose(random_rotations(1, rng)[0], rng.uniform(-0.3, 0.3, 3))
-
-
-def moved(points, T):
-    return points @ T[:3, :3].T + T[:3, 3]
-
-
-class MovedNoise:
-    """A policy whose flow starts from its seeded prior rotated by R (the equivariance tests'
-    device: the plan on a moved cloud then is the moved plan)."""
-
-    def __init__(self, policy, R):
-        self._policy, self._R = policy, torch.tensor(R, dtype=torch.float32)
-
-    def __getattr__(self, name):
-        return getattr(self._policy, name)
-
-    def plan(self, points, num_grasps, seed=0, **kw):
-        x0 = sample_prior(num_grasps, torch.Generator().manual_seed(seed), TINY.noise_std)
-        x0 = FlowState(self._R @ x0.R, x0.p @ self._R.T, x0.w)
-        return self._policy.plan(points, num_grasps, seed=seed, noise=x0, **kw)
+MovedNoise = lambda policy, R: _MovedNoise(policy, R, TINY.noise_std)
 
 
 @pytest.fixture(scope="module")
