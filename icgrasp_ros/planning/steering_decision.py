@@ -22,6 +22,7 @@ from icgrasp_ros.planning.registration import Registration
 
 RIVAL_DISTANCE = 0.02  # m between fingertip centres: a rival carries the grasp elsewhere
 REGISTRATION, LOCATOR = "registration", "locator"
+NO_RIVAL = 99.0  # a rival ratio this large (or none, inf) is noted as none
 
 
 @dataclass(frozen=True)
@@ -70,7 +71,8 @@ def decide(
         return Decision(REGISTRATION, "no learned locator for this policy")
     if fit is None:
         return Decision(LOCATOR, "nothing was carried")
-    mm = f"residual {1000 * fit.residual:.1f} mm, rival {min(fit.rival, 99.0):.2f}"
+    rival = f"rival {fit.rival:.2f}" if fit.rival < NO_RIVAL else "no rival"
+    mm = f"residual {1000 * fit.residual:.1f} mm, {rival}"
     if 0 < max_residual < fit.residual:
         return Decision(LOCATOR, f"poor fit ({mm})")
     if fit.rival < min_rival:

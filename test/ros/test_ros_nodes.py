@@ -131,6 +131,19 @@ def test_the_last_plans_trace_is_latched_and_its_stages_are_in_the_diagnostics(r
     assert values["stage.select"].startswith(f"{stages[-2]['grasps_in']}/")
 
 
+def test_a_stages_notes_are_diagnostics_values():
+    from icgrasp_ros.planning.trace import PlanTrace
+    from icgrasp_ros.ros.plan_message import stage_values
+
+    trace = PlanTrace()
+    with trace.stage("transfer") as record:
+        record.note("decision", "registration: fit holds (residual 2.5 mm, rival 3.00)")
+        record.note("residual_mm", 2.5)
+    values = {kv.key: kv.value for kv in stage_values(trace)}
+    assert values["stage.transfer.decision"].startswith("registration: fit holds")
+    assert values["stage.transfer.residual_mm"] == "2.5" and "stage.transfer" in values
+
+
 def success_at(T: np.ndarray, sec: int, frame: str = "world") -> PoseStamped:
     return PoseStamped(header=header(frame, sec=sec), pose=matrix_to_pose(T))
 

@@ -27,13 +27,12 @@ from icgrasp_ros.planning.learned_steering import STEER_SEED_STRIDE, SteeringCac
 from icgrasp_ros.planning.ranking import held_in_place, sample_above_plane
 from icgrasp_ros.planning.stages.avoid import near_any
 from icgrasp_ros.planning.stages.state import PlanState
-from icgrasp_ros.planning.steering_decision import LOCATOR, decide
+from icgrasp_ros.planning.steering_decision import LOCATOR, NO_RIVAL, decide
 from icgrasp_ros.planning.trace import StageRecord
 
 THROUGH_PLANE = "through the support plane, no turn clears it"
 NOT_STEERED = "ranked below the kept ones by the learned steering"
 FAILED_HERE = "carried success near a carried failure: not a start"
-MAX_NOTED_RIVAL = 99.0  # a fit without a rival is noted as this (JSON has no infinity)
 
 
 @dataclass(frozen=True)
@@ -59,7 +58,8 @@ class Transfer:
         )
         if fit is not None:
             record.note("residual_mm", round(1000 * fit.residual, 3))
-            record.note("rival", round(min(fit.rival, MAX_NOTED_RIVAL), 3))
+            # JSON has no infinity: a fit without a rival is noted as NO_RIVAL
+            record.note("rival", round(min(fit.rival, NO_RIVAL), 3))
         if state.chosen:
             choice = decide(fit, state.steering is not None, self.max_residual, self.min_rival)
             record.note("decision", f"{choice.kind}: {choice.reason}")
