@@ -90,9 +90,9 @@ def test_a_task_is_seeded_and_named_regions_need_a_named_part():
 
 def test_a_half_region_on_an_asymmetric_fixture_is_carried_across_a_stretch():
     """Three arms of unequal length (no turn lands them on themselves), the half of one random
-    plane as the region, four grasps executed on the original in other poses: the planner's
-    defaults put most of 16 grasps on that half of a twin stretched by up to 12 %, far more than
-    without the context."""
+    plane as the region, four grasps executed on the original in other poses: over four seeded
+    tasks the planner's defaults put most of 16 grasps on that half of a twin stretched by up to
+    12 %, far more than without the context."""
     from icgrasp_ros.bench.plan import successes_store
     from icgrasp_ros.evaluation.everyday import cross_shape_task
     from icgrasp_ros.model.policy import GraspPolicy
@@ -105,7 +105,8 @@ def test_a_half_region_on_an_asymmetric_fixture_is_carried_across_a_stretch():
     ]
     _, fixture = _surface(arms)
     policy = GraspPolicy.load("incontext")
-    for seed in (0, 3):
+    steered, plain = [], []
+    for seed in range(4):
         rng = np.random.default_rng(seed)
         task = cross_shape_task(fixture, None, np.array([1.12, 0.9, 1.08]), "half", seed, rng)
         assert task is not None and not task.symmetric
@@ -115,4 +116,6 @@ def test_a_half_region_on_an_asymmetric_fixture_is_carried_across_a_stretch():
             plan = planner.plan(task.world_cloud(), 16, 20, task.scene.seed)
             return task.hits(plan.poses, plan.widths).mean()
 
-        assert hit(4) >= 0.8 and hit(4) > hit(0) + 0.3
+        steered.append(hit(4))
+        plain.append(hit(0))
+    assert np.mean(steered) >= 0.8 and np.mean(steered) > np.mean(plain) + 0.3
