@@ -77,7 +77,8 @@ def _run(
     settings: dict,
     steering: ContextScorer | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list, dict]:
-    """Hit mask, turned-image hit mask (``RegionTask.turned_hits``), per-grasp success and the
+    """Hit mask, the mask of grasps that miss the region but hit a turned image of it
+    (``RegionTask.turned_hits``), per-grasp success and the
     ``transfer`` stage's notes (the fit and the steering decision; empty without it) of one
     plan with ``size`` context entries in ``mode``, on
     full clouds or (``view``) single camera views of the scene and of every context entry;
@@ -93,8 +94,9 @@ def _run(
     result = planner.plan(cloud, grasps, policy.config.flow_steps, task.scene.seed)
     outcomes = task.scene.executor().execute_many(result.poses, result.widths)
     P, W = result.poses, result.widths
+    hit = task.hits(P, W)
     notes = result.trace["transfer"].notes if "transfer" in result.trace.names() else {}
-    return task.hits(P, W), task.turned_hits(P, W), [r.success for r in outcomes], notes
+    return hit, task.turned_hits(P, W) & ~hit, [r.success for r in outcomes], notes
 
 
 def bench_steering(
@@ -168,20 +170,25 @@ def _rate(mask: np.ndarray) -> float:
     return float(mask.mean()) if len(mask) else 0.0
 
 
-def _summary(rows: list[dict], keys: list[str]) -> dict:
-    """A set's figures from its tasks' rows (``bench_steering``)."""
+def _hit_figures(rows: list[dict], keys: list[str]) -> dict:
+    """Task count, mean hit rate (with its standard error) and zero-hit share of ``rows``."""
     hits = {key: np.array([r["hit"][key] for r in rows]) for key in keys}
-    success = {key: sum((r["ok"][key] for r in rows), []) for key in keys}
     mean = lambda v: float(np.mean(v)) if len(v) else None
-    out = {
+    return {
         "tasks": len(rows),
         "hit": {key: mean(v) for key, v in hits.items()},
         "hit_sem": {
             key: float(np.std(v) / np.sqrt(len(v))) if len(v) else None for key, v in hits.items()
         },
         "zero_hit": {key: mean(v == 0) for key, v in hits.items()},
-        "success": {key: mean(v) for key, v in success.items()},
     }
+
+
+def _summary(rows: list[dict], keys: list[str]) -> dict:
+    """A set's figures from its tasks' rows (``bench_steering``)."""
+    success = {key: sum((r["ok"][key] for r in rows), []) for key in keys}
+    out = _hit_figures(rows, keys)
+    out["success"] = {key: float(np.mean(v)) if v else None for key, v in success.items()}
     if any(r["symmetric"] for r in rows):
         out |= _split(rows, keys)
     out["per_task"] = [
@@ -193,17 +200,12 @@ def _summary(rows: list[dict], keys: list[str]) -> dict:
 
 
 def _split(rows: list[dict], keys: list[str]) -> dict:
-    """Hit and zero-hit share of the tasks whose shape tells the region apart (``asymmetric``)
-    and of the others (``symmetric``, with the hit rate on a turned image of the region)."""
+    """``_hit_figures`` of the tasks whose shape tells the region apart (``asymmetric``) and of
+    the others (``symmetric``, with the hit rate on a turned image of the region)."""
     out = {}
     for part, sym in (("asymmetric", False), ("symmetric", True)):
         sub = [r for r in rows if r["symmetric"] is sym]
-        hit = lambda key: np.array([r["hit"][key] for r in sub])
-        out[part] = {
-            "tasks": len(sub),
-            "hit": {key: float(hit(key).mean()) if sub else None for key in keys},
-            "zero_hit": {key: float((hit(key) == 0).mean()) if sub else None for key in keys},
-        }
+        out[part] = _hit_figures(sub, keys)
         if sym:
             out[part]["turned_hit"] = {
                 key: float(np.mean([r["turned"][key] for r in sub])) if sub else None

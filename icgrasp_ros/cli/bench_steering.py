@@ -1,5 +1,7 @@
-"""``icgrasp bench steering`` (region hit rate and success by steering mode and context source)
-and ``icgrasp bench raw-steering`` (the flow's own context encoder, raw samples)."""
+"""``icgrasp bench steering`` (region hit rate and success by steering mode and context
+source), ``icgrasp bench raw-steering`` (the flow's own context encoder, raw samples) and
+``icgrasp bench steering-rule`` (the steering decision's thresholds, measured on ``bench
+steering`` results)."""
 
 from __future__ import annotations
 
@@ -97,7 +99,8 @@ def _cmd_bench_steering_rule(args: argparse.Namespace) -> int:
 
 
 def add_steering_parser(bench_sub) -> None:
-    """``bench steering`` and ``bench raw-steering`` on the ``bench`` subparsers."""
+    """``bench steering``, ``bench raw-steering`` and ``bench steering-rule`` on the ``bench``
+    subparsers."""
     raw = bench_sub.add_parser(
         "raw-steering",
         help="raw flow samples' region hit rate by context size against another task's "

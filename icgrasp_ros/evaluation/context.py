@@ -77,12 +77,13 @@ class RegionTask:
         return grasp_hits(self.surface, self.region, local, widths)
 
     def turned_hits(self, poses: np.ndarray, widths: np.ndarray) -> np.ndarray:
-        """Mask of world-frame grasps that miss the region but hit one of its turned images."""
+        """Hit mask of world-frame grasps on any of the region's turned images (all False for a
+        shape that tells the region apart)."""
         local = np.linalg.inv(self.scene.pose) @ poses
         hit = np.zeros(len(widths), bool)
         for image in self.turned if self.symmetric else ():
             hit |= grasp_hits(self.surface, image, local, widths)
-        return hit & ~grasp_hits(self.surface, self.region, local, widths)
+        return hit
 
     def context(
         self, size: int, view: bool = False

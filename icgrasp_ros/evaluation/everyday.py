@@ -92,9 +92,8 @@ def region_pair(
     about the same object-frame point (``patch``), the same named part (``named``); None when
     the source has no named part or either shape shows none of the region."""
     if kind == "half":
-        source_mask, (nx, ny, nz, _) = half_region(source_pts, rng)
-        n = np.array([nx, ny, nz])
-        masks = (scene_pts - scene_pts.mean(0)) @ n >= 0, source_mask
+        source_mask, plane = half_region(source_pts, rng)
+        masks = (scene_pts - scene_pts.mean(0)) @ plane[:3] >= 0, source_mask
     elif kind == "patch":
         source_mask = sample_region(source_pts, rng)
         centre = source_pts[source_mask].mean(0)

@@ -62,15 +62,11 @@ def transfer_fit(regs: list[Registration], poses: np.ndarray, kept: list[int]) -
     return TransferFit(min(regs[i].residual for i in kept), rivals[(len(rivals) - 1) // 2])
 
 
-def decide(
-    fit: TransferFit | None, has_locator: bool, max_residual: float, min_rival: float
-) -> Decision:
+def decide(fit: TransferFit, has_locator: bool, max_residual: float, min_rival: float) -> Decision:
     """Registration unless a locator is there and the fit is poor (``fit.residual`` above
     ``max_residual``, m, if that is > 0) or ambiguous (``fit.rival`` below ``min_rival``)."""
     if not has_locator:
         return Decision(REGISTRATION, "no learned locator for this policy")
-    if fit is None:
-        return Decision(LOCATOR, "nothing was carried")
     rival = f"rival {fit.rival:.2f}" if fit.rival < NO_RIVAL else "no rival"
     mm = f"residual {1000 * fit.residual:.1f} mm, {rival}"
     if 0 < max_residual < fit.residual:

@@ -36,6 +36,7 @@ from icgrasp_ros.sim.objects import BrokenMeshError, GraspObject, load_object
 
 KINDS = ("table", "partial", "full")  # one robot-camera view on the table; floating objects
 SUCCESS = RAW_REASONS.index("ok")
+ARRAYS = ("scene", "round", "R", "p", "width", "reason")  # an OutcomeBank's per-sample arrays
 
 
 @dataclass(frozen=True)
@@ -202,7 +203,7 @@ class OutcomeBank:
         np.savez_compressed(
             tmp,
             scenes=json.dumps([asdict(s) for s in self.scenes]),
-            **{k: getattr(self, k) for k in ("scene", "round", "R", "p", "width", "reason")},
+            **{k: getattr(self, k) for k in ARRAYS},
         )
         tmp.replace(path)
 
@@ -212,7 +213,7 @@ class OutcomeBank:
         try:
             with np.load(path) as z:
                 scenes = [BankScene(**s) for s in json.loads(str(z["scenes"]))]
-                arrays = {k: z[k] for k in ("scene", "round", "R", "p", "width", "reason")}
+                arrays = {k: z[k] for k in ARRAYS}
         except Exception as err:  # numpy raises many types for truncated or foreign files
             raise ValueError(f"{path}: not an outcome bank ({type(err).__name__}: {err})") from err
         return cls(scenes, **arrays)

@@ -14,6 +14,8 @@ learns to rank what the flow proposes by what the planner needs, a grasp there t
 from __future__ import annotations
 
 import hashlib
+import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,7 @@ import torch
 from icgrasp_ros.model.context_scorer import phi_fingerprint
 from icgrasp_ros.sim.regions import enclosed_points
 from icgrasp_ros.training.outcome_bank import (
+    ARRAYS,
     OutcomeBank,
     collect,
     draw_scenes,
@@ -77,6 +80,14 @@ def outcome_row(policy, dataset: Path, outcomes: OutcomeBank, scene: int, grasps
     return row
 
 
+def _content_key(outcomes: OutcomeBank) -> str:
+    """SHA-1 of everything the bank holds: its scenes and every sample's row."""
+    h = hashlib.sha1(json.dumps([asdict(s) for s in outcomes.scenes]).encode())
+    for key in ARRAYS:
+        h.update(np.ascontiguousarray(getattr(outcomes, key)).tobytes())
+    return h.hexdigest()
+
+
 def outcome_steering_bank(
     policy,
     dataset: str | Path,
@@ -93,7 +104,7 @@ def outcome_steering_bank(
     counts = np.bincount(outcomes.scene, minlength=len(outcomes.scenes))
     if len(set(counts.tolist())) > 1:
         raise ValueError("every scene of the outcome bank needs as many samples")
-    content = hashlib.sha1(outcomes.reason.tobytes() + outcomes.p.tobytes()).hexdigest()
+    content = _content_key(outcomes)
     settings = [phi_fingerprint(policy), "outcomes", content, seed, grasps, regions]
     settings.append(SURFACE_POINTS)
 

@@ -47,8 +47,8 @@ class Transfer:
     transfer_t: float
     radius: float
     angle: float
-    max_residual: float = float("inf")
-    min_rival: float = 0.0
+    max_residual: float
+    min_rival: float
     name: str = "transfer"
 
     def __call__(self, state: PlanState, record: StageRecord) -> None:
@@ -56,11 +56,10 @@ class Transfer:
         state.start, state.start_t, fit = transfer_start(
             scene.points, state.chosen, scene.seed, self.transfer_t, scene.plane, checked=True
         )
-        if fit is not None:
+        if fit is not None:  # a context was carried
             record.note("residual_mm", round(1000 * fit.residual, 3))
             # JSON has no infinity: a fit without a rival is noted as NO_RIVAL
             record.note("rival", round(min(fit.rival, NO_RIVAL), 3))
-        if state.chosen:
             choice = decide(fit, state.steering is not None, self.max_residual, self.min_rival)
             record.note("decision", f"{choice.kind}: {choice.reason}")
             if choice.kind == LOCATOR:
